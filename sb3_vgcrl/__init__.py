@@ -1,0 +1,24 @@
+"""sb3-vgcrl: variational goal-conditioned RL (Choi et al., ICML 2021) for Stable-Baselines3."""
+
+from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
+from sb3_vgcrl.callbacks import DiscriminatorTrainer
+from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, intrinsic_reward
+from sb3_vgcrl.priors import Prior, UniformBoxPrior, UniformCategoricalPrior, make_prior
+from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+from sb3_vgcrl.wrapper import LatentGoalWrapper
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "VGCRLSAC",
+    "Discriminator",
+    "DiscriminatorTrainer",
+    "LatentGoalWrapper",
+    "PosteriorConfig",
+    "PosteriorHerReplayBuffer",
+    "Prior",
+    "UniformBoxPrior",
+    "UniformCategoricalPrior",
+    "intrinsic_reward",
+    "make_prior",
+]

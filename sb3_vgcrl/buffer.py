@@ -1,0 +1,179 @@
+"""Posterior hindsight relabelling (P-HER, SPEC section 4) on top of SB3's HerReplayBuffer."""
+
+from typing import Any, Dict, Optional, Tuple, Union
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
+from sb3_vgcrl.priors import Prior
+
+RELABEL_LATENTS = ("sample", "mode")
+
+
+class PosteriorHerReplayBuffer(HerReplayBuffer):
+    """HER over latent goals: a relabelled z is drawn from q(z | g_h) of a hindsight state.
+
+    The hindsight state is chosen as in SB3's HER (``future``, ``final``, ``episode``)
+    and ``n_sampled_goal`` sets the relabelled share (4 -> 80 %). The reward of EVERY
+    sampled transition, real or relabelled, is recomputed in torch with the attached
+    discriminator: ``log q(z | g') - log p(z)``; the stored step reward is never used.
+    The env is not needed for rewards, so ``env`` may be ``None``.
+
+    :param relabel: ``False`` switches P-HER off (no relabelling; rewards still recomputed).
+    :param relabel_latent: ``"sample"`` draws ``z' ~ q(. | g_h)``; ``"mode"`` takes its mode
+        (with identity mapping and fixed std this is exactly HER).
+    Other parameters are :class:`~stable_baselines3.HerReplayBuffer`'s.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        env: Optional[VecEnv] = None,
+        device: Union[th.device, str] = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        n_sampled_goal: int = 4,
+        goal_selection_strategy: Union[GoalSelectionStrategy, str] = "future",
+        relabel: bool = True,
+        relabel_latent: str = "sample",
+    ):
+        strategies = [s.name.lower() for s in GoalSelectionStrategy]
+        if isinstance(goal_selection_strategy, str) and goal_selection_strategy.lower() not in strategies:
+            raise ValueError(
+                f"goal_selection_strategy: unknown strategy {goal_selection_strategy!r}; allowed: {', '.join(strategies)}"
+            )
+        if relabel_latent not in RELABEL_LATENTS:
+            raise ValueError(f"relabel_latent: unknown value {relabel_latent!r}; allowed: {', '.join(RELABEL_LATENTS)}")
+        if isinstance(n_sampled_goal, bool) or not isinstance(n_sampled_goal, int) or n_sampled_goal < 0:
+            raise ValueError(f"n_sampled_goal: must be an integer >= 0, got {n_sampled_goal!r}")
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            env,  # type: ignore[arg-type]
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+            n_sampled_goal=n_sampled_goal,
+            goal_selection_strategy=goal_selection_strategy,
+            copy_info_dict=False,
+        )
+        # Rewards never read the infos: drop HER's buffer_size x n_envs array of dicts.
+        self.infos = np.empty((0, self.n_envs), dtype=object)
+        self.relabel = relabel
+        self.relabel_latent = relabel_latent
+        if not relabel:
+            self.her_ratio = 0.0
+        self.discriminator: Optional[Discriminator] = None
+        self.prior: Optional[Prior] = None
+        #: mean reward of the last sampled batch (a 0-d tensor; read it when logging)
+        self.last_reward_mean: Optional[th.Tensor] = None
+
+    def __getstate__(self) -> Dict[str, Any]:
+        state = super().__getstate__()
+        # The discriminator is saved with the model; the algorithm re-attaches it on load.
+        state["discriminator"] = None
+        return state
+
+    def attach(self, discriminator: Discriminator, prior: Prior) -> None:
+        """Use ``discriminator`` and ``prior`` for relabelling and rewards."""
+        self.discriminator = discriminator
+        self.prior = prior
+
+    def _sample_valid_indices(self, batch_size: int) -> Tuple[np.ndarray, np.ndarray]:
+        """Uniform ``(buffer index, env index)`` pairs over transitions of finished episodes.
+
+        Rejection sampling over the filled part of the buffer: unlike HER's scan of the whole
+        capacity on every call, its cost does not grow with ``buffer_size``. Falls back to
+        the scan when few transitions are valid (early in training).
+        """
+        upper = self.buffer_size if self.full else self.pos
+        if upper > 0:
+            candidates = 2 * batch_size
+            buffer_idx = np.random.randint(0, upper, size=candidates)
+            env_idx = np.random.randint(0, self.n_envs, size=candidates)
+            valid = self.ep_length[buffer_idx, env_idx] > 0
+            if np.count_nonzero(valid) >= batch_size:
+                keep = np.flatnonzero(valid)[:batch_size]
+                return buffer_idx[keep], env_idx[keep]
+        is_valid = self.ep_length[: max(upper, 1)] > 0
+        valid_indices = np.flatnonzero(is_valid)
+        if valid_indices.size == 0:
+            raise RuntimeError(
+                "Unable to sample before the end of the first episode. We recommend choosing a value "
+                "for learning_starts that is greater than the maximum number of timesteps in the environment."
+            )
+        sampled = np.random.choice(valid_indices, size=batch_size, replace=True)
+        buffer_idx, env_idx = np.unravel_index(sampled, is_valid.shape)
+        return buffer_idx, env_idx
+
+    def relabel_latents(self, hindsight_goals: th.Tensor) -> th.Tensor:
+        """z' for hindsight goal features ``(n, dim_g)``: a sample or the mode of q, ``(n, G)``."""
+        assert self.discriminator is not None, "attach() a discriminator before sampling"
+        with th.no_grad():
+            if self.relabel_latent == "mode":
+                return self.discriminator.mode(hindsight_goals)
+            return self.discriminator.sample(hindsight_goals)
+
+    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
+        """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled.
+
+        :return: SB3's ``DictReplayBufferSamples``; ``rewards`` ``(batch, 1)`` are
+            ``log q(z | g') - log p(z)`` under the current discriminator.
+        """
+        assert self.discriminator is not None and self.prior is not None, "attach() a discriminator before sampling"
+        batch_idx, env_idx = self._sample_valid_indices(batch_size)
+        obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
+        next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()}
+
+        latents = self.to_torch(obs["desired_goal"])
+        n_virtual = int(self.her_ratio * batch_size)
+        if n_virtual > 0:
+            hindsight_goals = self._sample_goals(batch_idx[:n_virtual], env_idx[:n_virtual])
+            latents[:n_virtual] = self.relabel_latents(self.to_torch(hindsight_goals))
+        next_goals = self.to_torch(next_obs["achieved_goal"])
+        rewards = intrinsic_reward(self.discriminator, self.prior, latents, next_goals).reshape(-1, 1)
+        self.last_reward_mean = rewards.mean()
+
+        dones = self.dones[batch_idx, env_idx] * (1 - self.timeouts[batch_idx, env_idx])
+        if env is None:
+            observations = {key: self.to_torch(value) for key, value in obs.items() if key != "desired_goal"}
+            next_observations = {key: self.to_torch(value) for key, value in next_obs.items() if key != "desired_goal"}
+            # z is constant within an episode, so obs and next_obs share it.
+            observations["desired_goal"] = next_observations["desired_goal"] = latents
+        else:
+            # VecNormalize works on numpy; q always sees raw goal features.
+            obs["desired_goal"] = next_obs["desired_goal"] = latents.cpu().numpy()
+            observations = {key: self.to_torch(value) for key, value in self._normalize_obs(obs, env).items()}
+            next_observations = {key: self.to_torch(value) for key, value in self._normalize_obs(next_obs, env).items()}
+            rewards = self.to_torch(self._normalize_reward(rewards.cpu().numpy(), env))
+        return DictReplayBufferSamples(
+            observations=observations,
+            actions=self.to_torch(self.actions[batch_idx, env_idx]),
+            next_observations=next_observations,
+            dones=self.to_torch(dones).reshape(-1, 1),
+            rewards=rewards,
+        )
+
+    def sample_latent_pairs(self, batch_size: int) -> Tuple[th.Tensor, th.Tensor]:
+        """Real ``(z, g')`` pairs for training q: the latent the behaviour policy was conditioned
+        on and the goal features of the state it reached; never relabelled.
+
+        :return: ``z`` ``(batch, G)`` and ``g'`` ``(batch, dim_g)``, uniform over stored transitions.
+        """
+        upper = self.buffer_size if self.full else self.pos
+        batch_idx = np.random.randint(0, upper, size=batch_size)
+        env_idx = np.random.randint(0, self.n_envs, size=batch_size)
+        latents = self.to_torch(self.observations["desired_goal"][batch_idx, env_idx])
+        next_goals = self.to_torch(self.next_observations["achieved_goal"][batch_idx, env_idx])
+        return latents, next_goals

@@ -1,0 +1,50 @@
+"""SB3 callbacks of the method: the discriminator's training loop."""
+
+from typing import TYPE_CHECKING
+
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+
+if TYPE_CHECKING:
+    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+
+
+class DiscriminatorTrainer(BaseCallback):
+    """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs from the replay buffer.
+
+    :meth:`VGCRLSAC.learn` adds it by itself, first in the callback list. At the end of
+    each rollout, just before SAC's own update, it takes
+    ``disc_gradient_steps`` steps per SAC gradient step, under SAC's own condition
+    (``num_timesteps > learning_starts``). Logs ``train/disc_loss`` (nats),
+    ``train/F_batch`` (the batch estimate of F, nats), ``train/intrinsic_reward`` (mean
+    recomputed reward of the last SAC batch) and ``train/disc_n_updates``.
+    """
+
+    model: "VGCRLSAC"
+
+    def __init__(self, verbose: int = 0):
+        super().__init__(verbose)
+        self._rollout_env_steps = 0
+
+    def _on_rollout_start(self) -> None:
+        self._rollout_env_steps = 0
+
+    def _on_step(self) -> bool:
+        self._rollout_env_steps += self.model.n_envs
+        return True
+
+    def _on_rollout_end(self) -> None:
+        model = self.model
+        if not model.num_timesteps > model.learning_starts:
+            return
+        sac_steps = model.gradient_steps if model.gradient_steps >= 0 else self._rollout_env_steps
+        n_steps = sac_steps * model.disc_gradient_steps
+        for _ in range(n_steps):
+            loss, f_batch = model.train_discriminator_step()
+        if n_steps > 0:
+            self.logger.record("train/disc_loss", loss.item())
+            self.logger.record("train/F_batch", f_batch.item())
+            self.logger.record("train/disc_n_updates", model.disc_n_updates, exclude="tensorboard")
+        last_reward = model.replay_buffer.last_reward_mean  # type: ignore[union-attr]
+        if last_reward is not None:
+            self.logger.record("train/intrinsic_reward", last_reward.item())

@@ -1,0 +1,326 @@
+"""The variational posterior q(z | g), g = phi(s): the one place where its math lives.
+
+The wrapper (step rewards), the replay buffer (relabelling and recomputed rewards),
+the algorithm (training) and the metrics all call :class:`Discriminator`; none of
+them repeats a density. Families and mappings follow SPEC section 3:
+
+================  =====================================================
+family            q over the unbounded ``u`` (z = tanh(u) under the box prior)
+================  =====================================================
+gaussian, fixed   ``N(mu(g), exp(fixed_log_std)^2 I)``
+gaussian, learned ``N(mu(g), diag(sigma(g))^2)``, log sigma clipped
+gaussian, full    ``N(mu(g), L(g) L(g)^T)``, L lower-triangular, diag clipped
+gmm               K diagonal Gaussians (means, stds, mixture logits)
+categorical       ``OneHotCategorical(logits(g))`` (DIAYN)
+================  =====================================================
+"""
+
+import dataclasses
+import math
+from typing import Any, Dict, Optional, Tuple, Union
+
+import torch as th
+from torch import nn
+from torch.distributions import (
+    Categorical,
+    Distribution,
+    Independent,
+    MixtureSameFamily,
+    MultivariateNormal,
+    Normal,
+    OneHotCategorical,
+    TanhTransform,
+    TransformedDistribution,
+)
+from torch.nn.utils.parametrizations import spectral_norm
+
+from sb3_vgcrl.priors import Prior
+
+FAMILIES = ("gaussian", "gmm", "categorical")
+STD_MODES = ("fixed", "learned", "full")
+MAPPINGS = ("mlp", "identity", "linear")
+# z is clamped this far inside (-1, 1) before atanh, so log q stays finite on the edge.
+TANH_EPS = 1e-6
+
+
+@dataclasses.dataclass
+class PosteriorConfig:
+    """How q(z | g) is parameterised. Every field can be given in the ``posterior`` dict.
+
+    :param family: ``"gaussian"``, ``"gmm"`` or ``"categorical"``.
+    :param std: Gaussian only: ``"fixed"`` (``fixed_log_std``), ``"learned"`` (diagonal
+        head) or ``"full"`` (Cholesky factor). GMM components always learn a diagonal std.
+    :param fixed_log_std: log sigma0 of the fixed-std Gaussian, nats (0 -> sigma0 = 1).
+    :param mapping: mean (or logits) mapping ``mu(g)``: ``"mlp"``, ``"identity"``
+        (needs ``G == dim g``), ``"linear"`` (``W g + b``).
+    :param n_components: number of GMM components (K >= 2).
+    :param hidden_sizes: hidden layers of the MLP torso (ReLU); heads are linear on top.
+    :param log_std_min: lower clip of every learned log std (default log 0.3).
+    :param log_std_max: upper clip of every learned log std (default log 10).
+    :param tanh: squash continuous z with tanh into the box prior's support. ``None``
+        (default) turns it on for continuous z; ``False`` gives the plain Gaussian of
+        GCRL (appendix B).
+    """
+
+    family: str = "gaussian"
+    std: str = "learned"
+    fixed_log_std: float = 0.0
+    mapping: str = "mlp"
+    n_components: int = 8
+    hidden_sizes: Tuple[int, ...] = (256, 256)
+    log_std_min: float = math.log(0.3)
+    log_std_max: float = math.log(10.0)
+    tanh: Optional[bool] = None
+
+    @classmethod
+    def from_any(cls, value: Union[None, str, Dict[str, Any], "PosteriorConfig"]) -> "PosteriorConfig":
+        """Accept a config, a dict of its fields, a family name, or None (defaults)."""
+        if value is None:
+            return cls()
+        if isinstance(value, PosteriorConfig):
+            return dataclasses.replace(value)
+        if isinstance(value, str):
+            value = {"family": value}
+        if not isinstance(value, dict):
+            raise ValueError(f"posterior: expected a dict of {cls.field_names()}, got {value!r}")
+        unknown = sorted(set(value) - set(cls.field_names()))
+        if unknown:
+            raise ValueError(f"posterior: unknown key(s) {unknown}; allowed: {', '.join(cls.field_names())}")
+        config = cls(**value)
+        config.hidden_sizes = tuple(int(h) for h in config.hidden_sizes)
+        return config
+
+    @classmethod
+    def field_names(cls) -> Tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def validate(self, prior: Prior, goal_dim: int) -> None:
+        """:raises ValueError: naming the field, the value and what is allowed."""
+        _check_choice("posterior.family", self.family, FAMILIES)
+        _check_choice("posterior.mapping", self.mapping, MAPPINGS)
+        if self.family == "gaussian":
+            _check_choice("posterior.std", self.std, STD_MODES)
+        if prior.discrete != (self.family == "categorical"):
+            allowed = "categorical" if prior.discrete else "gaussian or gmm"
+            raise ValueError(
+                f"posterior.family: {self.family!r} does not fit the {prior.name!r} prior; allowed: {allowed}"
+            )
+        if self.family == "gmm":
+            if isinstance(self.n_components, bool) or not isinstance(self.n_components, int) or self.n_components < 2:
+                raise ValueError(f"posterior.n_components: a GMM needs K >= 2 components, got {self.n_components!r}")
+            if self.mapping == "identity":
+                raise ValueError("posterior.mapping: 'identity' is not defined for a GMM; allowed: mlp, linear")
+        if self.mapping == "identity" and goal_dim != prior.dim:
+            raise ValueError(
+                f"posterior.mapping: 'identity' needs the latent size to equal the goal-feature size, "
+                f"got latent_dim={prior.dim} and dim g={goal_dim}"
+            )
+        if not self.log_std_min < self.log_std_max:
+            raise ValueError(
+                f"posterior.log_std_min/log_std_max: need min < max, got {self.log_std_min} and {self.log_std_max}"
+            )
+        if any(h < 1 for h in self.hidden_sizes) or not self.hidden_sizes:
+            raise ValueError(f"posterior.hidden_sizes: need at least one positive size, got {self.hidden_sizes}")
+        if self.tanh and prior.discrete:
+            raise ValueError("posterior.tanh: a categorical posterior has no tanh; allowed: None or False")
+
+
+def _check_choice(field: str, value: Any, allowed: Tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{field}: unknown value {value!r}; allowed: {', '.join(allowed)}")
+
+
+class LipschitzLinear(nn.Module):
+    """A spectrally normalised linear layer scaled by ``c``: its weight has largest singular value c.
+
+    :param in_features: input size.
+    :param out_features: output size.
+    :param lipschitz: the scale c > 0.
+    """
+
+    def __init__(self, in_features: int, out_features: int, lipschitz: float):
+        super().__init__()
+        self.linear = spectral_norm(nn.Linear(in_features, out_features))
+        self.lipschitz = float(lipschitz)
+
+    @property
+    def weight(self) -> th.Tensor:
+        """The effective weight ``c * W / sigma_max(W)``, shape ``(out, in)``."""
+        return self.lipschitz * self.linear.weight
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        return nn.functional.linear(x, self.weight, self.linear.bias)
+
+
+class Discriminator(nn.Module):
+    """q(z | g) over batches.
+
+    :param goal_dim: size of the goal features g.
+    :param prior: the prior p(z); fixes the latent size and discreteness.
+    :param config: the parameterisation (see :class:`PosteriorConfig`).
+    :param lipschitz: spectral-norm scale c of every linear layer; 0 turns SN off.
+    """
+
+    def __init__(self, goal_dim: int, prior: Prior, config: PosteriorConfig, lipschitz: float = 0.0):
+        super().__init__()
+        if isinstance(lipschitz, bool) or not isinstance(lipschitz, (int, float)) or lipschitz < 0 or not math.isfinite(lipschitz):
+            raise ValueError(f"spectral_norm: the Lipschitz scale c must be a finite number >= 0 (0 = off), got {lipschitz!r}")
+        config.validate(prior, goal_dim)
+        self.goal_dim = int(goal_dim)
+        self.latent_dim = prior.dim
+        self.config = config
+        self.lipschitz = float(lipschitz)
+        self.use_tanh = (not prior.discrete) if config.tanh is None else bool(config.tanh)
+
+        family, mapping, G = config.family, config.mapping, prior.dim
+        K = config.n_components
+        # Number of mean (or logit) outputs, produced by the mapping.
+        n_mean = K * G if family == "gmm" else G
+        # Heads that read the MLP torso: everything but a non-mlp mean mapping.
+        torso_heads: Dict[str, int] = {}
+        if mapping == "mlp":
+            torso_heads["mean"] = n_mean
+        if family == "gaussian" and config.std in ("learned", "full"):
+            torso_heads["log_std"] = G
+        if family == "gaussian" and config.std == "full" and G > 1:
+            torso_heads["off_diag"] = G * (G - 1) // 2
+        if family == "gmm":
+            torso_heads["log_std"] = K * G
+            torso_heads["mix_logits"] = K
+
+        self.torso: Optional[nn.Sequential] = None
+        if torso_heads:
+            layers, width = [], self.goal_dim
+            for hidden in config.hidden_sizes:
+                layers += [self._linear(width, hidden), nn.ReLU()]
+                width = hidden
+            self.torso = nn.Sequential(*layers)
+            self.heads = nn.ModuleDict({name: self._linear(width, size) for name, size in torso_heads.items()})
+        else:
+            self.heads = nn.ModuleDict()
+        self.linear_mean = self._linear(self.goal_dim, n_mean) if mapping == "linear" else None
+        # Empty buffer that follows .to(device): the identity/fixed-std q has no parameters.
+        self.register_buffer("_device_anchor", th.zeros(0), persistent=False)
+        if G > 1:
+            self.register_buffer("_tril_rows", th.tril_indices(G, G, offset=-1)[0], persistent=False)
+            self.register_buffer("_tril_cols", th.tril_indices(G, G, offset=-1)[1], persistent=False)
+
+    @property
+    def device(self) -> th.device:
+        return self._device_anchor.device
+
+    def _linear(self, n_in: int, n_out: int) -> nn.Module:
+        return LipschitzLinear(n_in, n_out, self.lipschitz) if self.lipschitz > 0 else nn.Linear(n_in, n_out)
+
+    def params(self, g: th.Tensor) -> Dict[str, th.Tensor]:
+        """One forward pass. :param g: shape ``(batch, goal_dim)``.
+
+        :return: ``mean`` ``(batch, G)`` (GMM: ``(batch, K, G)``; categorical: logits
+            ``(batch, K)``) and, where the family has them, ``log_std`` (same shape as
+            ``mean``, clipped), ``off_diag`` ``(batch, G(G-1)/2)``, ``mix_logits`` ``(batch, K)``.
+        """
+        cfg = self.config
+        hidden = self.torso(g) if self.torso is not None else None
+        out = {name: head(hidden) for name, head in self.heads.items()}
+        if cfg.mapping == "identity":
+            out["mean"] = g
+        elif cfg.mapping == "linear":
+            out["mean"] = self.linear_mean(g)
+        if cfg.family == "gmm":
+            shape = (g.shape[0], cfg.n_components, self.latent_dim)
+            out["mean"] = out["mean"].reshape(shape)
+            out["log_std"] = out["log_std"].reshape(shape)
+        if "log_std" in out:
+            out["log_std"] = out["log_std"].clamp(cfg.log_std_min, cfg.log_std_max)
+        return out
+
+    def distribution_from(self, params: Dict[str, th.Tensor]) -> Distribution:
+        """The distribution over z (with the tanh bijection when on) for :meth:`params`' output."""
+        cfg, mean = self.config, params["mean"]
+        if cfg.family == "categorical":
+            return OneHotCategorical(logits=mean, validate_args=False)
+        if cfg.family == "gmm":
+            components = Independent(Normal(mean, params["log_std"].exp(), validate_args=False), 1)
+            base: Distribution = MixtureSameFamily(
+                Categorical(logits=params["mix_logits"], validate_args=False), components, validate_args=False
+            )
+        elif cfg.std == "full":
+            base = MultivariateNormal(mean, scale_tril=self._scale_tril(params), validate_args=False)
+        else:
+            std = params["log_std"].exp() if cfg.std == "learned" else th.full_like(mean, math.exp(cfg.fixed_log_std))
+            base = Independent(Normal(mean, std, validate_args=False), 1)
+        if self.use_tanh:
+            return TransformedDistribution(base, [TanhTransform(cache_size=1)], validate_args=False)
+        return base
+
+    def _scale_tril(self, params: Dict[str, th.Tensor]) -> th.Tensor:
+        """Cholesky factor ``L(g)``, shape ``(batch, G, G)``: exp(clipped log std) on the diagonal."""
+        scale_tril = th.diag_embed(params["log_std"].exp())
+        if self.latent_dim > 1:
+            scale_tril = _fill_below_diagonal(scale_tril, self._tril_rows, self._tril_cols, params["off_diag"])
+        return scale_tril
+
+    def distribution(self, g: th.Tensor) -> Distribution:
+        """q(. | g) for a batch ``g`` of shape ``(batch, goal_dim)``."""
+        return self.distribution_from(self.params(g))
+
+    def log_prob_from(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
+        """``log q(z | g)`` in nats, shape ``(batch,)``, from :meth:`params`' output."""
+        if self.use_tanh:
+            z = z.clamp(-1.0 + TANH_EPS, 1.0 - TANH_EPS)
+        return self.distribution_from(params).log_prob(z)
+
+    def log_prob(self, z: th.Tensor, g: th.Tensor) -> th.Tensor:
+        """:param z: ``(batch, G)`` (one-hot for categorical). :param g: ``(batch, goal_dim)``.
+
+        :return: ``log q(z | g)`` in nats, shape ``(batch,)``, tanh Jacobian included.
+        """
+        return self.log_prob_from(self.params(g), z)
+
+    def sample(self, g: th.Tensor) -> th.Tensor:
+        """One z per row of g, shape ``(batch, G)``, in the prior's support (no gradient)."""
+        with th.no_grad():
+            return self.distribution(g).sample()
+
+    def mode(self, g: th.Tensor) -> th.Tensor:
+        """The most likely z, shape ``(batch, G)``.
+
+        Decision: for a GMM, the mean of the component with the largest weight; under tanh,
+        ``tanh`` of the mode of u (the usual deterministic choice; exact for identity GCRL).
+        """
+        params, cfg = self.params(g), self.config
+        mean = params["mean"]
+        if cfg.family == "categorical":
+            return nn.functional.one_hot(mean.argmax(dim=-1), self.latent_dim).to(mean.dtype)
+        if cfg.family == "gmm":
+            best = params["mix_logits"].argmax(dim=-1)
+            mean = mean[th.arange(mean.shape[0], device=mean.device), best]
+        return th.tanh(mean) if self.use_tanh else mean
+
+    def stddev(self, g: th.Tensor) -> th.Tensor:
+        """Per-dimension std of q over u (before tanh), shape ``(batch, G)``; Gaussian families only."""
+        cfg = self.config
+        if cfg.family != "gaussian":
+            raise ValueError(f"stddev: defined for the gaussian family, not {cfg.family!r}")
+        params = self.params(g)
+        if cfg.std == "fixed":
+            return th.full_like(params["mean"], math.exp(cfg.fixed_log_std))
+        if cfg.std == "learned":
+            return params["log_std"].exp()
+        return self._scale_tril(params).pow(2).sum(-1).sqrt()
+
+
+def _fill_below_diagonal(matrix: th.Tensor, rows: th.Tensor, cols: th.Tensor, values: th.Tensor) -> th.Tensor:
+    """Return ``matrix`` with ``values`` ``(batch, n)`` written below the diagonal (differentiable)."""
+    lower = th.zeros_like(matrix)
+    lower[:, rows, cols] = values
+    return matrix + lower
+
+
+def intrinsic_reward(discriminator: Discriminator, prior: Prior, z: th.Tensor, g_next: th.Tensor) -> th.Tensor:
+    """The VGCRL reward ``log q(z | g') - log p(z)`` in nats, shape ``(batch,)`` (no gradient).
+
+    :param z: latents, ``(batch, G)``. :param g_next: goal features of the reached state, ``(batch, goal_dim)``.
+    """
+    with th.no_grad():
+        return discriminator.log_prob(z, g_next) - prior.log_prob(z)

@@ -1,0 +1,109 @@
+"""Priors p(z) over the latent goal (SPEC section 2).
+
+A prior is a small, picklable object: it is saved inside the model's zip and
+rebuilt without an env. ``sample`` and ``log_prob`` work on torch tensors;
+``sample_numpy`` serves the env wrapper, which draws with its own seeded RNG.
+"""
+
+import math
+from typing import Union
+
+import numpy as np
+import torch as th
+from torch.distributions import OneHotCategorical, Uniform, Independent
+
+PRIOR_NAMES = ("uniform", "categorical")
+
+
+class Prior:
+    """Base class. ``dim`` is the size of a latent vector z (G, or K for one-hot)."""
+
+    name: str = ""
+    discrete: bool = False
+
+    def __init__(self, dim: int):
+        self.dim = int(dim)
+
+    def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
+        raise NotImplementedError
+
+    def sample(self, n: int, device: Union[th.device, str] = "cpu") -> th.Tensor:
+        """:return: ``n`` latents, shape ``(n, dim)``, float32."""
+        return self.distribution(device).sample((n,)).float()
+
+    def log_prob(self, z: th.Tensor) -> th.Tensor:
+        """:param z: shape ``(batch, dim)``. :return: ``log p(z)`` in nats, shape ``(batch,)``.
+
+        Both priors are uniform, so this is the constant ``log_prob_constant``
+        (the support is not checked: relabelled or clamped z sit on its edge).
+        """
+        return th.full(z.shape[:-1], self.log_prob_constant, dtype=z.dtype, device=z.device)
+
+    @property
+    def log_prob_constant(self) -> float:
+        raise NotImplementedError
+
+    def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
+        """One latent, shape ``(dim,)``, float32, drawn with ``rng``."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(dim={self.dim})"
+
+    def __eq__(self, other: object) -> bool:
+        return type(self) is type(other) and self.dim == other.dim  # type: ignore[attr-defined]
+
+
+class UniformBoxPrior(Prior):
+    """Uniform on the box ``[-1, 1]^G``: ``log p(z) = -G log 2``."""
+
+    name = "uniform"
+
+    def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
+        low = -th.ones(self.dim, device=device)
+        return Independent(Uniform(low, -low), 1)
+
+    @property
+    def log_prob_constant(self) -> float:
+        return -self.dim * math.log(2.0)
+
+    def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, size=self.dim).astype(np.float32)
+
+
+class UniformCategoricalPrior(Prior):
+    """Uniform over K classes, z one-hot of shape ``(K,)``: ``log p(z) = -log K``."""
+
+    name = "categorical"
+    discrete = True
+
+    def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
+        return OneHotCategorical(logits=th.zeros(self.dim, device=device))
+
+    @property
+    def log_prob_constant(self) -> float:
+        return -math.log(self.dim)
+
+    def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
+        z = np.zeros(self.dim, dtype=np.float32)
+        z[rng.integers(self.dim)] = 1.0
+        return z
+
+
+def make_prior(name: str, dim: int) -> Prior:
+    """Build a prior by name: ``"uniform"`` (box ``[-1,1]^dim``) or ``"categorical"`` (K = dim).
+
+    :raises ValueError: unknown name, ``dim < 1`` for the box, ``K < 2`` for the categorical.
+    """
+    if not isinstance(name, str) or name.lower() not in PRIOR_NAMES:
+        raise ValueError(f"prior: unknown prior {name!r}; allowed: {', '.join(PRIOR_NAMES)}")
+    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)):
+        raise ValueError(f"latent_dim: must be an integer, got {dim!r}")
+    name = name.lower()
+    if name == "uniform":
+        if dim < 1:
+            raise ValueError(f"latent_dim: the uniform prior needs G >= 1, got {dim}")
+        return UniformBoxPrior(int(dim))
+    if dim < 2:
+        raise ValueError(f"latent_dim: the categorical prior needs K >= 2 classes, got {dim}")
+    return UniformCategoricalPrior(int(dim))

@@ -1,0 +1,162 @@
+"""LatentGoalWrapper: turns any Box-observation env into a GoalEnv over latent goals z."""
+
+from typing import Any, Callable, Dict, List, Optional, Sequence, SupportsFloat, Tuple, Union
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+
+from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
+from sb3_vgcrl.priors import Prior, make_prior
+
+# Reset infos of MuJoCo locomotion envs are empty; these read the same quantity from the sim.
+_RESET_INFO_FALLBACKS: Dict[str, Callable[[gym.Env], float]] = {
+    "x_position": lambda env: float(env.unwrapped.data.qpos[0]),
+    "y_position": lambda env: float(env.unwrapped.data.qpos[1]),
+}
+
+
+class LatentGoalWrapper(gym.Wrapper):
+    """Samples a latent goal z from the prior at every reset; rewards ``log q(z|g') - log p(z)``.
+
+    Observations are dicts: ``observation`` (the env's own, shape ``(n_obs,)``),
+    ``achieved_goal`` (the goal features g = phi(s), shape ``(dim_g,)``) and
+    ``desired_goal`` (z, shape ``(G,)``; one-hot ``(K,)`` for the categorical prior).
+    The env's own reward is kept in ``info["env_reward"]``.
+
+    Until a discriminator is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it), ``step``
+    reports reward 0 and :meth:`compute_reward` raises. The step reward is for the
+    monitor and the logs; SAC's rewards are recomputed in the replay buffer.
+
+    :param env: an env with a 1-D ``Box`` observation space.
+    :param prior: ``"uniform"`` (box ``[-1,1]^G``), ``"categorical"``, or a :class:`Prior`.
+    :param latent_dim: G for the box prior, K for the categorical one.
+    :param goal_indices: indices of the observation that form g; default: all of it.
+    :param goal_info_keys: names of scalar ``info`` entries that form g instead (e.g.
+        ``["x_position", "y_position"]`` for Ant-v4's torso). Exclusive with ``goal_indices``.
+    :param step_reward: compute the intrinsic reward at every step (one q forward pass of
+        batch 1); turn off to save that cost when the monitor's return is not needed.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        prior: Union[str, Prior] = "uniform",
+        latent_dim: int = 2,
+        goal_indices: Optional[Sequence[int]] = None,
+        goal_info_keys: Optional[Sequence[str]] = None,
+        step_reward: bool = True,
+    ):
+        super().__init__(env)
+        obs_space = env.observation_space
+        if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+            raise ValueError(
+                f"env: LatentGoalWrapper needs a 1-D Box observation space, got {obs_space!r} for {env!r}"
+            )
+        self.prior = prior if isinstance(prior, Prior) else make_prior(prior, latent_dim)
+        if goal_indices is not None and goal_info_keys is not None:
+            raise ValueError("goal_indices, goal_info_keys: give one of them, not both")
+        n_obs = obs_space.shape[0]
+        self.goal_indices: Optional[np.ndarray] = None
+        self.goal_info_keys: Optional[List[str]] = None
+        if goal_info_keys is not None:
+            keys = [goal_info_keys] if isinstance(goal_info_keys, str) else list(goal_info_keys)
+            if not keys or not all(isinstance(k, str) for k in keys):
+                raise ValueError(f"goal_info_keys: need a non-empty list of info key names, got {goal_info_keys!r}")
+            self.goal_info_keys = keys
+            goal_low = np.full(len(keys), -np.inf, dtype=np.float32)
+            goal_high = -goal_low
+        else:
+            if goal_indices is not None:
+                indices = np.asarray(goal_indices)
+                if indices.ndim != 1 or indices.size == 0 or not np.issubdtype(indices.dtype, np.integer):
+                    raise ValueError(f"goal_indices: need a non-empty list of integers, got {goal_indices!r}")
+                bad = [int(i) for i in indices if not -n_obs <= i < n_obs]
+                if bad:
+                    raise ValueError(f"goal_indices: {bad} out of range for an observation of size {n_obs}")
+                self.goal_indices = indices % n_obs
+            goal_low = obs_space.low if self.goal_indices is None else obs_space.low[self.goal_indices]
+            goal_high = obs_space.high if self.goal_indices is None else obs_space.high[self.goal_indices]
+        if self.prior.discrete:
+            z_space = spaces.Box(0.0, 1.0, (self.prior.dim,), dtype=np.float32)
+        else:
+            z_space = spaces.Box(-1.0, 1.0, (self.prior.dim,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": obs_space,
+                "achieved_goal": spaces.Box(goal_low.astype(np.float32), goal_high.astype(np.float32), dtype=np.float32),
+                "desired_goal": z_space,
+            }
+        )
+        self.step_reward = step_reward
+        self.discriminator: Optional[Discriminator] = None
+        self.latent = np.zeros(self.prior.dim, dtype=np.float32)
+
+    @property
+    def goal_dim(self) -> int:
+        return int(self.observation_space["achieved_goal"].shape[0])
+
+    def attach_discriminator(self, discriminator: Optional[Discriminator]) -> None:
+        """Use ``discriminator`` for rewards from now on (``None`` detaches)."""
+        self.discriminator = discriminator
+
+    def goal_features(self, obs: np.ndarray, info: Dict[str, Any], at_reset: bool = False) -> np.ndarray:
+        """g = phi(s), shape ``(dim_g,)``, float32."""
+        if self.goal_info_keys is None:
+            g = obs if self.goal_indices is None else obs[self.goal_indices]
+            return np.asarray(g, dtype=np.float32)
+        values = []
+        for key in self.goal_info_keys:
+            if key in info:
+                values.append(float(info[key]))
+            elif at_reset and key in _RESET_INFO_FALLBACKS:
+                values.append(_RESET_INFO_FALLBACKS[key](self.env))
+            else:
+                raise KeyError(
+                    f"goal_info_keys: {key!r} is not in the env's {'reset ' if at_reset else ''}info "
+                    f"(keys: {sorted(info)})"
+                )
+        return np.asarray(values, dtype=np.float32)
+
+    def _observation(self, obs: np.ndarray, g: np.ndarray) -> Dict[str, np.ndarray]:
+        return {"observation": np.asarray(obs, dtype=self.observation_space["observation"].dtype),
+                "achieved_goal": g, "desired_goal": self.latent.copy()}
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
+        """Draw z from the prior, or take ``options["latent"]`` (shape ``(G,)``) when given."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        if options is not None and options.get("latent") is not None:
+            latent = np.asarray(options["latent"], dtype=np.float32).reshape(-1)
+            if latent.shape != (self.prior.dim,):
+                raise ValueError(f"options['latent']: expected shape ({self.prior.dim},), got {latent.shape}")
+            self.latent = latent
+        else:
+            self.latent = self.prior.sample_numpy(self.np_random)
+        return self._observation(obs, self.goal_features(obs, info, at_reset=True)), info
+
+    def step(self, action: Any) -> Tuple[Dict[str, np.ndarray], SupportsFloat, bool, bool, Dict[str, Any]]:
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        info["env_reward"] = float(env_reward)
+        g = self.goal_features(obs, info)
+        reward = 0.0
+        if self.step_reward and self.discriminator is not None:
+            reward = float(self.compute_reward(g, self.latent, info))
+        return self._observation(obs, g), reward, terminated, truncated, info
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+        """Vectorised ``log q(z | g) - log p(z)``, nats.
+
+        :param achieved_goal: g, shape ``(dim_g,)`` or ``(batch, dim_g)``.
+        :param desired_goal: z, shape ``(G,)`` or ``(batch, G)``.
+        :return: float32, shape ``()`` or ``(batch,)``.
+        """
+        if self.discriminator is None:
+            raise RuntimeError("compute_reward: no discriminator attached; VGCRLSAC attaches one when it is built")
+        device = self.discriminator.device
+        g = th.as_tensor(np.asarray(achieved_goal, dtype=np.float32), device=device)
+        z = th.as_tensor(np.asarray(desired_goal, dtype=np.float32), device=device)
+        single = g.ndim == 1
+        reward = intrinsic_reward(self.discriminator, self.prior, z.reshape(-1, z.shape[-1]), g.reshape(-1, g.shape[-1]))
+        reward = reward.cpu().numpy().astype(np.float32)
+        return reward[0] if single else reward
