@@ -1,0 +1,176 @@
+"""q(z | g): densities against independent formulas, supports, clips, GCRL equivalence, SN."""
+
+import math
+
+import pytest
+import torch as th
+
+from sb3_vgcrl import Discriminator, PosteriorConfig, make_prior
+from sb3_vgcrl.discriminator import LipschitzLinear
+
+G, DIM_G, BATCH = 3, 5, 64
+LOG_2PI = math.log(2 * math.pi)
+
+
+def make(family="gaussian", prior="uniform", latent_dim=G, goal_dim=DIM_G, lipschitz=0.0, **config):
+    return Discriminator(goal_dim, make_prior(prior, latent_dim), PosteriorConfig(family=family, **config), lipschitz)
+
+
+def random_z(n=BATCH, dim=G):
+    return th.rand(n, dim) * 1.98 - 0.99
+
+
+def diag_normal_log_prob(u, mean, log_std):
+    """Hand-written log N(u; mean, diag(exp(log_std))^2), summed over the last dim."""
+    return (-0.5 * ((u - mean) / log_std.exp()) ** 2 - log_std - 0.5 * LOG_2PI).sum(-1)
+
+
+def tanh_log_det(z):
+    return th.log(1 - z**2).sum(-1)
+
+
+@pytest.mark.parametrize("mapping", ["mlp", "linear"])
+@pytest.mark.parametrize("std", ["fixed", "learned"])
+def test_diagonal_gaussian_with_tanh(mapping, std):
+    q = make(std=std, mapping=mapping, fixed_log_std=-0.5)
+    g, z = th.randn(BATCH, DIM_G), random_z()
+    params = q.params(g)
+    log_std = params["log_std"] if std == "learned" else th.full((BATCH, G), -0.5)
+    expected = diag_normal_log_prob(th.atanh(z), params["mean"], log_std) - tanh_log_det(z)
+    th.testing.assert_close(q.log_prob(z, g), expected, atol=1e-5, rtol=1e-5)
+    assert q.log_prob(z, g).shape == (BATCH,)
+
+
+def test_identity_learned_std_is_adaptive_variance_gcrl():
+    q = make(std="learned", mapping="identity", goal_dim=G, tanh=False)
+    g, z = th.randn(BATCH, G), th.randn(BATCH, G)
+    log_std = q.params(g)["log_std"]
+    th.testing.assert_close(q.log_prob(z, g), diag_normal_log_prob(z, g, log_std), atol=1e-5, rtol=1e-5)
+
+
+def test_full_covariance_against_hand_formula():
+    q = make(std="full")
+    g, z = th.randn(BATCH, DIM_G), random_z()
+    params = q.params(g)
+    u = th.atanh(z)
+    scale_tril = q._scale_tril(params)
+    assert th.equal(scale_tril, scale_tril.tril()), "L must be lower-triangular"
+    diag = th.diagonal(scale_tril, dim1=-2, dim2=-1)
+    assert (diag > 0).all()
+    white = th.linalg.solve_triangular(scale_tril, (u - params["mean"]).unsqueeze(-1), upper=False).squeeze(-1)
+    expected = -0.5 * (white**2).sum(-1) - diag.log().sum(-1) - 0.5 * G * LOG_2PI - tanh_log_det(z)
+    th.testing.assert_close(q.log_prob(z, g), expected, atol=1e-5, rtol=1e-5)
+    # The same density, from torch.distributions directly.
+    reference = th.distributions.MultivariateNormal(params["mean"], covariance_matrix=scale_tril @ scale_tril.mT)
+    th.testing.assert_close(q.log_prob(z, g), reference.log_prob(u) - tanh_log_det(z), atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("mapping", ["mlp", "linear"])
+def test_gmm_against_hand_formula(mapping):
+    q = make(family="gmm", mapping=mapping)
+    assert q.config.n_components == 8
+    g, z = th.randn(BATCH, DIM_G), random_z()
+    params = q.params(g)
+    assert params["mean"].shape == (BATCH, 8, G)
+    u = th.atanh(z).unsqueeze(1)
+    log_weights = th.log_softmax(params["mix_logits"], dim=-1)
+    per_component = diag_normal_log_prob(u, params["mean"], params["log_std"])
+    expected = th.logsumexp(log_weights + per_component, dim=-1) - tanh_log_det(z)
+    th.testing.assert_close(q.log_prob(z, g), expected, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("mapping", ["mlp", "linear"])
+def test_categorical_against_log_softmax(mapping):
+    K = 6
+    q = make(family="categorical", prior="categorical", latent_dim=K, mapping=mapping)
+    g = th.randn(BATCH, DIM_G)
+    classes = th.randint(0, K, (BATCH,))
+    z = th.nn.functional.one_hot(classes, K).float()
+    expected = th.log_softmax(q.params(g)["mean"], -1).gather(1, classes[:, None]).squeeze(1)
+    th.testing.assert_close(q.log_prob(z, g), expected, atol=1e-5, rtol=1e-5)
+    for sample in (q.sample(g), q.mode(g)):
+        assert sample.shape == (BATCH, K)
+        assert th.equal(sample.sum(-1), th.ones(BATCH)) and set(sample.unique().tolist()) <= {0.0, 1.0}
+
+
+def test_categorical_identity_mapping_uses_features_as_logits():
+    q = make(family="categorical", prior="categorical", latent_dim=4, goal_dim=4, mapping="identity")
+    g = th.randn(BATCH, 4)
+    z = q.mode(g)
+    assert th.equal(z.argmax(-1), g.argmax(-1))
+    assert list(q.parameters()) == []
+
+
+@pytest.mark.parametrize(
+    "config",
+    [dict(std="fixed"), dict(std="learned"), dict(std="full"), dict(family="gmm")],
+)
+def test_continuous_samples_and_modes_lie_in_the_box(config):
+    q = make(**config)
+    g = 10 * th.randn(1000, DIM_G)
+    for z in (q.sample(g), q.mode(g)):
+        assert z.shape == (1000, G)
+        assert (z.abs() <= 1).all()
+        assert th.isfinite(q.log_prob(z, g)).all(), "log q must stay finite on the edge of the box"
+
+
+@pytest.mark.parametrize("family", ["gaussian", "gmm"])
+@pytest.mark.parametrize("bias, bound", [(100.0, math.log(10.0)), (-100.0, math.log(0.3))])
+def test_log_std_clip(family, bias, bound):
+    q = make(family=family, std="learned")
+    with th.no_grad():
+        q.heads["log_std"].bias.fill_(bias)
+    log_std = q.params(th.randn(BATCH, DIM_G))["log_std"]
+    th.testing.assert_close(log_std, th.full_like(log_std, bound))
+
+
+def test_full_covariance_diagonal_clip():
+    q = make(std="full")
+    with th.no_grad():
+        q.heads["log_std"].bias.fill_(100.0)
+    std = th.diagonal(q._scale_tril(q.params(th.randn(BATCH, DIM_G))), dim1=-2, dim2=-1)
+    th.testing.assert_close(std, th.full_like(std, 10.0))
+
+
+def test_gcrl_equivalence():
+    """Identity mapping, fixed std 1, no tanh: log q(z|g) = const - 0.5 ||z - g||^2 (appendix B)."""
+    q = make(std="fixed", mapping="identity", goal_dim=G, tanh=False)
+    g, z = th.randn(1000, G), th.randn(1000, G)
+    shifted = q.log_prob(z, g) + 0.5 * ((z - g) ** 2).sum(-1)
+    th.testing.assert_close(shifted, th.full_like(shifted, -0.5 * G * LOG_2PI), atol=1e-5, rtol=0)
+    assert th.equal(q.mode(g), g)
+
+
+@pytest.mark.parametrize("c", [0.5, 2.0, 7.0])
+def test_spectral_norm_bounds_every_layer(c):
+    q = make(std="full", lipschitz=c)
+    layers = [m for m in q.modules() if isinstance(m, LipschitzLinear)]
+    assert len(layers) == 2 + 3, "two hidden layers and three heads"
+    assert not any(type(m) is th.nn.Linear and m not in [l.linear for l in layers] for m in q.modules())
+    # Power iteration runs when q trains; a few steps converge the estimate.
+    q.train()
+    optimizer = th.optim.Adam(q.parameters(), lr=1e-2)
+    for _ in range(30):
+        loss = -q.log_prob(random_z(), th.randn(BATCH, DIM_G)).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    q.eval()
+    for layer in layers:
+        sigma = th.linalg.matrix_norm(layer.weight.detach(), ord=2).item()
+        assert sigma <= c * 1.02, f"largest singular value {sigma} > c = {c}"
+        assert sigma >= c * 0.9, "the scale c must be applied"
+
+
+def test_spectral_norm_off_uses_plain_linear_layers():
+    q = make(lipschitz=0.0)
+    assert not any(isinstance(m, LipschitzLinear) for m in q.modules())
+    assert any(type(m) is th.nn.Linear for m in q.modules())
+
+
+def test_stddev_reports_learned_std():
+    q = make(std="learned")
+    g = th.randn(BATCH, DIM_G)
+    th.testing.assert_close(q.stddev(g), q.params(g)["log_std"].exp())
+    fixed = make(std="fixed", fixed_log_std=math.log(0.5))
+    th.testing.assert_close(fixed.stddev(g), th.full((BATCH, G), 0.5))

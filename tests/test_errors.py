@@ -1,0 +1,90 @@
+"""Bad input: a clear error naming the field and the value, raised at construction (before training)."""
+
+import gymnasium as gym
+import pytest
+
+from conftest import TINY_SAC, pendulum
+from sb3_vgcrl import VGCRLSAC, Discriminator, LatentGoalWrapper, PosteriorConfig, make_prior
+
+
+def build(posterior=None, env=None, **kwargs):
+    return VGCRLSAC("MultiInputPolicy", env or pendulum(), posterior=posterior, **dict(TINY_SAC, **kwargs))
+
+
+@pytest.mark.parametrize(
+    "posterior, message",
+    [
+        (dict(family="flow"), r"posterior.family: unknown value 'flow'; allowed: gaussian, gmm, categorical"),
+        (dict(family="gaussian", std="wide"), r"posterior.std: unknown value 'wide'"),
+        (dict(mapping="conv"), r"posterior.mapping: unknown value 'conv'; allowed: mlp, identity, linear"),
+        (dict(learn_std=True), r"posterior: unknown key\(s\) \['learn_std'\]"),
+        (dict(family="gmm", n_components=1), r"posterior.n_components: a GMM needs K >= 2 components, got 1"),
+        (dict(family="categorical"), r"posterior.family: 'categorical' does not fit the 'uniform' prior"),
+        (dict(family="gmm", mapping="identity"), r"'identity' is not defined for a GMM"),
+    ],
+)
+def test_bad_posterior(posterior, message):
+    with pytest.raises(ValueError, match=message):
+        build(posterior)
+
+
+def test_identity_mapping_with_mismatched_dims():
+    env = pendulum(latent_dim=2)  # g has 3 dims
+    with pytest.raises(ValueError, match=r"'identity' needs .* latent_dim=2 and dim g=3"):
+        build(dict(mapping="identity"), env=env)
+
+
+@pytest.mark.parametrize("value", [-1.0, float("nan"), "2"])
+def test_bad_lipschitz_scale(value):
+    with pytest.raises(ValueError, match=r"spectral_norm: .* got"):
+        build(spectral_norm=value)
+    with pytest.raises(ValueError, match=r"spectral_norm: .* got"):
+        Discriminator(3, make_prior("uniform", 3), PosteriorConfig(), lipschitz=value)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(disc_batch_size=0), r"disc_batch_size: must be an integer >= 1, got 0"),
+        (dict(disc_gradient_steps=1.5), r"disc_gradient_steps: must be an integer >= 0, got 1.5"),
+        (dict(disc_learning_rate=0.0), r"disc_learning_rate: must be a finite number > 0.0, got 0.0"),
+    ],
+)
+def test_bad_discriminator_training_options(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        build(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "prior, latent_dim, message",
+    [
+        ("gaussian", 2, r"prior: unknown prior 'gaussian'; allowed: uniform, categorical"),
+        ("categorical", 1, r"latent_dim: the categorical prior needs K >= 2 classes, got 1"),
+        ("uniform", 0, r"latent_dim: the uniform prior needs G >= 1, got 0"),
+    ],
+)
+def test_bad_prior(prior, latent_dim, message):
+    with pytest.raises(ValueError, match=message):
+        pendulum(prior=prior, latent_dim=latent_dim)
+
+
+def test_goal_indices_out_of_range():
+    with pytest.raises(ValueError, match=r"goal_indices: \[3, -4\] out of range for an observation of size 3"):
+        pendulum(goal_indices=[0, 3, -4])
+
+
+def test_env_whose_observation_is_not_a_box():
+    with pytest.raises(ValueError, match=r"env: LatentGoalWrapper needs a 1-D Box observation space, got Discrete"):
+        LatentGoalWrapper(gym.make("FrozenLake-v1"))
+
+
+def test_model_on_an_unwrapped_env():
+    with pytest.raises(ValueError, match="env: VGCRLSAC needs an env wrapped in LatentGoalWrapper"):
+        VGCRLSAC("MlpPolicy", gym.make("Pendulum-v1"))
+
+
+def test_replay_buffer_class_must_recompute_rewards():
+    from stable_baselines3.her import HerReplayBuffer
+
+    with pytest.raises(ValueError, match="replay_buffer_class: .* PosteriorHerReplayBuffer"):
+        build(replay_buffer_class=HerReplayBuffer)

@@ -1,0 +1,131 @@
+"""VGCRLSAC end to end on HalfCheetah-v4: training, callbacks, logs, save/load."""
+
+import csv
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+
+from conftest import TINY_SAC, cheetah
+from sb3_vgcrl import VGCRLSAC, Discriminator, PosteriorHerReplayBuffer
+
+# A few thousand env steps with few gradient steps: behaviour, not learning.
+FAST = dict(TINY_SAC, learning_starts=500, train_freq=10, gradient_steps=2)
+
+
+class CountSteps(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+
+    def _on_step(self) -> bool:
+        self.calls += 1
+        return True
+
+
+def make_model(n_envs=1, **kwargs):
+    env = make_vec_env(cheetah, n_envs=n_envs, seed=0) if n_envs > 1 else cheetah()
+    options = dict(FAST, posterior=dict(family="gaussian", std="full"), spectral_norm=2.0, seed=0)
+    options.update(kwargs)
+    return VGCRLSAC("MultiInputPolicy", env, **options)
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_trains_with_user_callbacks_and_logs(tmp_path, n_envs):
+    model = make_model(n_envs=n_envs, disc_gradient_steps=2)
+    assert isinstance(model, SAC)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    before = [p.detach().clone() for p in model.discriminator.parameters()]
+    counter = CountSteps()
+    checkpoints = CheckpointCallback(save_freq=1000 // n_envs, save_path=str(tmp_path / "ckpt"), name_prefix="vgcrl")
+    model.learn(2000, callback=[counter, checkpoints], log_interval=1)
+    assert model.num_timesteps == 2000
+    assert counter.calls == 2000 // n_envs
+    assert model.disc_n_updates == 2 * model._n_updates > 0
+    after = list(model.discriminator.parameters())
+    assert any(not th.equal(a, b) for a, b in zip(before, after)), "q must be trained"
+    assert not model.discriminator.training, "q stays in eval mode outside its updates"
+    with open(tmp_path / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    for key in ("train/disc_loss", "train/F_batch", "train/intrinsic_reward", "rollout/ep_rew_mean"):
+        values = [float(r[key]) for r in rows if r.get(key)]
+        assert values and np.isfinite(values).all(), key
+    saved = sorted(p.name for p in (tmp_path / "ckpt").iterdir())
+    assert saved == ["vgcrl_1000_steps.zip", "vgcrl_2000_steps.zip"]
+    VGCRLSAC.load(tmp_path / "ckpt" / "vgcrl_2000_steps.zip")
+
+
+def test_a_function_callback_is_called():
+    model = make_model()
+    calls = []
+    model.learn(600, callback=lambda local_vars, global_vars: calls.append(1) or True)
+    assert len(calls) == 600 and model.disc_n_updates > 0
+
+
+def test_save_load_without_env_gives_identical_outputs(tmp_path):
+    model = make_model()
+    model.learn(1000)
+    model.save(tmp_path / "model")
+    loaded = VGCRLSAC.load(tmp_path / "model")
+    assert loaded.env is None
+    assert isinstance(loaded.discriminator, Discriminator)
+    assert loaded.prior == model.prior and loaded.posterior == model.posterior
+
+    env = cheetah()
+    observations = []
+    obs, _ = env.reset(seed=3)
+    for _ in range(20):
+        observations.append(obs)
+        obs, *_ = env.step(env.action_space.sample())
+    batch = {key: np.stack([o[key] for o in observations]) for key in obs}
+    np.testing.assert_array_equal(model.predict(batch, deterministic=True)[0], loaded.predict(batch, deterministic=True)[0])
+
+    g = th.as_tensor(batch["achieved_goal"])
+    z = th.rand(20, 2) * 2 - 1
+    th.testing.assert_close(loaded.discriminator.log_prob(z, g), model.discriminator.log_prob(z, g), rtol=0, atol=0)
+    th.testing.assert_close(loaded.discriminator.mode(g), model.discriminator.mode(g), rtol=0, atol=0)
+    for key, value in model.disc_optimizer.state_dict()["state"].items():
+        th.testing.assert_close(loaded.disc_optimizer.state_dict()["state"][key]["exp_avg"], value["exp_avg"])
+
+
+def test_load_with_env_and_replay_buffer_continues_training(tmp_path):
+    model = make_model()
+    model.learn(1000)
+    model.save(tmp_path / "model")
+    model.save_replay_buffer(tmp_path / "buffer")
+    saved = {k: v.clone() for k, v in model.discriminator.state_dict().items()}
+
+    env = cheetah()
+    loaded = VGCRLSAC.load(tmp_path / "model", env=env)
+    for key, value in loaded.discriminator.state_dict().items():
+        assert th.equal(value, saved[key]), key
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    buffer = loaded.replay_buffer
+    assert isinstance(buffer, PosteriorHerReplayBuffer)
+    assert buffer.discriminator is loaded.discriminator and buffer.pos == 1000
+    assert env.discriminator is loaded.discriminator, "the env's step reward uses the loaded q"
+    updates = loaded.disc_n_updates
+    loaded.learn(500, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 1500
+    assert loaded.disc_n_updates > updates
+    assert any(not th.equal(v, saved[k]) for k, v in loaded.discriminator.state_dict().items())
+
+
+@pytest.mark.parametrize(
+    "posterior, prior, latent_dim, kwargs",
+    [
+        (dict(family="gaussian", std="fixed", mapping="identity", tanh=False), "uniform", 17, {}),
+        (dict(family="gmm", n_components=3), "uniform", 2, dict(spectral_norm=0.95)),
+        (dict(family="categorical"), "categorical", 4, dict(replay_buffer_kwargs=dict(relabel=False))),
+    ],
+)
+def test_families_train(posterior, prior, latent_dim, kwargs):
+    env = cheetah(prior=prior, latent_dim=latent_dim)
+    model = VGCRLSAC("MultiInputPolicy", env, posterior=posterior, **dict(FAST, **kwargs))
+    model.learn(700)
+    assert model.disc_n_updates == model._n_updates > 0
+    assert np.isfinite(model.replay_buffer.last_reward_mean.item())
