@@ -10,7 +10,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
-from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
+from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward, split_params
 from sb3_vgcrl.priors import Prior
 
 RELABEL_LATENTS = ("sample", "mode")
@@ -117,13 +117,12 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         buffer_idx, env_idx = np.unravel_index(sampled, is_valid.shape)
         return buffer_idx, env_idx
 
-    def relabel_latents(self, hindsight_goals: th.Tensor) -> th.Tensor:
-        """z' for hindsight goal features ``(n, dim_g)``: a sample or the mode of q, ``(n, G)``."""
+    def relabel_latents(self, hindsight_params: Dict[str, th.Tensor]) -> th.Tensor:
+        """z' from q's params for hindsight goal features: a sample or the mode, ``(n, G)``."""
         assert self.discriminator is not None, "attach() a discriminator before sampling"
-        with th.no_grad():
-            if self.relabel_latent == "mode":
-                return self.discriminator.mode(hindsight_goals)
-            return self.discriminator.sample(hindsight_goals)
+        if self.relabel_latent == "mode":
+            return self.discriminator.mode_from(hindsight_params)
+        return self.discriminator.sample_from(hindsight_params)
 
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
         """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled.
@@ -137,12 +136,18 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()}
 
         latents = self.to_torch(obs["desired_goal"])
-        n_virtual = int(self.her_ratio * batch_size)
-        if n_virtual > 0:
-            hindsight_goals = self._sample_goals(batch_idx[:n_virtual], env_idx[:n_virtual])
-            latents[:n_virtual] = self.relabel_latents(self.to_torch(hindsight_goals))
         next_goals = self.to_torch(next_obs["achieved_goal"])
-        rewards = intrinsic_reward(self.discriminator, self.prior, latents, next_goals).reshape(-1, 1)
+        n_virtual = int(self.her_ratio * batch_size)
+        with th.no_grad():
+            if n_virtual > 0:
+                hindsight_goals = self.to_torch(self._sample_goals(batch_idx[:n_virtual], env_idx[:n_virtual]))
+                # One forward pass of q serves both the reached states and the hindsight states.
+                params = self.discriminator.params(th.cat((next_goals, hindsight_goals)))
+                next_params, hindsight_params = split_params(params, batch_size)
+                latents[:n_virtual] = self.relabel_latents(hindsight_params)
+            else:
+                next_params = self.discriminator.params(next_goals)
+            rewards = intrinsic_reward(self.discriminator, self.prior, latents, next_params).reshape(-1, 1)
         self.last_reward_mean = rewards.mean()
 
         dones = self.dones[batch_idx, env_idx] * (1 - self.timeouts[batch_idx, env_idx])

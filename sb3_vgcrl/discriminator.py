@@ -142,11 +142,24 @@ class LipschitzLinear(nn.Module):
         super().__init__()
         self.linear = spectral_norm(nn.Linear(in_features, out_features))
         self.lipschitz = float(lipschitz)
+        self._cached_weight: Optional[th.Tensor] = None
+        self._cache_key: Tuple[int, ...] = ()
 
     @property
     def weight(self) -> th.Tensor:
-        """The effective weight ``c * W / sigma_max(W)``, shape ``(out, in)``."""
-        return self.lipschitz * self.linear.weight
+        """The effective weight ``c * W / sigma_max(W)``, shape ``(out, in)``.
+
+        Outside training and autograd (rewards, relabelling) it is reused until W or the
+        power-iteration vectors change: recomputing it costs more than the layer itself.
+        """
+        if self.training or th.is_grad_enabled():
+            return self.lipschitz * self.linear.weight
+        parametrization = self.linear.parametrizations.weight
+        original, norm = parametrization.original, parametrization[0]
+        key = (original._version, id(original), norm._u._version, norm._v._version)
+        if self._cached_weight is None or key != self._cache_key:
+            self._cached_weight, self._cache_key = self.lipschitz * self.linear.weight, key
+        return self._cached_weight
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         return nn.functional.linear(x, self.weight, self.linear.bias)
@@ -270,6 +283,25 @@ class Discriminator(nn.Module):
             z = z.clamp(-1.0 + TANH_EPS, 1.0 - TANH_EPS)
         return self.distribution_from(params).log_prob(z)
 
+    def sample_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:
+        """One z per row of :meth:`params`' output, ``(batch, G)``, in the prior's support."""
+        with th.no_grad():
+            return self.distribution_from(params).sample()
+
+    def mode_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:
+        """The most likely z, ``(batch, G)``, from :meth:`params`' output.
+
+        Decision: for a GMM, the mean of the component with the largest weight; under tanh,
+        ``tanh`` of the mode of u (the usual deterministic choice; exact for identity GCRL).
+        """
+        cfg, mean = self.config, params["mean"]
+        if cfg.family == "categorical":
+            return nn.functional.one_hot(mean.argmax(dim=-1), self.latent_dim).to(mean.dtype)
+        if cfg.family == "gmm":
+            best = params["mix_logits"].argmax(dim=-1)
+            mean = mean[th.arange(mean.shape[0], device=mean.device), best]
+        return th.tanh(mean) if self.use_tanh else mean
+
     def log_prob(self, z: th.Tensor, g: th.Tensor) -> th.Tensor:
         """:param z: ``(batch, G)`` (one-hot for categorical). :param g: ``(batch, goal_dim)``.
 
@@ -279,23 +311,11 @@ class Discriminator(nn.Module):
 
     def sample(self, g: th.Tensor) -> th.Tensor:
         """One z per row of g, shape ``(batch, G)``, in the prior's support (no gradient)."""
-        with th.no_grad():
-            return self.distribution(g).sample()
+        return self.sample_from(self.params(g))
 
     def mode(self, g: th.Tensor) -> th.Tensor:
-        """The most likely z, shape ``(batch, G)``.
-
-        Decision: for a GMM, the mean of the component with the largest weight; under tanh,
-        ``tanh`` of the mode of u (the usual deterministic choice; exact for identity GCRL).
-        """
-        params, cfg = self.params(g), self.config
-        mean = params["mean"]
-        if cfg.family == "categorical":
-            return nn.functional.one_hot(mean.argmax(dim=-1), self.latent_dim).to(mean.dtype)
-        if cfg.family == "gmm":
-            best = params["mix_logits"].argmax(dim=-1)
-            mean = mean[th.arange(mean.shape[0], device=mean.device), best]
-        return th.tanh(mean) if self.use_tanh else mean
+        """The most likely z for each row of g, shape ``(batch, G)`` (see :meth:`mode_from`)."""
+        return self.mode_from(self.params(g))
 
     def stddev(self, g: th.Tensor) -> th.Tensor:
         """Per-dimension std of q over u (before tanh), shape ``(batch, G)``; Gaussian families only."""
@@ -317,10 +337,20 @@ def _fill_below_diagonal(matrix: th.Tensor, rows: th.Tensor, cols: th.Tensor, va
     return matrix + lower
 
 
-def intrinsic_reward(discriminator: Discriminator, prior: Prior, z: th.Tensor, g_next: th.Tensor) -> th.Tensor:
+def split_params(params: Dict[str, th.Tensor], n: int) -> Tuple[Dict[str, th.Tensor], Dict[str, th.Tensor]]:
+    """Split :meth:`Discriminator.params` of a stacked batch into its first ``n`` rows and the rest."""
+    return {k: v[:n] for k, v in params.items()}, {k: v[n:] for k, v in params.items()}
+
+
+def intrinsic_reward(
+    discriminator: Discriminator, prior: Prior, z: th.Tensor, g_next: Union[th.Tensor, Dict[str, th.Tensor]]
+) -> th.Tensor:
     """The VGCRL reward ``log q(z | g') - log p(z)`` in nats, shape ``(batch,)`` (no gradient).
 
-    :param z: latents, ``(batch, G)``. :param g_next: goal features of the reached state, ``(batch, goal_dim)``.
+    :param z: latents, ``(batch, G)``.
+    :param g_next: goal features of the reached state, ``(batch, goal_dim)``, or q's
+        :meth:`~Discriminator.params` for them when the caller already ran the forward pass.
     """
     with th.no_grad():
-        return discriminator.log_prob(z, g_next) - prior.log_prob(z)
+        params = g_next if isinstance(g_next, dict) else discriminator.params(g_next)
+        return discriminator.log_prob_from(params, z) - prior.log_prob(z)

@@ -100,7 +100,9 @@ class VGCRLSAC(SAC):
         # Eval mode outside its own updates: spectral norm's power iteration runs only when q trains.
         self.discriminator.eval()
         parameters = list(self.discriminator.parameters())
-        self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate) if parameters else None
+        # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
+        fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {}
+        self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate, **fused) if parameters else None
         if self.replay_buffer is None:
             # Our buffer needs no env, so (unlike SB3's HER) the model loads without one.
             self.replay_buffer = self.replay_buffer_class(  # type: ignore[assignment]

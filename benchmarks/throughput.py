@@ -1,0 +1,125 @@
+"""Env-steps/s of VGCRL-SAC against plain SB3 SAC, same env and settings, in one process.
+
+Plain SAC uses SB3's own HerReplayBuffer on the same LatentGoalWrapper with a fixed
+reward (``compute_reward`` returns 0), so the ratio isolates what VGCRL adds on SAC's hot
+path: the step reward, P-HER with recomputed rewards, and the discriminator's updates.
+Both are timed after the same warm-up (random actions until ``learning_starts``), with
+alternating repeats so drifts in machine speed hit both. SB3's HER relabels z with g, so
+the goal features are ``--goal-indices`` (as many as ``--latent-dim``) for both.
+
+    python benchmarks/throughput.py --env HalfCheetah-v4 --steps 2000 --repeats 2
+"""
+
+import argparse
+import collections
+import json
+import pathlib
+import sys
+import time
+import warnings
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _meta import run_metadata  # noqa: E402
+from stable_baselines3 import SAC  # noqa: E402
+from stable_baselines3.her import HerReplayBuffer  # noqa: E402
+
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper  # noqa: E402
+
+
+class FixedRewardWrapper(LatentGoalWrapper):
+    """The same wrapper with a constant reward: the plain-SAC baseline's env."""
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return np.zeros(np.asarray(achieved_goal).shape[:-1], dtype=np.float32)
+
+
+def build(kind: str, args: argparse.Namespace):
+    common = dict(batch_size=args.batch_size, buffer_size=args.buffer_size, learning_starts=args.warmup,
+                  train_freq=1, gradient_steps=1, seed=0, device="cpu")
+    her = dict(n_sampled_goal=4, goal_selection_strategy="future")
+    wrapper = dict(prior="uniform", latent_dim=len(args.goal_indices), goal_indices=args.goal_indices)
+    if kind == "sac":
+        env = FixedRewardWrapper(gym.make(args.env), **wrapper)
+        return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, **common)
+    env = LatentGoalWrapper(gym.make(args.env), **wrapper)
+    return VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std), spectral_norm=args.spectral_norm,
+                    disc_gradient_steps=1, replay_buffer_kwargs=her, **common)
+
+
+def timed(obj, name: str, label: str, totals: dict) -> None:
+    """Wrap ``obj.name`` so that its wall time adds up in ``totals[label]`` (seconds)."""
+    method = getattr(obj, name)
+
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        result = method(*args, **kwargs)
+        totals[label] += time.perf_counter() - start
+        return result
+
+    setattr(obj, name, wrapper)
+
+
+def measure(kind: str, args: argparse.Namespace):
+    """:return: env-steps/s and the ms per env step spent in each part of the loop."""
+    model = build(kind, args)
+    model.learn(args.warmup)  # random actions, no updates yet
+    totals: dict = collections.defaultdict(float)
+    timed(model.replay_buffer, "sample", "buffer.sample", totals)
+    timed(model, "train", "sac.train (incl. sample)", totals)
+    timed(model.env, "step_wait", "env.step (incl. step reward)", totals)
+    if isinstance(model, VGCRLSAC):
+        timed(model, "train_discriminator_step", "discriminator step", totals)
+    start = time.perf_counter()
+    model.learn(args.steps, reset_num_timesteps=False)
+    elapsed = time.perf_counter() - start
+    return args.steps / elapsed, {k: 1e3 * v / args.steps for k, v in totals.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="HalfCheetah-v4")
+    parser.add_argument("--steps", type=int, default=2000, help="timed env steps (one SAC gradient step each)")
+    parser.add_argument("--warmup", type=int, default=1100, help="learning_starts: untimed random steps")
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--buffer-size", type=int, default=1_000_000)
+    parser.add_argument("--goal-indices", type=int, nargs="+", default=[0, 8],
+                        help="observation indices of g; G = their number (HalfCheetah: torso z, x velocity)")
+    parser.add_argument("--std", default="full", choices=["fixed", "learned", "full"], help="q's std (gaussian)")
+    parser.add_argument("--spectral-norm", type=float, default=2.0, help="q's Lipschitz scale c (0 = off)")
+    parser.add_argument("--out", type=pathlib.Path, default=None, help="write the result as JSON here")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")
+
+    rates = {"sac": [], "vgcrl_sac": []}
+    parts = {"sac": [], "vgcrl_sac": []}
+    for repeat in range(args.repeats):
+        for kind in ("sac", "vgcrl_sac"):
+            rate, breakdown = measure(kind, args)
+            rates[kind].append(rate)
+            parts[kind].append(breakdown)
+            detail = ", ".join(f"{k} {v:.2f}" for k, v in breakdown.items())
+            print(f"repeat {repeat}: {kind:10s} {rate:7.2f} env-steps/s  (ms per env step: {detail})", flush=True)
+    sac, vgcrl = float(np.median(rates["sac"])), float(np.median(rates["vgcrl_sac"]))
+    result = {
+        **run_metadata(),
+        "settings": {k: v for k, v in vars(args).items() if k != "out"},
+        "env_steps_per_s": {"sac_her_fixed_reward": rates["sac"], "vgcrl_sac": rates["vgcrl_sac"]},
+        "ms_per_env_step_by_part": parts,
+        "median": {"sac": sac, "vgcrl_sac": vgcrl},
+        "ratio_vgcrl_over_sac": vgcrl / sac,
+        "target_ratio": 0.85,
+    }
+    print(f"median: SAC {sac:.2f}  VGCRL-SAC {vgcrl:.2f} env-steps/s  ratio {vgcrl / sac:.3f} (target >= 0.85)")
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(result, indent=2) + "\n")
+        tmp.replace(args.out)
+
+
+if __name__ == "__main__":
+    main()
