@@ -46,7 +46,7 @@ def build(kind: str, args: argparse.Namespace):
         return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, **common)
     env = LatentGoalWrapper(gym.make(args.env), **wrapper)
     return VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std), spectral_norm=args.spectral_norm,
-                    disc_gradient_steps=1, replay_buffer_kwargs=her, **common)
+                    disc_gradient_steps=1, disc_batch_size=args.disc_batch_size, replay_buffer_kwargs=her, **common)
 
 
 def timed(obj, name: str, label: str, totals: dict) -> None:
@@ -90,6 +90,7 @@ def main() -> None:
                         help="observation indices of g; G = their number (HalfCheetah: torso z, x velocity)")
     parser.add_argument("--std", default="full", choices=["fixed", "learned", "full"], help="q's std (gaussian)")
     parser.add_argument("--spectral-norm", type=float, default=2.0, help="q's Lipschitz scale c (0 = off)")
+    parser.add_argument("--disc-batch-size", type=int, default=256, help="q's batch per update")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="write the result as JSON here")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
