@@ -2,12 +2,15 @@
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer
+from sb3_vgcrl.envs import WindyPointMassEnv, register_envs
 from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, intrinsic_reward
 from sb3_vgcrl.priors import Prior, UniformBoxPrior, UniformCategoricalPrior, make_prior
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 __version__ = "0.1.0"
+
+register_envs()
 
 __all__ = [
     "VGCRLSAC",
@@ -19,6 +22,7 @@ __all__ = [
     "Prior",
     "UniformBoxPrior",
     "UniformCategoricalPrior",
+    "WindyPointMassEnv",
     "intrinsic_reward",
     "make_prior",
 ]

@@ -3,7 +3,7 @@
 import io
 import pathlib
 import warnings
-from typing import Any, Dict, List, Optional, Tuple, Type, Union
+from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
 
 import numpy as np
 import torch as th
@@ -13,6 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer
 from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
@@ -177,6 +178,21 @@ class VGCRLSAC(SAC):
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
               tb_log_name: str = "VGCRLSAC", reset_num_timesteps: bool = True, progress_bar: bool = False) -> "VGCRLSAC":
         return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+
+    def save(self, path: Union[str, pathlib.Path, io.BufferedIOBase], exclude: Optional[Iterable[str]] = None,
+             include: Optional[Iterable[str]] = None) -> None:
+        """SB3's save, written atomically (temporary file, then rename) when ``path`` is a path."""
+        if isinstance(path, io.BufferedIOBase):
+            return super().save(path, exclude, include)
+        with atomic_open(with_suffix(path, "zip")) as file:
+            super().save(file, exclude, include)  # type: ignore[arg-type]
+
+    def save_replay_buffer(self, path: Union[str, pathlib.Path, io.BufferedIOBase]) -> None:
+        """SB3's save_replay_buffer, written atomically when ``path`` is a path."""
+        if isinstance(path, io.BufferedIOBase):
+            return super().save_replay_buffer(path)
+        with atomic_open(with_suffix(path, "pkl")) as file:
+            super().save_replay_buffer(file)  # type: ignore[arg-type]
 
     def load_replay_buffer(self, path: Union[str, pathlib.Path, io.BufferedIOBase], truncate_last_traj: bool = True) -> None:
         super().load_replay_buffer(path, truncate_last_traj)

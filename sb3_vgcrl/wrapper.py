@@ -23,7 +23,8 @@ class LatentGoalWrapper(gym.Wrapper):
     Observations are dicts: ``observation`` (the env's own, shape ``(n_obs,)``),
     ``achieved_goal`` (the goal features g = phi(s), shape ``(dim_g,)``) and
     ``desired_goal`` (z, shape ``(G,)``; one-hot ``(K,)`` for the categorical prior).
-    The env's own reward is kept in ``info["env_reward"]``.
+    The env's own reward is kept in ``info["env_reward"]`` and its running episode sum in
+    ``info["env_return"]`` (give ``Monitor`` ``info_keywords=("env_return",)`` to log it).
 
     Until a discriminator is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it), ``step``
     reports reward 0 and :meth:`compute_reward` raises. The step reward is for the
@@ -92,6 +93,7 @@ class LatentGoalWrapper(gym.Wrapper):
         self.step_reward = step_reward
         self.discriminator: Optional[Discriminator] = None
         self.latent = np.zeros(self.prior.dim, dtype=np.float32)
+        self._env_return = 0.0
 
     @property
     def goal_dim(self) -> int:
@@ -133,11 +135,14 @@ class LatentGoalWrapper(gym.Wrapper):
             self.latent = latent
         else:
             self.latent = self.prior.sample_numpy(self.np_random)
+        self._env_return = 0.0
         return self._observation(obs, self.goal_features(obs, info, at_reset=True)), info
 
     def step(self, action: Any) -> Tuple[Dict[str, np.ndarray], SupportsFloat, bool, bool, Dict[str, Any]]:
         obs, env_reward, terminated, truncated, info = self.env.step(action)
         info["env_reward"] = float(env_reward)
+        self._env_return += float(env_reward)
+        info["env_return"] = self._env_return
         g = self.goal_features(obs, info)
         reward = 0.0
         if self.step_reward and self.discriminator is not None:

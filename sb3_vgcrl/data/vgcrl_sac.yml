@@ -1,0 +1,85 @@
+# VGCRL-SAC hyperparameters in rl-zoo's format: one entry per env id.
+# `python -m sb3_vgcrl.train --env ENV` reads this file (or the one given with -conf).
+#
+# Keys beyond SAC's (see sb3_vgcrl/hyperparams.py for the full list and types):
+#   prior, latent_dim            p(z): "uniform" box [-1,1]^G (latent_dim = G) or "categorical" (K)
+#   goal_indices, goal_info_keys goal features g = phi(s): observation indices, or scalar info entries
+#   posterior                    q(z|g): family, std, mapping, ... (sb3_vgcrl.PosteriorConfig)
+#   spectral_norm                Lipschitz scale c of every layer of q (0 = off); the paper uses 2.0
+#   n_sampled_goal, goal_selection_strategy, relabel, relabel_latent   P-HER
+#   disc_learning_rate, disc_batch_size, disc_gradient_steps          training of q
+#
+# Early termination (decision): off for the locomotion envs. The reward log q(z|s') - log p(z)
+# is negative wherever q finds z unlikely, so ending an episode when the robot falls would
+# reward falling. Episodes end by the time limit only.
+
+# Quick start: a visible result in a few minutes on 2 CPU cores (dimension 0 is calm, 1 windy).
+WindyPointMass2D-v0:
+  n_timesteps: 20000
+  policy: MultiInputPolicy
+  learning_starts: 1000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  goal_indices: [0, 1]
+  posterior: {family: gaussian, std: learned, mapping: identity, tanh: false}
+  spectral_norm: 0.0
+  n_sampled_goal: 4
+  relabel_latent: mode
+
+WindyPointMass10D-v0:
+  n_timesteps: 200000
+  policy: MultiInputPolicy
+  learning_starts: 1000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 10
+  goal_indices: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  posterior: {family: gaussian, std: learned, mapping: identity, tanh: false}
+  spectral_norm: 0.0
+  n_sampled_goal: 4
+  relabel_latent: mode
+
+HalfCheetah-v4:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+
+Ant-v4:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  # The torso's x-y position: not in Ant-v4's observation, only in its info.
+  goal_info_keys: [x_position, y_position]
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+  env_kwargs: {terminate_when_unhealthy: false}
+
+Humanoid-v4:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  goal_info_keys: [x_position, y_position]
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+  env_kwargs: {terminate_when_unhealthy: false}

@@ -1,0 +1,155 @@
+"""rl-zoo-style hyperparameter files: loading, ``-params`` overrides, key and type checks.
+
+Each entry maps a key to a value; :data:`KEYS` lists every key with its allowed types, and
+:func:`split_hyperparams` sends each to its consumer (the wrapper, the model, the run).
+Values given as rl-zoo's ``"dict(a=1, b='x')"`` strings are parsed as Python literals.
+"""
+
+import ast
+import difflib
+import importlib.resources
+import pathlib
+from typing import Any, Dict, Optional, Tuple, Union
+
+import yaml
+
+DEFAULT_FILE = "vgcrl_sac.yml"
+
+_number = (int, float)
+_none = type(None)
+# key -> (allowed types, consumer). Consumers: "model" (VGCRLSAC/SAC argument), "buffer"
+# (replay_buffer_kwargs), "wrapper" (LatentGoalWrapper argument), "run" (the train command).
+KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = {
+    # SAC
+    "policy": ((str,), "model"),
+    "learning_rate": (_number + (str,), "model"),
+    "buffer_size": ((int,), "model"),
+    "learning_starts": ((int,), "model"),
+    "batch_size": ((int,), "model"),
+    "tau": (_number, "model"),
+    "gamma": (_number, "model"),
+    "train_freq": ((int, list), "model"),
+    "gradient_steps": ((int,), "model"),
+    "ent_coef": (_number + (str,), "model"),
+    "target_update_interval": ((int,), "model"),
+    "target_entropy": (_number + (str,), "model"),
+    "use_sde": ((bool,), "model"),
+    "sde_sample_freq": ((int,), "model"),
+    "use_sde_at_warmup": ((bool,), "model"),
+    "policy_kwargs": ((dict, str), "model"),
+    # VGCRL: q and its training
+    "posterior": ((dict, str), "model"),
+    "spectral_norm": (_number, "model"),
+    "disc_learning_rate": (_number, "model"),
+    "disc_batch_size": ((int,), "model"),
+    "disc_gradient_steps": ((int,), "model"),
+    # P-HER
+    "n_sampled_goal": ((int,), "buffer"),
+    "goal_selection_strategy": ((str,), "buffer"),
+    "relabel": ((bool,), "buffer"),
+    "relabel_latent": ((str,), "buffer"),
+    # the latent-goal wrapper
+    "prior": ((str,), "wrapper"),
+    "latent_dim": ((int,), "wrapper"),
+    "goal_indices": ((list, _none), "wrapper"),
+    "goal_info_keys": ((list, _none), "wrapper"),
+    # the run
+    "n_timesteps": (_number, "run"),
+    "n_envs": ((int,), "run"),
+    "normalize": ((bool,), "run"),
+    "env_kwargs": ((dict, str), "run"),
+}
+_DICT_KEYS = ("policy_kwargs", "posterior", "env_kwargs")
+
+
+class HyperparamError(ValueError):
+    """A user error in a hyperparameter file or override; its message is one line."""
+
+
+def parse_value(text: str) -> Any:
+    """A value from the command line: rl-zoo's ``dict(...)`` or any YAML scalar, list or mapping."""
+    text = text.strip()
+    if text.startswith("dict("):
+        return parse_dict_literal(text)
+    return yaml.safe_load(text)
+
+
+def parse_dict_literal(text: str) -> Dict[str, Any]:
+    """``"dict(net_arch=[64, 64], family='gmm')"`` -> a dict, literals only (nothing is executed)."""
+    try:
+        node = ast.parse(text.strip(), mode="eval").body
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args):
+            raise ValueError("not a dict(...) call with keyword arguments")
+        return {kw.arg: ast.literal_eval(kw.value) for kw in node.keywords if kw.arg is not None}
+    except (SyntaxError, ValueError) as error:
+        raise HyperparamError(f"cannot parse {text!r} as dict(key=literal, ...): {error}") from None
+
+
+def parse_key_values(pairs: Optional[list], flag: str) -> Dict[str, Any]:
+    """``["a:1", "b:[1, 2]"]`` -> ``{"a": 1, "b": [1, 2]}`` (rl-zoo's ``-params`` syntax)."""
+    result: Dict[str, Any] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition(":")
+        if not sep or not key:
+            raise HyperparamError(f"{flag}: expected key:value, got {pair!r}")
+        try:
+            result[key] = parse_value(value)
+        except yaml.YAMLError as error:
+            raise HyperparamError(f"{flag}: cannot parse the value of {key!r}: {value!r} ({error.__class__.__name__})") from None
+    return result
+
+
+def read_file(path: Optional[Union[str, pathlib.Path]] = None) -> Dict[str, Dict[str, Any]]:
+    """The hyperparameter file: ``path``, or the one shipped in the package."""
+    try:
+        if path is None:
+            text = importlib.resources.files("sb3_vgcrl.data").joinpath(DEFAULT_FILE).read_text()
+            name = f"sb3_vgcrl/data/{DEFAULT_FILE}"
+        else:
+            text, name = pathlib.Path(path).read_text(), str(path)
+        data = yaml.safe_load(text)
+    except OSError as error:
+        raise HyperparamError(f"-conf: cannot read {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise HyperparamError(f"-conf: {path} is not valid YAML: {error}") from None
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise HyperparamError(f"-conf: {name} must map env ids to mappings of hyperparameters")
+    return data
+
+
+def close_matches(word: str, choices) -> str:
+    matches = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.6)
+    return f" (did you mean {', '.join(matches)}?)" if matches else ""
+
+
+def entry_for(env_id: str, data: Dict[str, Dict[str, Any]], source: str) -> Dict[str, Any]:
+    if env_id not in data:
+        raise HyperparamError(f"--env: no entry for {env_id!r} in {source}{close_matches(env_id, data)}")
+    return dict(data[env_id])
+
+
+def check(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
+    """Check every key and type; parse ``dict(...)`` strings. :return: a checked copy."""
+    checked: Dict[str, Any] = {}
+    for key, value in hyperparams.items():
+        if key not in KEYS:
+            raise HyperparamError(f"{where}: unknown hyperparameter {key!r}{close_matches(key, KEYS)}")
+        types, _ = KEYS[key]
+        if key in _DICT_KEYS and isinstance(value, str):
+            value = parse_dict_literal(value)
+        if key == "n_timesteps" and isinstance(value, float) and value.is_integer():
+            value = int(value)
+        wrong_bool = isinstance(value, bool) and bool not in types
+        if wrong_bool or not isinstance(value, types):
+            allowed = " or ".join("null" if t is _none else t.__name__ for t in types)
+            raise HyperparamError(f"{where}: {key!r} must be {allowed}, got {type(value).__name__} {value!r}")
+        checked[key] = value
+    return checked
+
+
+def split_hyperparams(hyperparams: Dict[str, Any]) -> Dict[str, Dict[str, Any]]:
+    """Group checked hyperparameters by consumer: ``model``, ``buffer``, ``wrapper``, ``run``."""
+    groups: Dict[str, Dict[str, Any]] = {"model": {}, "buffer": {}, "wrapper": {}, "run": {}}
+    for key, value in hyperparams.items():
+        groups[KEYS[key][1]][key] = value
+    return groups
