@@ -13,17 +13,24 @@ def with_suffix(path: Union[str, pathlib.Path], suffix: str) -> pathlib.Path:
 
 
 @contextlib.contextmanager
-def atomic_open(path: Union[str, pathlib.Path], mode: str = "wb") -> Iterator[IO]:
-    """Write to a temporary file beside ``path`` and rename it over ``path`` on success."""
+def atomic_path(path: Union[str, pathlib.Path]) -> Iterator[pathlib.Path]:
+    """A temporary path beside ``path`` (same suffix, for writers that go by it), renamed over
+    ``path`` when the block succeeds and removed when it fails."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
-        with open(tmp, mode) as file:
-            yield file
-            file.flush()
-            os.fsync(file.fileno())
+        yield tmp
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_open(path: Union[str, pathlib.Path], mode: str = "wb") -> Iterator[IO]:
+    """Open a file for writing that appears at ``path`` only once complete."""
+    with atomic_path(path) as tmp, open(tmp, mode) as file:
+        yield file
+        file.flush()
+        os.fsync(file.fileno())

@@ -1,9 +1,9 @@
-"""SB3 callbacks of the method: the discriminator's training loop."""
+"""SB3 callbacks of the method: the discriminator's training loop and intrinsic evaluation."""
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, List
 
-import torch as th
-from stable_baselines3.common.callbacks import BaseCallback
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 if TYPE_CHECKING:
     from sb3_vgcrl.vgcrl_sac import VGCRLSAC
@@ -48,3 +48,37 @@ class DiscriminatorTrainer(BaseCallback):
         last_reward = model.replay_buffer.last_reward_mean  # type: ignore[union-attr]
         if last_reward is not None:
             self.logger.record("train/intrinsic_reward", last_reward.item())
+
+
+class IntrinsicEvalCallback(EvalCallback):
+    """SB3's EvalCallback judged by the intrinsic objective.
+
+    The eval env is a LatentGoalWrapper env (z from the prior at each reset); the callback
+    attaches the model's q to it, so episode returns are intrinsic returns
+    ``sum_t log q(z|s_t) - log p(z)``. It also logs ``eval/F`` (the per-step mean, nats)
+    and stores it as ``F`` in ``evaluations.npz``; the best model is the one with the
+    highest mean intrinsic return (the same ranking as F for fixed-length episodes).
+    """
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        self.eval_env.env_method("attach_discriminator", self.model.discriminator)
+        self.evaluations_f: List[float] = []
+
+    def _on_step(self) -> bool:
+        n_before = len(self.evaluations_results)
+        keep_going = super()._on_step()
+        if len(self.evaluations_results) > n_before:
+            returns = np.asarray(self.evaluations_results[-1], dtype=np.float64)
+            lengths = np.asarray(self.evaluations_length[-1], dtype=np.float64)
+            self.evaluations_f.append(float(np.sum(returns) / np.sum(lengths)))
+            self.logger.record("eval/F", self.evaluations_f[-1])
+            if self.log_path is not None:
+                np.savez(
+                    self.log_path,
+                    timesteps=self.evaluations_timesteps,
+                    results=self.evaluations_results,
+                    ep_lengths=self.evaluations_length,
+                    F=self.evaluations_f,
+                )
+        return keep_going

@@ -95,7 +95,16 @@ class PosteriorConfig:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     def validate(self, prior: Prior, goal_dim: int) -> None:
-        """:raises ValueError: naming the field, the value and what is allowed."""
+        """All checks. :raises ValueError: naming the field, the value and what is allowed."""
+        self.check_choices(prior)
+        if self.mapping == "identity" and goal_dim != prior.dim:
+            raise ValueError(
+                f"posterior.mapping: 'identity' needs the latent size to equal the goal-feature size, "
+                f"got latent_dim={prior.dim} and dim g={goal_dim}"
+            )
+
+    def check_choices(self, prior: Prior) -> None:
+        """The checks that need no goal-feature size (the train command runs them before any env exists)."""
         _check_choice("posterior.family", self.family, FAMILIES)
         _check_choice("posterior.mapping", self.mapping, MAPPINGS)
         if self.family == "gaussian":
@@ -110,11 +119,6 @@ class PosteriorConfig:
                 raise ValueError(f"posterior.n_components: a GMM needs K >= 2 components, got {self.n_components!r}")
             if self.mapping == "identity":
                 raise ValueError("posterior.mapping: 'identity' is not defined for a GMM; allowed: mlp, linear")
-        if self.mapping == "identity" and goal_dim != prior.dim:
-            raise ValueError(
-                f"posterior.mapping: 'identity' needs the latent size to equal the goal-feature size, "
-                f"got latent_dim={prior.dim} and dim g={goal_dim}"
-            )
         if not self.log_std_min < self.log_std_max:
             raise ValueError(
                 f"posterior.log_std_min/log_std_max: need min < max, got {self.log_std_min} and {self.log_std_max}"

@@ -1,0 +1,157 @@
+"""Run a trained VGCRL-SAC agent for chosen latents; print intrinsic returns; write a video.
+
+    python -m sb3_vgcrl.enjoy --env WindyPointMass2D-v0 --z 0.5,-0.2
+    python -m sb3_vgcrl.enjoy --env Ant-v4 --sweep 8 --video
+    python -m sb3_vgcrl.enjoy --env HalfCheetah-v4 --skill 3 --load-best   (categorical prior)
+
+Latents: ``--z`` (one latent, comma-separated), ``--skill K`` (one-hot class K),
+``--sweep N`` (box prior: N latents on a circle of radius 0.8 in the first two dimensions,
+evenly spaced on [-0.8, 0.8] when G = 1; categorical prior: every skill), or, by default,
+``--n-episodes`` latents drawn from the prior.
+"""
+
+import argparse
+import os
+import pathlib
+import sys
+from typing import List, Optional
+
+import numpy as np
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.enjoy", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_run_flags(parser)
+    latents = parser.add_mutually_exclusive_group()
+    latents.add_argument("--z", default=None, help="one latent, e.g. 0.5,-0.2")
+    latents.add_argument("--skill", type=int, default=None, help="a skill index (categorical prior)")
+    latents.add_argument("--sweep", type=int, default=None, help="a sweep of N latents (see above)")
+    parser.add_argument("--n-episodes", type=int, default=3, help="episodes per latent (prior samples by default)")
+    parser.add_argument("-n", "--n-timesteps", type=int, default=None, help="cap on steps per episode")
+    parser.add_argument("--stochastic", action="store_true", help="sample actions (default: deterministic)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--video", nargs="?", const="auto", default=None,
+                        help="write an mp4 (default path: <run>/videos/<Env>-<latents>.mp4)")
+    return parser
+
+
+def add_run_flags(parser: argparse.ArgumentParser) -> None:
+    """The flags that find a run (shared with ``sb3_vgcrl.evaluate``)."""
+    parser.add_argument("--env", required=True, help="environment id")
+    parser.add_argument("-f", "--folder", default="logs", help="log folder")
+    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
+    parser.add_argument("--load-best", action="store_true", help="load best_model.zip")
+    parser.add_argument("--load-checkpoint", type=int, default=None, help="load rl_model_<N>_steps.zip")
+    parser.add_argument("--device", default="cpu")
+
+
+def latents_to_run(args: argparse.Namespace, prior, rng: np.random.Generator) -> List[np.ndarray]:
+    if args.z is not None:
+        try:
+            z = np.array([float(v) for v in args.z.split(",")], dtype=np.float32)
+        except ValueError:
+            raise ValueError(f"--z: expected comma-separated numbers, got {args.z!r}") from None
+        if z.shape != (prior.dim,):
+            raise ValueError(f"--z: the latent has {prior.dim} dimensions, got {len(z)} values")
+        if prior.discrete:
+            raise ValueError("--z: the prior is categorical; use --skill")
+        return [z] * args.n_episodes
+    if args.skill is not None:
+        if not prior.discrete:
+            raise ValueError("--skill: the prior is a continuous box; use --z")
+        if not 0 <= args.skill < prior.dim:
+            raise ValueError(f"--skill: must be in [0, {prior.dim - 1}], got {args.skill}")
+        return [np.eye(prior.dim, dtype=np.float32)[args.skill]] * args.n_episodes
+    if args.sweep is not None:
+        return sweep_latents(prior, args.sweep)
+    return [prior.sample_numpy(rng) for _ in range(args.n_episodes)]
+
+
+def sweep_latents(prior, n: int) -> List[np.ndarray]:
+    """A grid of latents: every skill (categorical), or n latents spread over the box."""
+    if prior.discrete:
+        return list(np.eye(prior.dim, dtype=np.float32))
+    if n < 1:
+        raise ValueError(f"--sweep: need N >= 1, got {n}")
+    latents = np.zeros((n, prior.dim), dtype=np.float32)
+    if prior.dim == 1:
+        latents[:, 0] = np.linspace(-0.8, 0.8, n)
+    else:
+        angles = 2 * np.pi * np.arange(n) / n
+        latents[:, 0], latents[:, 1] = 0.8 * np.cos(angles), 0.8 * np.sin(angles)
+    return list(latents)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.video is not None and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "egl"  # offscreen MuJoCo rendering on a machine without a screen
+    from sb3_vgcrl.runs import RunNotFound, find_model, load_run_config, make_latent_env
+    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+
+    try:
+        folder, model_path = find_model(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint)
+        hyperparams = load_run_config(folder, args.env)
+        model = VGCRLSAC.load(model_path, device=args.device)
+        latents = latents_to_run(args, model.prior, np.random.default_rng(args.seed))
+    except (RunNotFound, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    env = make_latent_env(args.env, hyperparams, **({"render_mode": "rgb_array"} if args.video else {}))
+    env.attach_discriminator(model.discriminator)
+    normalizer = load_normalizer(folder / args.env / "vecnormalize.pkl", env)
+
+    frames: list = []
+    print(f"{'episode':>7}  {'latent':<28} {'intrinsic return':>16} {'F (nats/step)':>14} {'env return':>11} {'steps':>6}")
+    for episode, latent in enumerate(latents):
+        obs, _ = env.reset(seed=args.seed + episode, options={"latent": latent})
+        intrinsic, steps, done, info = 0.0, 0, False, {}
+        while not done and (args.n_timesteps is None or steps < args.n_timesteps):
+            policy_obs = normalizer.normalize_obs(obs) if normalizer is not None else obs
+            action, _ = model.predict(policy_obs, deterministic=not args.stochastic)
+            obs, reward, terminated, truncated, info = env.step(action)
+            intrinsic, steps, done = intrinsic + float(reward), steps + 1, terminated or truncated
+            if args.video:
+                frames.append(env.render())
+        latent_text = np.array2string(latent, precision=2, separator=",", max_line_width=200)
+        print(f"{episode:>7}  {latent_text:<28} {intrinsic:>16.3f} {intrinsic / max(steps, 1):>14.4f} "
+              f"{info.get('env_return', float('nan')):>11.2f} {steps:>6}")
+    if args.video:
+        path = video_path(args, folder)
+        write_video(path, frames, fps=env.metadata.get("render_fps", 30))
+        print(f"video: {path}")
+    env.close()
+    return 0
+
+
+def load_normalizer(path: pathlib.Path, env):
+    """The run's VecNormalize statistics, when it was trained with ``normalize``."""
+    if not path.is_file():
+        return None
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    normalizer = VecNormalize.load(str(path), DummyVecEnv([lambda: env]))
+    normalizer.training = False
+    return normalizer
+
+
+def video_path(args: argparse.Namespace, folder: pathlib.Path) -> pathlib.Path:
+    if args.video != "auto":
+        return pathlib.Path(args.video)
+    tag = f"z{args.z}" if args.z else f"skill{args.skill}" if args.skill is not None else (
+        f"sweep{args.sweep}" if args.sweep else "prior")
+    return folder / "videos" / f"{args.env}-{tag}.mp4"
+
+
+def write_video(path: pathlib.Path, frames: list, fps: int) -> None:
+    import imageio.v2 as imageio
+
+    from sb3_vgcrl.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""Finding and rebuilding trained runs from an rl-zoo-style log folder (train, enjoy, evaluate)."""
+
+import pathlib
+from typing import Any, Dict, Optional, Tuple
+
+import gymnasium as gym
+import yaml
+
+from sb3_vgcrl.hyperparams import split_hyperparams
+from sb3_vgcrl.wrapper import LatentGoalWrapper
+
+ALGO = "vgcrl_sac"
+
+
+class RunNotFound(Exception):
+    """A run or model the user named does not exist; the message is one line."""
+
+
+def make_latent_env(env_id: str, hyperparams: Dict[str, Any], **make_kwargs: Any) -> LatentGoalWrapper:
+    """``gym.make(env_id, **env_kwargs)`` in a LatentGoalWrapper, both as the hyperparameters say."""
+    groups = split_hyperparams(hyperparams)
+    env = gym.make(env_id, **{**groups["run"].get("env_kwargs", {}), **make_kwargs})
+    return LatentGoalWrapper(env, **groups["wrapper"])
+
+
+def run_folder(log_folder: str, env_id: str, exp_id: int = 0) -> pathlib.Path:
+    """``<log_folder>/vgcrl_sac/<Env>_<exp_id>``; ``exp_id = 0`` takes the latest run."""
+    algo_folder = pathlib.Path(log_folder) / ALGO
+    if exp_id == 0:
+        ids = [int(p.name[len(env_id) + 1:]) for p in algo_folder.glob(f"{env_id}_*") if p.name[len(env_id) + 1:].isdigit()]
+        if not ids:
+            raise RunNotFound(f"-f/--env: no run of {env_id} in {algo_folder}")
+        exp_id = max(ids)
+    folder = algo_folder / f"{env_id}_{exp_id}"
+    if not folder.is_dir():
+        raise RunNotFound(f"--exp-id: no run folder {folder}")
+    return folder
+
+
+def find_model(log_folder: str, env_id: str, exp_id: int = 0, load_best: bool = False,
+               load_checkpoint: Optional[int] = None) -> Tuple[pathlib.Path, pathlib.Path]:
+    """:return: the run folder and the model's zip (final, ``best_model.zip`` or a checkpoint)."""
+    folder = run_folder(log_folder, env_id, exp_id)
+    if load_checkpoint is not None:
+        model = folder / f"rl_model_{load_checkpoint}_steps.zip"
+    elif load_best:
+        model = folder / "best_model.zip"
+    else:
+        model = folder / f"{env_id}.zip"
+    if not model.is_file():
+        raise RunNotFound(f"no model {model}")
+    return folder, model
+
+
+def load_run_config(folder: pathlib.Path, env_id: str) -> Dict[str, Any]:
+    """The hyperparameters a run was trained with (``<run>/<Env>/config.yml``)."""
+    path = folder / env_id / "config.yml"
+    if not path.is_file():
+        raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.train")
+    return yaml.safe_load(path.read_text())

@@ -1,0 +1,154 @@
+"""The train and enjoy commands, through the real command line (subprocess)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+from conftest import pendulum
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
+
+ENV = "WindyPointMass2D-v0"
+TINY = ["-params", "learning_starts:150", "batch_size:32", "disc_batch_size:32", "policy_kwargs:dict(net_arch=[32, 32])"]
+
+
+def run(*args, timeout=300, check=True):
+    result = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    if check and result.returncode != 0:
+        raise AssertionError(f"exit {result.returncode}\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+    return result
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """One tiny run with evaluation, checkpoints and the replay buffer."""
+    logs = tmp_path_factory.mktemp("logs")
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(logs), "--seed", "3", "--eval-freq", "200",
+        "--eval-episodes", "2", "--save-freq", "200", "--save-replay-buffer", "--verbose", "0", *TINY)
+    return logs
+
+
+def test_train_writes_the_rl_zoo_layout(trained):
+    folder = trained / "vgcrl_sac" / f"{ENV}_1"
+    for name in (f"{ENV}.zip", "best_model.zip", "evaluations.npz", "0.monitor.csv", "replay_buffer.pkl",
+                 "rl_model_200_steps.zip", "rl_model_400_steps.zip", "learning_curve.png",
+                 f"{ENV}/config.yml", f"{ENV}/args.yml", f"{ENV}/command.txt"):
+        assert (folder / name).is_file(), name
+    config = yaml.safe_load((folder / ENV / "config.yml").read_text())
+    assert config["n_timesteps"] == 400 and config["learning_starts"] == 150 and config["latent_dim"] == 2
+    assert config["policy_kwargs"] == {"net_arch": [32, 32]}
+    assert "sb3_vgcrl.train" in (folder / ENV / "command.txt").read_text()
+    evaluations = np.load(folder / "evaluations.npz")
+    np.testing.assert_array_equal(evaluations["timesteps"], [200, 400])
+    assert evaluations["results"].shape == (2, 2) and evaluations["F"].shape == (2,)
+    np.testing.assert_allclose(evaluations["F"], evaluations["results"].sum(1) / evaluations["ep_lengths"].sum(1))
+    monitor = (folder / "0.monitor.csv").read_text().splitlines()
+    assert monitor[1] == "r,l,t,env_return" and len(monitor) == 2 + 4  # four 100-step episodes
+    assert (folder / "learning_curve.png").stat().st_size > 1000
+
+    model = VGCRLSAC.load(folder / f"{ENV}.zip")
+    assert model.num_timesteps == 400
+    obs = {"observation": np.zeros(4, np.float32), "achieved_goal": np.zeros(2, np.float32),
+           "desired_goal": np.full(2, 0.5, np.float32)}
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (2,)
+
+
+def test_continue_training_with_i(trained):
+    saved = trained / "vgcrl_sac" / f"{ENV}_1" / f"{ENV}.zip"
+    before = VGCRLSAC.load(saved)
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "100", "-f", str(trained), "-i", str(saved), "--eval-freq", "-1",
+        "--verbose", "0")
+    after = VGCRLSAC.load(trained / "vgcrl_sac" / f"{ENV}_2" / f"{ENV}.zip")
+    assert after.num_timesteps == 500, "timesteps continue from the saved count"
+    assert after.disc_n_updates == before.disc_n_updates + 100
+    fresh = VGCRLSAC("MultiInputPolicy", pendulum(latent_dim=2, goal_indices=[0, 1]))
+    for key, value in before.discriminator.state_dict().items():
+        moved = (after.discriminator.state_dict()[key] - value).abs().max().item()
+        assert moved < 0.05, f"{key} must start from the saved weights"
+    assert any((fresh.discriminator.state_dict()[k] - v).abs().max() > 0.05
+               for k, v in before.discriminator.state_dict().items())
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--env", "Antt-v4"], "--env: unknown environment id 'Antt-v4' (did you mean Ant-v4"),
+        (["--env", "CartPole-v1"], "--env: no entry for 'CartPole-v1'"),
+        (["--env", ENV, "-params", "lerning_rate:0.1"], "unknown hyperparameter 'lerning_rate' (did you mean learning_rate"),
+        (["--env", ENV, "-params", "learning_starts:abc"], "'learning_starts' must be int, got str 'abc'"),
+        (["--env", ENV, "-params", "posterior:{family: flow}"], "posterior.family: unknown value 'flow'"),
+        (["--env", ENV, "-params", "spectral_norm:-1.0"], "spectral_norm: must be a finite number >= 0.0, got -1.0"),
+        (["--env", ENV, "-i", "missing.zip"], "-i: 'missing.zip' is not an existing .zip file"),
+        (["--env", ENV, "-params", "prior:gauss"], "prior: unknown prior 'gauss'; allowed: uniform, categorical"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(tmp_path, args, message):
+    result = run("sb3_vgcrl.train", *args, "-f", str(tmp_path), check=False, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not list(tmp_path.glob("vgcrl_sac/*")), "a refused run leaves no folder"
+
+
+def test_unknown_key_in_a_conf_file(tmp_path):
+    conf = tmp_path / "my.yml"
+    conf.write_text(yaml.safe_dump({ENV: {"n_timesteps": 100, "latnet_dim": 2}}))
+    result = run("sb3_vgcrl.train", "--env", ENV, "-conf", str(conf), "-f", str(tmp_path), check=False)
+    assert result.returncode == 2
+    assert f"{conf} [{ENV}]: unknown hyperparameter 'latnet_dim' (did you mean latent_dim?)" in result.stderr
+
+
+def test_i_on_a_file_that_is_not_a_vgcrl_model(tmp_path):
+    fake = tmp_path / "model.zip"
+    fake.write_bytes(b"not a zip")
+    result = run("sb3_vgcrl.train", "--env", ENV, "-i", str(fake), "-f", str(tmp_path), check=False)
+    assert result.returncode == 2
+    assert "is not a VGCRL-SAC model" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_ctrl_c_leaves_a_loadable_model(tmp_path):
+    process = subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "1000000", "-f",
+                                str(tmp_path), "--save-replay-buffer", "--verbose", "0", *TINY],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    monitor = tmp_path / "vgcrl_sac" / f"{ENV}_1" / "0.monitor.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not monitor.exists() or len(monitor.read_text().splitlines()) < 4):
+        time.sleep(0.5)  # wait for two finished episodes: training has started
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 0, stderr
+    folder = monitor.parent
+    model = VGCRLSAC.load(folder / f"{ENV}.zip")
+    assert 200 <= model.num_timesteps < 1000000
+    model.set_env(LatentGoalWrapper(gym.make(ENV), goal_indices=[0, 1]))
+    model.load_replay_buffer(folder / "replay_buffer.pkl")
+    assert model.replay_buffer.pos == model.num_timesteps
+    assert not list(folder.glob(".*tmp*")), "no temporary file is left behind"
+
+
+def test_enjoy_for_a_latent_and_a_video(trained):
+    result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--z", "0.5,-0.2",
+                 "--n-episodes", "2", "--video")
+    lines = [line for line in result.stdout.splitlines() if line.strip().startswith(("0", "1"))]
+    assert len(lines) == 2 and "[ 0.5,-0.2]" in lines[0]
+    assert all(np.isfinite(float(line.split()[-4])) for line in lines)  # intrinsic return
+    video = trained / "vgcrl_sac" / f"{ENV}_1" / "videos" / f"{ENV}-z0.5,-0.2.mp4"
+    assert video.stat().st_size > 1000
+
+
+def test_enjoy_for_a_skill(tmp_path):
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
+        *TINY, "prior:categorical", "latent_dim:4", "posterior:{family: categorical, mapping: mlp}")
+    result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--skill", "3", "--n-episodes", "1",
+                 "--exp-id", "1")
+    assert "[0.,0.,0.,1.]" in result.stdout
+    bad = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--skill", "7", check=False)
+    assert bad.returncode == 2 and "--skill: must be in [0, 3], got 7" in bad.stderr
