@@ -1,6 +1,6 @@
 """SB3 callbacks of the method: the discriminator's training loop and intrinsic evaluation."""
 
-from typing import TYPE_CHECKING, List
+from typing import TYPE_CHECKING, Any, Callable, Dict, List, Optional
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
@@ -58,12 +58,23 @@ class IntrinsicEvalCallback(EvalCallback):
     ``sum_t log q(z|s_t) - log p(z)``. It also logs ``eval/F`` (the per-step mean, nats)
     and stores it as ``F`` in ``evaluations.npz``; the best model is the one with the
     highest mean intrinsic return (the same ranking as F for fixed-length episodes).
+
+    :param extra_metrics: called with the model at each evaluation; its values (e.g. LGR_z,
+        LGR_v, coverage from :func:`sb3_vgcrl.metrics.model_metrics`) are logged as
+        ``eval/<key>`` and stored under ``<key>`` in ``evaluations.npz`` (NaN for None).
+    Other parameters are SB3's ``EvalCallback``'s.
     """
+
+    def __init__(self, *args: Any, extra_metrics: Optional[Callable[[Any], Dict[str, Optional[float]]]] = None,
+                 **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.extra_metrics = extra_metrics
+        self.evaluations_f: List[float] = []
+        self.evaluations_extra: Dict[str, List[float]] = {}
 
     def _init_callback(self) -> None:
         super()._init_callback()
         self.eval_env.env_method("attach_discriminator", self.model.discriminator)
-        self.evaluations_f: List[float] = []
 
     def _on_step(self) -> bool:
         n_before = len(self.evaluations_results)
@@ -73,6 +84,13 @@ class IntrinsicEvalCallback(EvalCallback):
             lengths = np.asarray(self.evaluations_length[-1], dtype=np.float64)
             self.evaluations_f.append(float(np.sum(returns) / np.sum(lengths)))
             self.logger.record("eval/F", self.evaluations_f[-1])
+            if self.extra_metrics is not None:
+                for key, value in self.extra_metrics(self.model).items():
+                    if key == "F":
+                        continue  # F comes from the evaluation episodes above
+                    value = np.nan if value is None else float(value)
+                    self.evaluations_extra.setdefault(key, []).append(value)
+                    self.logger.record(f"eval/{key}", value)
             if self.log_path is not None:
                 np.savez(
                     self.log_path,
@@ -80,5 +98,6 @@ class IntrinsicEvalCallback(EvalCallback):
                     results=self.evaluations_results,
                     ep_lengths=self.evaluations_length,
                     F=self.evaluations_f,
+                    **self.evaluations_extra,
                 )
         return keep_going

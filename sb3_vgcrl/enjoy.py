@@ -80,7 +80,7 @@ def sweep_latents(prior, n: int) -> List[np.ndarray]:
     else:
         angles = 2 * np.pi * np.arange(n) / n
         latents[:, 0], latents[:, 1] = 0.8 * np.cos(angles), 0.8 * np.sin(angles)
-    return list(latents)
+    return list(latents.round(6))  # no 1e-17 crumbs in labels
 
 
 def main(argv: Optional[List[str]] = None) -> int:

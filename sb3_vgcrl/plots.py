@@ -1,7 +1,7 @@
 """Plots (matplotlib, PNG): learning curves from run folders."""
 
 import pathlib
-from typing import Optional, Sequence, Union
+from typing import Dict, Optional, Sequence, Union
 
 import numpy as np
 
@@ -56,6 +56,105 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.suptitle(title)
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    with atomic_open(out) as file:
+        fig.savefig(file, format="png", dpi=100)
+    plt.close(fig)
+    return out
+
+
+def _group_evaluations(runs: Sequence[pathlib.Path], metric: str):
+    """Runs' ``metric`` from evaluations.npz on the timesteps all of them share: (steps, values (runs, steps))."""
+    series = []
+    for run in runs:
+        path = run / "evaluations.npz"
+        if path.is_file():
+            data = np.load(path)
+            if metric in data.files and len(data[metric]):
+                series.append((data["timesteps"], np.asarray(data[metric], dtype=np.float64)))
+    if not series:
+        return None, None
+    length = min(len(s[0]) for s in series)
+    return series[0][0][:length], np.stack([s[1][:length] for s in series])
+
+
+def plot_metric_curves(groups: Dict[str, Sequence[PathLike]], out: PathLike, metrics: Sequence[str] = ("F",),
+                       title: str = "") -> pathlib.Path:
+    """One panel per metric; per group the mean over its runs (seeds) and, with several, a band of
+    +- one standard deviation, against env steps. The F panel has a dashed ``log K`` line for
+    groups with a categorical prior (the most F can be).
+
+    :raises ValueError: when no run has evaluations of any requested metric.
+    """
+    import yaml
+
+    from sb3_vgcrl.atomic import atomic_open
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
+    drew = False
+    for ax, metric in zip(axes[0], metrics):
+        for label, runs in groups.items():
+            runs = [pathlib.Path(r) for r in runs]
+            steps, values = _group_evaluations(runs, metric)
+            if steps is None:
+                continue
+            mean = np.nanmean(values, axis=0)
+            (line,) = ax.plot(steps, mean, label=f"{label} ({len(values)} run{'s' if len(values) > 1 else ''})")
+            if len(values) > 1:
+                spread = np.nanstd(values, axis=0)
+                ax.fill_between(steps, mean - spread, mean + spread, color=line.get_color(), alpha=0.2)
+            drew = True
+            if metric == "F":
+                configs = [r / c.name / "config.yml" for r in runs for c in r.iterdir() if (r / c.name / "config.yml").is_file()]
+                config = yaml.safe_load(configs[0].read_text()) if configs else {}
+                if config.get("prior") == "categorical":
+                    ax.axhline(np.log(config["latent_dim"]), color=line.get_color(), linestyle="--", linewidth=1,
+                               label=f"log K = {np.log(config['latent_dim']):.2f}")
+        ax.set(xlabel="env steps", ylabel=f"{metric}" + (" (nats per step)" if metric == "F" else ""), title=metric)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    if not drew:
+        plt.close(fig)
+        raise ValueError(f"no evaluations of {', '.join(metrics)} in the given runs")
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    with atomic_open(out) as file:
+        fig.savefig(file, format="png", dpi=100)
+    plt.close(fig)
+    return out
+
+
+def plot_skills(trajectories: Sequence[np.ndarray], latents: np.ndarray, out: PathLike, discrete: bool,
+                title: str = "", axis_labels: Sequence[str] = ("x", "y")) -> pathlib.Path:
+    """x-y trajectories ``(T_i, 2)`` (or ``(T_i, 1)`` against time) coloured by their latent."""
+    from sb3_vgcrl.atomic import atomic_open
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    cmap = plt.get_cmap("tab10" if discrete else "hsv")
+    for trajectory, z in zip(trajectories, latents):
+        if discrete:
+            color, label = cmap(int(np.argmax(z)) % 10), f"skill {int(np.argmax(z))}"
+        else:
+            angle = np.arctan2(z[1], z[0]) if len(z) > 1 else np.pi * z[0]
+            color, label = cmap((angle + np.pi) / (2 * np.pi)), np.array2string(z[:2], precision=2, separator=",")
+        if trajectory.shape[1] == 1:
+            ax.plot(np.arange(len(trajectory)), trajectory[:, 0], color=color, label=label)
+        else:
+            ax.plot(trajectory[:, 0], trajectory[:, 1], color=color, label=label)
+            ax.plot(trajectory[-1, 0], trajectory[-1, 1], "o", color=color)
+    if trajectories and trajectories[0].shape[1] == 1:
+        ax.set(xlabel="step", ylabel=axis_labels[0])
+    else:
+        ax.set(xlabel=axis_labels[0], ylabel=axis_labels[1])
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best", ncol=2)
+    ax.set_title(title)
     fig.tight_layout()
     out = pathlib.Path(out)
     with atomic_open(out) as file:

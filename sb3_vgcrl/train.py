@@ -21,6 +21,7 @@ User errors (unknown env or key, wrong type, bad value) exit with code 2 and one
 """
 
 import argparse
+import functools
 import importlib
 import pathlib
 import shutil
@@ -54,6 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-freq", type=int, default=25000, help="evaluate every n env steps (-1: never)")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
     parser.add_argument("--n-eval-envs", type=int, default=1, help="envs for evaluation")
+    parser.add_argument("--eval-target-states", default=None,
+                        help="also log LGR(z), LGR_v(s) and coverage at each evaluation, on this target-state "
+                             "set (a name such as Ant-v4, or a .npz path)")
+    parser.add_argument("--eval-lgr-targets", type=int, default=16, help="targets per LGR evaluation (a subset)")
     parser.add_argument("--save-freq", type=int, default=-1, help="checkpoint every n env steps (-1: never)")
     parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
     parser.add_argument("-params", "--hyperparams", nargs="+", metavar="KEY:VALUE", help="overwrite hyperparameters")
@@ -199,6 +204,15 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
 def train(args: argparse.Namespace) -> int:
     hyperparams = resolve_config(args)
     groups = split_hyperparams(hyperparams)
+    target_states = None
+    if args.eval_target_states is not None:
+        from sb3_vgcrl.experts import load_target_states, velocity_layout
+
+        try:
+            target_states = load_target_states(args.eval_target_states)
+            velocity_layout(args.env)
+        except ValueError as error:
+            raise UserError(f"--eval-target-states: {error}") from None
     trained_agent = pathlib.Path(args.trained_agent) if args.trained_agent else None
     if trained_agent is not None:
         if trained_agent.suffix != ".zip" or not trained_agent.is_file():
@@ -232,6 +246,13 @@ def train(args: argparse.Namespace) -> int:
                                             name_prefix="rl_model", save_replay_buffer=args.save_replay_buffer,
                                             save_vecnormalize=True, verbose=args.verbose))
     if args.eval_freq > 0:
+        extra_metrics = None
+        if target_states is not None:
+            from sb3_vgcrl.metrics import model_metrics
+
+            extra_metrics = functools.partial(model_metrics, env_id=args.env, hyperparams=hyperparams,
+                                              target_states=target_states, n_episodes=args.eval_episodes,
+                                              n_targets=args.eval_lgr_targets, seed=seed)
         eval_env = make_envs(args.env, hyperparams, args.n_eval_envs, seed + 10_000, None, "dummy")
         if isinstance(env, VecNormalize):
             eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False,
@@ -239,7 +260,7 @@ def train(args: argparse.Namespace) -> int:
         callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
                                                eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
                                                best_model_save_path=str(run), deterministic=True,
-                                               verbose=args.verbose))
+                                               verbose=args.verbose, extra_metrics=extra_metrics))
 
     learn_kwargs: Dict[str, Any] = dict(callback=callbacks, progress_bar=args.progress,
                                         reset_num_timesteps=trained_agent is None, tb_log_name="VGCRLSAC")

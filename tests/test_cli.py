@@ -1,5 +1,6 @@
-"""The train and enjoy commands, through the real command line (subprocess)."""
+"""The train, enjoy, evaluate and plot commands, through the real command line (subprocess)."""
 
+import json
 import os
 import signal
 import subprocess
@@ -152,3 +153,60 @@ def test_enjoy_for_a_skill(tmp_path):
     assert "[0.,0.,0.,1.]" in result.stdout
     bad = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--skill", "7", check=False)
     assert bad.returncode == 2 and "--skill: must be in [0, 3], got 7" in bad.stderr
+
+
+def test_evaluate_writes_json(trained, tmp_path):
+    out = tmp_path / "metrics.json"
+    result = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--n-episodes", "3",
+                 "--json", str(out))
+    assert "F / LGR_v(s) /   LGR(z)" in result.stdout
+    metrics = json.loads(out.read_text())
+    assert set(metrics) == {"F", "LGR_z", "LGR_v", "coverage", "settings"}
+    assert np.isfinite(metrics["F"]) and metrics["LGR_z"] is None and metrics["coverage"] is None
+    assert metrics["settings"]["n_episodes"] == 3
+
+
+@pytest.fixture(scope="module")
+def cheetah_states(tmp_path_factory):
+    """A HalfCheetah target-state set from an expert of a tiny budget."""
+    from sb3_vgcrl.experts import collect_target_states, save_target_states, train_expert
+
+    folder = tmp_path_factory.mktemp("states")
+    expert, _ = train_expert("HalfCheetah-v4", 110, folder / "expert.zip", learning_starts=100, batch_size=16)
+    states = folder / "states.npz"
+    save_target_states(states, "HalfCheetah-v4", collect_target_states("HalfCheetah-v4", expert, episode_steps=10), {})
+    return states
+
+
+def test_evaluate_bad_target_states(trained, cheetah_states):
+    for args, message in [
+        (["--target-states", "Nope-v0"], "no set named 'Nope-v0'"),
+        (["--target-states", str(cheetah_states)], "env: no velocity layout for 'WindyPointMass2D-v0'"),
+    ]:
+        result = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), *args, check=False)
+        assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_evaluate_lgr_on_halfcheetah(tmp_path, cheetah_states):
+    states = cheetah_states
+    run("sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path), "--eval-freq", "-1",
+        "--verbose", "0", "--env-kwargs", "max_episode_steps:50", *TINY)
+    out = tmp_path / "m.json"
+    run("sb3_vgcrl.evaluate", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--target-states", str(states),
+        "--n-targets", "3", "--n-episodes", "2", "--episode-steps", "20", "--json", str(out))
+    metrics = json.loads(out.read_text())
+    assert all(np.isfinite(metrics[k]) and metrics[k] >= 0 for k in ("LGR_z", "LGR_v"))
+    assert isinstance(metrics["coverage"], int) and metrics["coverage"] >= 1
+
+
+def test_plot_curves_and_skills(trained, tmp_path):
+    runs = trained / "vgcrl_sac"
+    curves = tmp_path / "curves.png"
+    run("sb3_vgcrl.plot", "curves", f"a={runs}/{ENV}_1", f"b={runs}/{ENV}_*", "-o", str(curves))
+    assert curves.stat().st_size > 5000
+    skills = tmp_path / "skills.png"
+    run("sb3_vgcrl.plot", "skills", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--sweep", "4",
+        "--episode-steps", "30", "-o", str(skills))
+    assert skills.stat().st_size > 5000
+    bad = run("sb3_vgcrl.plot", "curves", str(tmp_path / "none_*"), "-o", str(curves), check=False)
+    assert bad.returncode == 2 and "no run folder matches" in bad.stderr

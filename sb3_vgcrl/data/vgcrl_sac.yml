@@ -15,7 +15,7 @@
 
 # Quick start: a visible result in a few minutes on 2 CPU cores (dimension 0 is calm, 1 windy).
 WindyPointMass2D-v0:
-  n_timesteps: 20000
+  n_timesteps: 15000
   policy: MultiInputPolicy
   learning_starts: 1000
   batch_size: 256

@@ -1,0 +1,197 @@
+"""Evaluation metrics (SPEC section 5): F, LGR(z), LGR_v(s) and state coverage.
+
+All rollouts run the deterministic policy in a ``DummyVecEnv`` of up to ``batch_envs``
+copies of the env, one latent each, so that the policy and q see whole batches; an env
+stops being read after its first episode. Results are deterministic given ``seed``.
+
+- **F** (nats): mean over episodes (z ~ p(z)) and steps of ``log q(z | s_t) - log p(z)``.
+- **LGR(z)**: per target state s*, z* = mode q(z | g(s*)); one episode on z*; the RMS over
+  latent dimensions of ``mode q(z | g(s_t)) - z*``, averaged over the last 10 % of steps,
+  then over targets.
+- **LGR_v(s)**: the same rollouts, RMS over the velocity entries of the observation
+  (torso x-y velocity; x only for HalfCheetah) of ``s_t - s*``.
+- **coverage**: distinct unit cells of the torso position (x-y; x for HalfCheetah)
+  visited over the F episodes.
+"""
+
+import dataclasses
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_vgcrl.discriminator import Discriminator
+from sb3_vgcrl.priors import Prior
+from sb3_vgcrl.wrapper import LatentGoalWrapper
+
+LAST_FRACTION = 0.1
+
+
+@dataclasses.dataclass
+class Rollouts:
+    """One episode per latent. Lists of arrays, one per episode, ``T_i`` steps each:
+    ``goals`` ``(T_i, dim_g)`` and ``observations`` ``(T_i, n_obs)`` of the reached states,
+    ``positions`` ``(T_i, axes)`` (torso position from ``info``, empty when absent)."""
+
+    latents: np.ndarray
+    goals: List[np.ndarray]
+    observations: List[np.ndarray]
+    positions: List[np.ndarray]
+
+
+def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.ndarray, seed: int = 0,
+            max_steps: Optional[int] = None, batch_envs: int = 32, position_keys: Sequence[str] = ()) -> Rollouts:
+    """Run ``policy.predict(obs, deterministic=True)`` for one episode per latent ``(n, G)``."""
+    goals: List[np.ndarray] = []
+    observations: List[np.ndarray] = []
+    positions: List[np.ndarray] = []
+    for start in range(0, len(latents), batch_envs):
+        chunk = latents[start: start + batch_envs]
+        vec_env = DummyVecEnv([make_env for _ in chunk])
+        for env in vec_env.envs:
+            _latent_wrapper(env).step_reward = False  # q is evaluated in batch, not per step
+        vec_env.seed(seed + start)
+        vec_env.set_options([{"latent": z} for z in chunk])
+        obs = vec_env.reset()
+        live = np.ones(len(chunk), dtype=bool)
+        trace_g: List[List[np.ndarray]] = [[] for _ in chunk]
+        trace_o: List[List[np.ndarray]] = [[] for _ in chunk]
+        trace_p: List[List[List[float]]] = [[] for _ in chunk]
+        steps = 0
+        while live.any() and (max_steps is None or steps < max_steps):
+            actions, _ = policy.predict(obs, deterministic=True)
+            obs, _, dones, infos = vec_env.step(actions)
+            steps += 1
+            for i in np.flatnonzero(live):
+                reached = infos[i]["terminal_observation"] if dones[i] else {k: v[i] for k, v in obs.items()}
+                trace_g[i].append(reached["achieved_goal"])
+                trace_o[i].append(reached["observation"])
+                trace_p[i].append([infos[i][k] for k in position_keys if k in infos[i]])
+                if dones[i]:
+                    live[i] = False
+        vec_env.close()
+        goals += [np.array(t, dtype=np.float32) for t in trace_g]
+        observations += [np.array(t, dtype=np.float32) for t in trace_o]
+        positions += [np.array(t, dtype=np.float32) for t in trace_p]
+    return Rollouts(np.asarray(latents, dtype=np.float32), goals, observations, positions)
+
+
+def _latent_wrapper(env) -> LatentGoalWrapper:
+    while not isinstance(env, LatentGoalWrapper):
+        env = env.env
+    return env
+
+
+def _torch(x: np.ndarray, discriminator: Discriminator) -> th.Tensor:
+    return th.as_tensor(x, dtype=th.float32, device=discriminator.device)
+
+
+def intrinsic_objective(rollouts: Rollouts, discriminator: Discriminator, prior: Prior) -> float:
+    """F in nats: the mean of ``log q(z | g_t) - log p(z)`` over all steps of all episodes."""
+    total, count = 0.0, 0
+    with th.no_grad():
+        for z, goals in zip(rollouts.latents, rollouts.goals):
+            latents = _torch(np.repeat(z[None], len(goals), axis=0), discriminator)
+            values = discriminator.log_prob(latents, _torch(goals, discriminator)) - prior.log_prob(latents)
+            total, count = total + float(values.sum()), count + len(goals)
+    return total / max(count, 1)
+
+
+def _last_steps(values: np.ndarray) -> np.ndarray:
+    return values[-max(1, int(round(LAST_FRACTION * len(values)))):]
+
+
+def _rms(difference: np.ndarray) -> np.ndarray:
+    """RMS over the last axis."""
+    return np.sqrt(np.mean(np.square(difference), axis=-1))
+
+
+def target_latents(discriminator: Discriminator, target_goals: np.ndarray) -> np.ndarray:
+    """z* = mode q(z | g(s*)) for each target, ``(n, G)``."""
+    with th.no_grad():
+        return discriminator.mode(_torch(target_goals, discriminator)).cpu().numpy()
+
+
+def latent_goal_reaching(rollouts: Rollouts, discriminator: Discriminator) -> float:
+    """LGR(z) for rollouts run on z* = ``rollouts.latents``."""
+    errors = []
+    with th.no_grad():
+        for z_star, goals in zip(rollouts.latents, rollouts.goals):
+            modes = discriminator.mode(_torch(_last_steps(goals), discriminator)).cpu().numpy()
+            errors.append(_rms(modes - z_star).mean())
+    return float(np.mean(errors))
+
+
+def velocity_goal_reaching(rollouts: Rollouts, target_observations: np.ndarray, velocity_indices: Sequence[int]) -> float:
+    """LGR_v(s): RMS over the velocity entries between ``s_t`` and ``s*``, last 10 %, mean over targets."""
+    index = list(velocity_indices)
+    errors = [_rms(_last_steps(obs)[:, index] - s_star[index]).mean()
+              for obs, s_star in zip(rollouts.observations, target_observations)]
+    return float(np.mean(errors))
+
+
+def coverage(rollouts: Rollouts) -> Optional[int]:
+    """Distinct unit cells of the torso position over all episodes; None without positions."""
+    cells = [np.floor(p).astype(np.int64) for p in rollouts.positions if p.size]
+    if not cells:
+        return None
+    return int(len(np.unique(np.concatenate(cells), axis=0)))
+
+
+def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, make_env: Callable[[], LatentGoalWrapper],
+                     n_episodes: int = 10, target_goals: Optional[np.ndarray] = None,
+                     target_observations: Optional[np.ndarray] = None, velocity_indices: Optional[Sequence[int]] = None,
+                     max_steps: Optional[int] = None, seed: int = 0, batch_envs: int = 32,
+                     position_keys: Sequence[str] = ()) -> Dict[str, Optional[float]]:
+    """F and coverage over ``n_episodes`` with z ~ p(z); LGR(z) over target states given by their
+    goal features ``target_goals`` ``(n, dim_g)``; LGR_v(s) when ``target_observations``
+    ``(n, n_obs)`` and ``velocity_indices`` are given too.
+
+    :return: ``{"F", "LGR_z", "LGR_v", "coverage"}``, ``None`` where a metric does not apply.
+    """
+    rng = np.random.default_rng(seed)
+    latents = np.stack([prior.sample_numpy(rng) for _ in range(n_episodes)])
+    episodes = rollout(policy, make_env, latents, seed, max_steps, batch_envs, position_keys)
+    result: Dict[str, Optional[float]] = {
+        "F": intrinsic_objective(episodes, discriminator, prior),
+        "LGR_z": None,
+        "LGR_v": None,
+        "coverage": coverage(episodes),
+    }
+    if target_goals is not None:
+        z_star = target_latents(discriminator, target_goals)
+        reaching = rollout(policy, make_env, z_star, seed + 100_000, max_steps, batch_envs)
+        result["LGR_z"] = latent_goal_reaching(reaching, discriminator)
+        if target_observations is not None and velocity_indices is not None:
+            result["LGR_v"] = velocity_goal_reaching(reaching, target_observations, velocity_indices)
+    return result
+
+
+def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_states: Any = None,
+                  n_episodes: int = 10, n_targets: Optional[int] = None, max_steps: Optional[int] = None,
+                  seed: int = 0) -> Dict[str, Optional[float]]:
+    """:func:`evaluate_metrics` for a trained VGCRL-SAC model on ``env_id`` built as ``hyperparams`` say.
+
+    :param target_states: a :class:`~sb3_vgcrl.experts.TargetStates` (for LGR), or None.
+    :param n_targets: use this many targets, evenly spaced through the set (all by default).
+    :raises ValueError: target states for an env without a velocity layout.
+    """
+    from sb3_vgcrl.experts import VELOCITY_LAYOUTS, velocity_layout
+    from sb3_vgcrl.hyperparams import split_hyperparams
+    from sb3_vgcrl.runs import make_latent_env
+
+    wrapper = split_hyperparams(hyperparams)["wrapper"]
+    layout = VELOCITY_LAYOUTS.get(env_id)
+    kwargs: Dict[str, Any] = {}
+    if target_states is not None:
+        velocity_layout(env_id)  # a clear error for an env without one
+        chosen = np.arange(len(target_states.observations))
+        if n_targets is not None and n_targets < len(chosen):
+            chosen = np.linspace(0, len(chosen) - 1, n_targets).round().astype(int)
+        goals = target_states.goal_features(wrapper.get("goal_indices"), wrapper.get("goal_info_keys"))
+        kwargs = dict(target_goals=goals[chosen], target_observations=target_states.observations[chosen],
+                      velocity_indices=target_states.velocity_obs_indices)
+    return evaluate_metrics(model, model.discriminator, model.prior, lambda: make_latent_env(env_id, hyperparams),
+                            n_episodes=n_episodes, max_steps=max_steps, seed=seed,
+                            position_keys=layout.position_keys if layout else (), **kwargs)

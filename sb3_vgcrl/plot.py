@@ -1,0 +1,97 @@
+"""Plots from log folders (PNG).
+
+    python -m sb3_vgcrl.plot curves "logs/vgcrl_sac/Ant-v4_*" -o ant_F.png --metrics F LGR_z
+    python -m sb3_vgcrl.plot curves "gcrl=logs/a/vgcrl_sac/Ant-v4_*" "vgcrl=logs/b/vgcrl_sac/Ant-v4_*" -o cmp.png
+    python -m sb3_vgcrl.plot skills --env Ant-v4 -f logs --sweep 8 -o ant_skills.png
+
+``curves``: each argument is a group of runs (a folder or a quoted glob, optionally
+``label=``); a group's runs are seeds: the plot shows their mean and +- one std.
+``skills``: torso x-y trajectories (point-mass positions, or the first two goal features,
+for other envs) of the deterministic policy, coloured by z, for a sweep of latents.
+"""
+
+import argparse
+import glob
+import pathlib
+import sys
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from sb3_vgcrl.enjoy import add_run_flags
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.plot", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    curves = sub.add_parser("curves", help="learning curves of F, LGR_z, LGR_v, coverage from evaluations.npz")
+    curves.add_argument("groups", nargs="+", help="[label=]run folder or glob, one group each")
+    curves.add_argument("--metrics", nargs="+", default=["F"], choices=["F", "LGR_z", "LGR_v", "coverage"])
+    curves.add_argument("-o", "--out", required=True)
+    curves.add_argument("--title", default="")
+    skills = sub.add_parser("skills", help="trajectories coloured by z for a sweep of latents")
+    add_run_flags(skills)
+    skills.add_argument("--sweep", type=int, default=8, help="number of latents (all skills if categorical)")
+    skills.add_argument("--episode-steps", type=int, default=None)
+    skills.add_argument("--seed", type=int, default=0)
+    skills.add_argument("-o", "--out", required=True)
+    return parser
+
+
+def parse_groups(specs: List[str]) -> Dict[str, List[pathlib.Path]]:
+    groups: Dict[str, List[pathlib.Path]] = {}
+    for spec in specs:
+        label, sep, pattern = spec.partition("=")
+        if not sep:
+            label, pattern = pathlib.Path(spec).name.rstrip("*").rstrip("_") or spec, spec
+        runs = sorted(pathlib.Path(p) for p in glob.glob(pattern) if pathlib.Path(p).is_dir())
+        if not runs:
+            raise ValueError(f"curves: no run folder matches {pattern!r}")
+        groups[label] = runs
+    return groups
+
+
+def skills(args: argparse.Namespace) -> pathlib.Path:
+    from sb3_vgcrl.enjoy import sweep_latents
+    from sb3_vgcrl.experts import VELOCITY_LAYOUTS
+    from sb3_vgcrl.metrics import rollout
+    from sb3_vgcrl.plots import plot_skills
+    from sb3_vgcrl.runs import find_model, load_run_config, make_latent_env
+    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+
+    folder, model_path = find_model(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint)
+    hyperparams = load_run_config(folder, args.env)
+    model = VGCRLSAC.load(model_path, device=args.device)
+    latents = np.stack(sweep_latents(model.prior, args.sweep))
+    layout = VELOCITY_LAYOUTS.get(args.env)
+    result = rollout(model, lambda: make_latent_env(args.env, hyperparams), latents, seed=args.seed,
+                     max_steps=args.episode_steps, position_keys=layout.position_keys if layout else ())
+    if layout is not None:
+        trajectories, labels = result.positions, ("torso x", "torso y")
+    else:  # point masses and other envs: the first two goal features
+        trajectories, labels = [g[:, :2] for g in result.goals], ("g[0]", "g[1]")
+    return plot_skills(trajectories, latents, args.out, model.prior.discrete,
+                       title=f"{args.env}: {folder.name}", axis_labels=labels)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    from sb3_vgcrl.runs import RunNotFound
+
+    try:
+        if args.command == "curves":
+            from sb3_vgcrl.plots import plot_metric_curves
+
+            out = plot_metric_curves(parse_groups(args.groups), args.out, args.metrics, args.title)
+        else:
+            out = skills(args)
+    except (RunNotFound, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(f"plot: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
