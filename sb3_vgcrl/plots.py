@@ -17,6 +17,18 @@ def _pyplot():
     return plt
 
 
+def _save(fig, out: PathLike) -> pathlib.Path:
+    """Write ``fig`` as a PNG (atomically) and close it."""
+    from sb3_vgcrl.atomic import atomic_open
+
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    with atomic_open(out) as file:
+        fig.savefig(file, format="png", dpi=100)
+    _pyplot().close(fig)
+    return out
+
+
 def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = "", window: int = 10) -> Optional[pathlib.Path]:
     """Intrinsic episode return (monitor files, rolling mean over ``window`` episodes) and,
     where evaluations exist, eval F (nats per step) against env steps, one line per run.
@@ -25,8 +37,6 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
     """
     from stable_baselines3.common.monitor import LoadMonitorResultsError
     from stable_baselines3.common.results_plotter import load_results
-
-    from sb3_vgcrl.atomic import atomic_open
 
     plt = _pyplot()
     fig, (ax_return, ax_f) = plt.subplots(1, 2, figsize=(11, 4))
@@ -56,12 +66,7 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
-    out = pathlib.Path(out)
-    with atomic_open(out) as file:
-        fig.savefig(file, format="png", dpi=100)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def _group_evaluations(runs: Sequence[pathlib.Path], metric: str):
@@ -88,8 +93,6 @@ def plot_metric_curves(groups: Dict[str, Sequence[PathLike]], out: PathLike, met
     :raises ValueError: when no run has evaluations of any requested metric.
     """
     import yaml
-
-    from sb3_vgcrl.atomic import atomic_open
 
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
@@ -120,19 +123,12 @@ def plot_metric_curves(groups: Dict[str, Sequence[PathLike]], out: PathLike, met
         plt.close(fig)
         raise ValueError(f"no evaluations of {', '.join(metrics)} in the given runs")
     fig.suptitle(title)
-    fig.tight_layout()
-    out = pathlib.Path(out)
-    with atomic_open(out) as file:
-        fig.savefig(file, format="png", dpi=100)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def plot_skills(trajectories: Sequence[np.ndarray], latents: np.ndarray, out: PathLike, discrete: bool,
                 title: str = "", axis_labels: Sequence[str] = ("x", "y")) -> pathlib.Path:
     """x-y trajectories ``(T_i, 2)`` (or ``(T_i, 1)`` against time) coloured by their latent."""
-    from sb3_vgcrl.atomic import atomic_open
-
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5))
     cmap = plt.get_cmap("tab10" if discrete else "hsv")
@@ -155,9 +151,4 @@ def plot_skills(trajectories: Sequence[np.ndarray], latents: np.ndarray, out: Pa
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best", ncol=2)
     ax.set_title(title)
-    fig.tight_layout()
-    out = pathlib.Path(out)
-    with atomic_open(out) as file:
-        fig.savefig(file, format="png", dpi=100)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
