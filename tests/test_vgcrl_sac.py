@@ -129,3 +129,19 @@ def test_families_train(posterior, prior, latent_dim, kwargs):
     model.learn(700)
     assert model.disc_n_updates == model._n_updates > 0
     assert np.isfinite(model.replay_buffer.last_reward_mean.item())
+
+
+def test_trains_under_vecnormalize_with_raw_goal_features_for_q():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    env = VecNormalize(DummyVecEnv([cheetah]), norm_obs=True, norm_reward=False, norm_obs_keys=["observation"])
+    model = VGCRLSAC("MultiInputPolicy", env, **FAST)
+    model.learn(700)
+    buffer = model.replay_buffer
+    batch = buffer.sample(32, env=env)
+    # The policy sees normalised observations; q's rewards use the raw goal features.
+    raw = th.as_tensor(buffer.observations["observation"][: buffer.pos, 0])
+    assert not th.isin(batch.observations["observation"], raw).all()
+    z = batch.observations["desired_goal"]
+    expected = model.discriminator.log_prob(z, batch.next_observations["achieved_goal"]) - model.prior.log_prob(z)
+    th.testing.assert_close(batch.rewards.squeeze(1), expected.detach())
