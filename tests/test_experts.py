@@ -85,8 +85,7 @@ def test_unknown_env_layout():
 
 @pytest.mark.parametrize("env_id, n_states", [("HalfCheetah-v4", 42), ("Ant-v4", 294), ("Humanoid-v4", 294)])
 def test_shipped_sets(env_id, n_states):
-    if env_id not in available_target_states():
-        pytest.skip(f"no shipped set for {env_id}")
+    assert env_id in available_target_states()
     states = load_target_states(env_id)
     assert states.observations.shape[0] == n_states
     for key in ("expert_budget_timesteps", "mean_tracking_error", "tracking_error_per_target", "velocity_obs_indices"):
