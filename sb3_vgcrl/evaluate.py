@@ -34,7 +34,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     from sb3_vgcrl.atomic import atomic_open
     from sb3_vgcrl.experts import available_target_states, load_target_states, velocity_layout
     from sb3_vgcrl.metrics import model_metrics
-    from sb3_vgcrl.runs import RunNotFound, find_model, load_run_config
+    from sb3_vgcrl.enjoy import load_normalizer
+    from sb3_vgcrl.runs import RunNotFound, find_model, load_run_config, make_latent_env
     from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 
     try:
@@ -48,8 +49,10 @@ def main(argv: Optional[List[str]] = None) -> int:
             target_states = load_target_states(name)
             velocity_layout(args.env)
         model = VGCRLSAC.load(model_path, device=args.device)
+        normalizer = load_normalizer(folder / args.env / "vecnormalize.pkl", make_latent_env(args.env, hyperparams))
         metrics = model_metrics(model, args.env, hyperparams, target_states, n_episodes=args.n_episodes,
-                                n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed)
+                                n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed,
+                                normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
     except (RunNotFound, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

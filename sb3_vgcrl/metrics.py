@@ -168,13 +168,24 @@ def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, ma
     return result
 
 
+class _NormalizedPolicy:
+    """A policy fed normalised observations (runs trained under VecNormalize); q still sees raw ones."""
+
+    def __init__(self, policy: Any, normalize_obs: Callable[[Any], Any]):
+        self.policy, self.normalize_obs = policy, normalize_obs
+
+    def predict(self, obs: Any, deterministic: bool = True):
+        return self.policy.predict(self.normalize_obs(obs), deterministic=deterministic)
+
+
 def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_states: Any = None,
                   n_episodes: int = 10, n_targets: Optional[int] = None, max_steps: Optional[int] = None,
-                  seed: int = 0) -> Dict[str, Optional[float]]:
+                  seed: int = 0, normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
     """:func:`evaluate_metrics` for a trained VGCRL-SAC model on ``env_id`` built as ``hyperparams`` say.
 
     :param target_states: a :class:`~sb3_vgcrl.experts.TargetStates` (for LGR), or None.
     :param n_targets: use this many targets, evenly spaced through the set (all by default).
+    :param normalize_obs: the run's ``VecNormalize.normalize_obs`` when it was trained with ``normalize``.
     :raises ValueError: target states for an env without a velocity layout.
     """
     from sb3_vgcrl.experts import VELOCITY_LAYOUTS, velocity_layout
@@ -192,6 +203,7 @@ def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_s
         goals = target_states.goal_features(wrapper.get("goal_indices"), wrapper.get("goal_info_keys"))
         kwargs = dict(target_goals=goals[chosen], target_observations=target_states.observations[chosen],
                       velocity_indices=target_states.velocity_obs_indices)
-    return evaluate_metrics(model, model.discriminator, model.prior, lambda: make_latent_env(env_id, hyperparams),
+    policy = model if normalize_obs is None else _NormalizedPolicy(model, normalize_obs)
+    return evaluate_metrics(policy, model.discriminator, model.prior, lambda: make_latent_env(env_id, hyperparams),
                             n_episodes=n_episodes, max_steps=max_steps, seed=seed,
                             position_keys=layout.position_keys if layout else (), **kwargs)

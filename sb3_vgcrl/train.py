@@ -252,7 +252,8 @@ def train(args: argparse.Namespace) -> int:
 
             extra_metrics = functools.partial(model_metrics, env_id=args.env, hyperparams=hyperparams,
                                               target_states=target_states, n_episodes=args.eval_episodes,
-                                              n_targets=args.eval_lgr_targets, seed=seed)
+                                              n_targets=args.eval_lgr_targets, seed=seed,
+                                              normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
         eval_env = make_envs(args.env, hyperparams, args.n_eval_envs, seed + 10_000, None, "dummy")
         if isinstance(env, VecNormalize):
             eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False,

@@ -210,3 +210,12 @@ def test_plot_curves_and_skills(trained, tmp_path):
     assert skills.stat().st_size > 5000
     bad = run("sb3_vgcrl.plot", "curves", str(tmp_path / "none_*"), "-o", str(curves), check=False)
     assert bad.returncode == 2 and "no run folder matches" in bad.stderr
+
+
+def test_normalize_writes_statistics_used_by_evaluate(tmp_path):
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
+        *TINY, "normalize:true")
+    assert (tmp_path / "vgcrl_sac" / f"{ENV}_1" / ENV / "vecnormalize.pkl").is_file()
+    out = tmp_path / "m.json"
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--n-episodes", "2", "--json", str(out))
+    assert np.isfinite(json.loads(out.read_text())["F"])
