@@ -62,6 +62,12 @@ def test_train_writes_the_rl_zoo_layout(trained):
     assert action.shape == (2,)
 
 
+def test_tensorboard_log(tmp_path):
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "200", "-f", str(tmp_path / "logs"), "-tb", str(tmp_path / "tb"),
+        "--eval-freq", "-1", "--verbose", "0", *TINY)
+    assert list((tmp_path / "tb" / ENV).glob("VGCRLSAC_1/events.out.tfevents.*"))
+
+
 def test_continue_training_with_i(trained):
     saved = trained / "vgcrl_sac" / f"{ENV}_1" / f"{ENV}.zip"
     before = VGCRLSAC.load(saved)
@@ -197,6 +203,11 @@ def test_evaluate_lgr_on_halfcheetah(tmp_path, cheetah_states):
     metrics = json.loads(out.read_text())
     assert all(np.isfinite(metrics[k]) and metrics[k] >= 0 for k in ("LGR_z", "LGR_v"))
     assert isinstance(metrics["coverage"], int) and metrics["coverage"] >= 1
+    # An mp4 of a MuJoCo env, rendered offscreen.
+    video = tmp_path / "cheetah.mp4"
+    run("sb3_vgcrl.enjoy", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--sweep", "2", "-n", "5",
+        "--video", str(video))
+    assert video.stat().st_size > 1000
 
 
 def test_plot_curves_and_skills(trained, tmp_path):
