@@ -160,7 +160,8 @@ class LipschitzLinear(nn.Module):
             return self.lipschitz * self.linear.weight
         parametrization = self.linear.parametrizations.weight
         original, norm = parametrization.original, parametrization[0]
-        key = (original._version, id(original), norm._u._version, norm._v._version)
+        # data_ptr changes when .to() or load moves the tensors; _version when they change in place.
+        key = (original._version, original.data_ptr(), norm._u._version, norm._u.data_ptr(), norm._v._version)
         if self._cached_weight is None or key != self._cache_key:
             self._cached_weight, self._cache_key = self.lipschitz * self.linear.weight, key
         return self._cached_weight

@@ -174,3 +174,24 @@ def test_stddev_reports_learned_std():
     th.testing.assert_close(q.stddev(g), q.params(g)["log_std"].exp())
     fixed = make(std="fixed", fixed_log_std=math.log(0.5))
     th.testing.assert_close(fixed.stddev(g), th.full((BATCH, G), 0.5))
+
+
+def test_cached_spectral_norm_weights_follow_updates_and_loads():
+    q = make(std="learned", lipschitz=2.0)
+    g, z = th.randn(BATCH, DIM_G), random_z()
+    with th.no_grad():
+        before = q.log_prob(z, g)
+    optimizer = th.optim.Adam(q.parameters(), lr=1e-2)
+    q.train()
+    loss = -q.log_prob(z, g).mean()
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    q.eval()
+    with th.no_grad():
+        after = q.log_prob(z, g)
+        assert not th.allclose(before, after), "an update must invalidate the cached weights"
+        fresh = make(std="learned", lipschitz=2.0).eval()
+        fresh.log_prob(z, g)  # fills its cache
+        fresh.load_state_dict(q.state_dict())
+        th.testing.assert_close(fresh.log_prob(z, g), after)
