@@ -106,7 +106,20 @@ def resolve_config(args: argparse.Namespace) -> Dict[str, Any]:
         if key not in hyperparams:
             raise UserError(f"{source} [{args.env}]: missing required hyperparameter {key!r}")
     check_values(hyperparams)
+    check_learning_starts(args.env, hyperparams)
     return hyperparams
+
+
+def check_learning_starts(env_id: str, hyperparams: Dict[str, Any]) -> None:
+    """P-HER samples finished episodes only: SAC's first update needs one in every env."""
+    episode_steps = hyperparams.get("env_kwargs", {}).get("max_episode_steps") or gym.spec(env_id).max_episode_steps
+    n_envs = hyperparams.get("n_envs", 1)
+    learning_starts = hyperparams.get("learning_starts", 100)  # SAC's default
+    if episode_steps is not None and learning_starts < episode_steps * n_envs:
+        raise UserError(
+            f"learning_starts: must be at least {episode_steps * n_envs} (episodes of {episode_steps} steps in "
+            f"{n_envs} env(s); P-HER samples finished episodes only), got {learning_starts}"
+        )
 
 
 def check_values(hyperparams: Dict[str, Any]) -> None:

@@ -95,6 +95,7 @@ def test_continue_training_with_i(trained):
         (["--env", ENV, "-params", "spectral_norm:-1.0"], "spectral_norm: must be a finite number >= 0.0, got -1.0"),
         (["--env", ENV, "-i", "missing.zip"], "-i: 'missing.zip' is not an existing .zip file"),
         (["--env", ENV, "-params", "prior:gauss"], "prior: unknown prior 'gauss'; allowed: uniform, categorical"),
+        (["--env", ENV, "-params", "n_envs:2", "learning_starts:150"], "learning_starts: must be at least 200"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, message):
