@@ -55,9 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-freq", type=int, default=25000, help="evaluate every n env steps (-1: never)")
     parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
     parser.add_argument("--n-eval-envs", type=int, default=1, help="envs for evaluation")
-    parser.add_argument("--eval-target-states", default=None,
+    parser.add_argument("--eval-target-states", default="auto",
                         help="also log LGR(z), LGR_v(s) and coverage at each evaluation, on this target-state "
-                             "set (a name such as Ant-v4, or a .npz path)")
+                             "set (a name such as Ant-v4, or a .npz path); auto: the set shipped for --env if "
+                             "there is one; none: off")
     parser.add_argument("--eval-lgr-targets", type=int, default=16, help="targets per LGR evaluation (a subset)")
     parser.add_argument("--save-freq", type=int, default=-1, help="checkpoint every n env steps (-1: never)")
     parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
@@ -217,12 +218,14 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
 def train(args: argparse.Namespace) -> int:
     hyperparams = resolve_config(args)
     groups = split_hyperparams(hyperparams)
-    target_states = None
-    if args.eval_target_states is not None:
-        from sb3_vgcrl.experts import load_target_states, velocity_layout
+    from sb3_vgcrl.experts import available_target_states, load_target_states, velocity_layout
 
+    target_states, states_name = None, args.eval_target_states
+    if states_name == "auto":
+        states_name = args.env if args.env in available_target_states() else "none"
+    if states_name != "none" and args.eval_freq > 0:
         try:
-            target_states = load_target_states(args.eval_target_states)
+            target_states = load_target_states(states_name)
             velocity_layout(args.env)
         except ValueError as error:
             raise UserError(f"--eval-target-states: {error}") from None

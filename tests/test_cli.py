@@ -196,8 +196,12 @@ def test_evaluate_bad_target_states(trained, cheetah_states):
 
 def test_evaluate_lgr_on_halfcheetah(tmp_path, cheetah_states):
     states = cheetah_states
-    run("sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path), "--eval-freq", "-1",
-        "--verbose", "0", "--env-kwargs", "max_episode_steps:50", *TINY)
+    run("sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path), "--eval-freq", "300",
+        "--eval-episodes", "2", "--verbose", "0", "--env-kwargs", "max_episode_steps:50", *TINY)
+    # During training, the evaluation used the shipped HalfCheetah set by default.
+    evaluations = np.load(tmp_path / "vgcrl_sac" / "HalfCheetah-v4_1" / "evaluations.npz")
+    assert {"F", "LGR_z", "LGR_v", "coverage"} <= set(evaluations.files)
+    assert np.isfinite(evaluations["LGR_z"]).all() and evaluations["coverage"][0] >= 1
     out = tmp_path / "m.json"
     run("sb3_vgcrl.evaluate", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--target-states", str(states),
         "--n-targets", "3", "--n-episodes", "2", "--episode-steps", "20", "--json", str(out))
