@@ -63,7 +63,7 @@ class VGCRLSAC(SAC):
     ):
         # Checks that need no env come first, so bad input fails before anything is built.
         self.posterior = PosteriorConfig.from_any(posterior)
-        self.spectral_norm = _check_number("spectral_norm", spectral_norm, minimum=0.0)
+        self.spectral_norm = spectral_norm  # checked by the Discriminator, built before the buffer
         self.disc_learning_rate = _check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict=True)
         self.disc_batch_size = _check_int("disc_batch_size", disc_batch_size, minimum=1)
         self.disc_gradient_steps = _check_int("disc_gradient_steps", disc_gradient_steps, minimum=0)

@@ -92,7 +92,7 @@ def test_continue_training_with_i(trained):
         (["--env", ENV, "-params", "lerning_rate:0.1"], "unknown hyperparameter 'lerning_rate' (did you mean learning_rate"),
         (["--env", ENV, "-params", "learning_starts:abc"], "'learning_starts' must be int, got str 'abc'"),
         (["--env", ENV, "-params", "posterior:{family: flow}"], "posterior.family: unknown value 'flow'"),
-        (["--env", ENV, "-params", "spectral_norm:-1.0"], "spectral_norm: must be a finite number >= 0.0, got -1.0"),
+        (["--env", ENV, "-params", "spectral_norm:-1.0"], "spectral_norm: the Lipschitz scale c must be a finite number >= 0 (0 = off), got -1.0"),
         (["--env", ENV, "-i", "missing.zip"], "-i: 'missing.zip' is not an existing .zip file"),
         (["--env", ENV, "-params", "prior:gauss"], "prior: unknown prior 'gauss'; allowed: uniform, categorical"),
         (["--env", ENV, "-params", "n_envs:2", "learning_starts:150"], "learning_starts: must be at least 200"),
