@@ -49,8 +49,7 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
     for start in range(0, len(latents), batch_envs):
         chunk = latents[start: start + batch_envs]
         vec_env = DummyVecEnv([make_env for _ in chunk])
-        for env in vec_env.envs:
-            _latent_wrapper(env).step_reward = False  # q is evaluated in batch, not per step
+        vec_env.set_attr("step_reward", False)  # q is evaluated in batch below, not per step
         vec_env.seed(seed + start)
         vec_env.set_options([{"latent": z} for z in chunk])
         obs = vec_env.reset()
@@ -75,12 +74,6 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
         observations += [np.array(t, dtype=np.float32) for t in trace_o]
         positions += [np.array(t, dtype=np.float32) for t in trace_p]
     return Rollouts(np.asarray(latents, dtype=np.float32), goals, observations, positions)
-
-
-def _latent_wrapper(env) -> LatentGoalWrapper:
-    while not isinstance(env, LatentGoalWrapper):
-        env = env.env
-    return env
 
 
 def _torch(x: np.ndarray, discriminator: Discriminator) -> th.Tensor:
