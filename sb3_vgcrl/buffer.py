@@ -133,7 +133,9 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         assert self.discriminator is not None and self.prior is not None, "attach() a discriminator before sampling"
         batch_idx, env_idx = self._sample_valid_indices(batch_size)
         obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
-        next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()}
+        # z is constant within an episode: next_obs takes obs's (possibly relabelled) z below.
+        next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
+                    if key != "desired_goal"}
 
         latents = self.to_torch(obs["desired_goal"])
         next_goals = self.to_torch(next_obs["achieved_goal"])
@@ -153,8 +155,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         dones = self.dones[batch_idx, env_idx] * (1 - self.timeouts[batch_idx, env_idx])
         if env is None:
             observations = {key: self.to_torch(value) for key, value in obs.items() if key != "desired_goal"}
-            next_observations = {key: self.to_torch(value) for key, value in next_obs.items() if key != "desired_goal"}
-            # z is constant within an episode, so obs and next_obs share it.
+            next_observations = {key: self.to_torch(value) for key, value in next_obs.items()}
             observations["desired_goal"] = next_observations["desired_goal"] = latents
         else:
             # VecNormalize works on numpy; q always sees raw goal features.
