@@ -168,6 +168,13 @@ def make_envs(env_id: str, hyperparams: Dict[str, Any], n_envs: int, seed: Optio
     )
 
 
+def normalized(venv, training: bool):
+    """VecNormalize of the policy's observation only: q and the rewards read the raw goal features."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    return VecNormalize(venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=["observation"])
+
+
 def atomic_text(path: pathlib.Path, text: str) -> None:
     from sb3_vgcrl.atomic import atomic_open
 
@@ -178,8 +185,6 @@ def atomic_text(path: pathlib.Path, text: str) -> None:
 def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], run: pathlib.Path, seed: int,
                         trained_agent: Optional[pathlib.Path]):
     """The training VecEnv and a new (or, with ``-i``, a loaded) model. Bad values raise UserError."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
     from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 
     groups = split_hyperparams(hyperparams)
@@ -188,8 +193,7 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
     if groups["run"].get("normalize", False):
-        # Only the policy's observation: q and the rewards read the raw goal features.
-        env = VecNormalize(env, norm_obs=True, norm_reward=False, norm_obs_keys=["observation"])
+        env = normalized(env, training=True)
     tensorboard_log = str(pathlib.Path(args.tensorboard_log) / args.env) if args.tensorboard_log else None
     if trained_agent is not None:
         try:
@@ -272,8 +276,7 @@ def train(args: argparse.Namespace) -> int:
                                               normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
         eval_env = make_envs(args.env, hyperparams, args.n_eval_envs, seed + 10_000, None, "dummy")
         if isinstance(env, VecNormalize):
-            eval_env = VecNormalize(eval_env, training=False, norm_obs=True, norm_reward=False,
-                                    norm_obs_keys=["observation"])
+            eval_env = normalized(eval_env, training=False)
         callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
                                                eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
                                                best_model_save_path=str(run), deterministic=True,
