@@ -71,7 +71,7 @@ def measure(kind: str, args: argparse.Namespace):
     timed(model, "train", "sac.train (incl. sample)", totals)
     timed(model.env, "step_wait", "env.step (incl. step reward)", totals)
     if isinstance(model, VGCRLSAC):
-        timed(model, "train_discriminator_step", "discriminator step", totals)
+        timed(model, "discriminator_step", "q's update (backward, Adam)", totals)
     start = time.perf_counter()
     model.learn(args.steps, reset_num_timesteps=False)
     elapsed = time.perf_counter() - start
@@ -90,7 +90,8 @@ def main() -> None:
                         help="observation indices of g; G = their number (HalfCheetah: torso z, x velocity)")
     parser.add_argument("--std", default="full", choices=["fixed", "learned", "full"], help="q's std (gaussian)")
     parser.add_argument("--spectral-norm", type=float, default=2.0, help="q's Lipschitz scale c (0 = off)")
-    parser.add_argument("--disc-batch-size", type=int, default=256, help="q's batch per update")
+    parser.add_argument("--disc-batch-size", type=int, default=None,
+                        help="q's own batch per update (default: q trains on SAC's batch)")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="write the result as JSON here")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")

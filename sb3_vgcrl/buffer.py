@@ -1,6 +1,7 @@
 """Posterior hindsight relabelling (P-HER, SPEC section 4) on top of SB3's HerReplayBuffer."""
 
-from typing import Any, Dict, Optional, Tuple, Union
+import contextlib
+from typing import Any, Callable, Dict, Iterator, Optional, Tuple, Union
 
 import numpy as np
 import torch as th
@@ -10,7 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
-from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward, split_params
+from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward, repeat_rows
 from sb3_vgcrl.priors import Prior
 
 RELABEL_LATENTS = ("sample", "mode")
@@ -76,6 +77,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             self.her_ratio = 0.0
         self.discriminator: Optional[Discriminator] = None
         self.prior: Optional[Prior] = None
+        self._discriminator_step: Optional[Callable[[th.Tensor, th.Tensor], None]] = None
         #: mean reward of the last sampled batch (a 0-d tensor; read it when logging)
         self.last_reward_mean: Optional[th.Tensor] = None
 
@@ -83,6 +85,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         state = super().__getstate__()
         # The discriminator is saved with the model; the algorithm re-attaches it on load.
         state["discriminator"] = None
+        state["_discriminator_step"] = None
         return state
 
     def attach(self, discriminator: Discriminator, prior: Prior) -> None:
@@ -124,33 +127,54 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             return self.discriminator.mode_from(hindsight_params)
         return self.discriminator.sample_from(hindsight_params)
 
+    @contextlib.contextmanager
+    def training_discriminator(self, step: Callable[[th.Tensor, th.Tensor], None]) -> Iterator[None]:
+        """Inside this context every :meth:`sample` also trains q on the batch's real pairs.
+
+        The forward pass of q on the reached states ``g'`` that gives the rewards is run
+        with autograd (q in training mode), and ``step(log_q, z)`` gets ``log q(z | g')``
+        ``(batch,)`` of the REAL latents ``z`` ``(batch, G)`` (never the relabelled ones),
+        so q's update reuses it instead of sampling and evaluating a batch of its own.
+        """
+        self._discriminator_step = step
+        try:
+            yield
+        finally:
+            self._discriminator_step = None
+
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
         """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled.
 
         :return: SB3's ``DictReplayBufferSamples``; ``rewards`` ``(batch, 1)`` are
-            ``log q(z | g') - log p(z)`` under the current discriminator.
+            ``log q(z | g') - log p(z)`` under the discriminator as it was at sampling time.
         """
         assert self.discriminator is not None and self.prior is not None, "attach() a discriminator before sampling"
+        q, step = self.discriminator, self._discriminator_step
         batch_idx, env_idx = self._sample_valid_indices(batch_size)
         obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
         # z is constant within an episode: next_obs takes obs's (possibly relabelled) z below.
         next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
                     if key != "desired_goal"}
 
-        latents = self.to_torch(obs["desired_goal"])
-        next_goals = self.to_torch(next_obs["achieved_goal"])
+        real_latents = self.to_torch(obs["desired_goal"])
         n_virtual = int(self.her_ratio * batch_size)
-        with th.no_grad():
+        q.train(step is not None)  # spectral norm's power iteration runs only when q learns
+        with th.set_grad_enabled(step is not None):
+            next_params = q.params(self.to_torch(next_obs["achieved_goal"]))
+            q.eval()
+            new_latents = real_latents[:0]
             if n_virtual > 0:
-                hindsight_goals = self.to_torch(self._sample_goals(batch_idx[:n_virtual], env_idx[:n_virtual]))
-                # One forward pass of q serves both the reached states and the hindsight states.
-                params = self.discriminator.params(th.cat((next_goals, hindsight_goals)))
-                next_params, hindsight_params = split_params(params, batch_size)
-                latents[:n_virtual] = self.relabel_latents(hindsight_params)
-            else:
-                next_params = self.discriminator.params(next_goals)
-            rewards = intrinsic_reward(self.discriminator, self.prior, latents, next_params).reshape(-1, 1)
+                with th.no_grad():
+                    hindsight_goals = self.to_torch(self._sample_goals(batch_idx[:n_virtual], env_idx[:n_virtual]))
+                    new_latents = self.relabel_latents(q.params(hindsight_goals))
+            # One density evaluation: rows [0, batch) score the real z, the rest the relabelled z.
+            log_q = q.log_prob_from(repeat_rows(next_params, n_virtual), th.cat((real_latents, new_latents)))
+        latents = th.cat((new_latents, real_latents[n_virtual:]))
+        reward_log_q = th.cat((log_q[batch_size:], log_q[n_virtual:batch_size]))
+        rewards = intrinsic_reward(q, self.prior, latents, log_q=reward_log_q).reshape(-1, 1)
         self.last_reward_mean = rewards.mean()
+        if step is not None:
+            step(log_q[:batch_size], real_latents)
 
         dones = self.dones[batch_idx, env_idx] * (1 - self.timeouts[batch_idx, env_idx])
         if env is None:

@@ -12,12 +12,14 @@ if TYPE_CHECKING:
 class DiscriminatorTrainer(BaseCallback):
     """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs from the replay buffer.
 
-    :meth:`VGCRLSAC.learn` adds it by itself, first in the callback list. At the end of
-    each rollout, just before SAC's own update, it takes
+    :meth:`VGCRLSAC.learn` adds it by itself, first in the callback list. q takes
     ``disc_gradient_steps`` steps per SAC gradient step, under SAC's own condition
-    (``num_timesteps > learning_starts``). Logs ``train/disc_loss`` (nats),
-    ``train/F_batch`` (the batch estimate of F, nats), ``train/intrinsic_reward`` (mean
-    recomputed reward of the last SAC batch) and ``train/disc_n_updates``.
+    (``num_timesteps > learning_starts``). With a shared batch (``disc_batch_size=None``)
+    the first of them happens inside SAC's update (see :meth:`VGCRLSAC.train`); this
+    callback takes the others at the end of each rollout, just before SAC's update.
+    Logs ``train/disc_loss`` (nats), ``train/F_batch`` (the batch estimate of F, nats),
+    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch) and
+    ``train/disc_n_updates``, all from the latest step.
     """
 
     model: "VGCRLSAC"
@@ -38,10 +40,11 @@ class DiscriminatorTrainer(BaseCallback):
         if not model.num_timesteps > model.learning_starts:
             return
         sac_steps = model.gradient_steps if model.gradient_steps >= 0 else self._rollout_env_steps
-        n_steps = sac_steps * model.disc_gradient_steps
-        for _ in range(n_steps):
-            loss, f_batch = model.train_discriminator_step()
-        if n_steps > 0:
+        steps_per_sac_step = model.disc_gradient_steps - int(model.shares_sac_batch)
+        for _ in range(sac_steps * steps_per_sac_step):
+            model.train_discriminator_step()
+        if model.disc_last_step is not None:
+            loss, f_batch = model.disc_last_step
             self.logger.record("train/disc_loss", loss.item())
             self.logger.record("train/F_batch", f_batch.item())
             self.logger.record("train/disc_n_updates", model.disc_n_updates, exclude="tensorboard")

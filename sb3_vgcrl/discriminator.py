@@ -155,16 +155,21 @@ class LipschitzLinear(nn.Module):
 
         Outside training and autograd (rewards, relabelling) it is reused until W or the
         power-iteration vectors change: recomputing it costs more than the layer itself.
+        A weight computed with autograd is kept (detached) for that reuse as well.
         """
         if self.training or th.is_grad_enabled():
-            return self.lipschitz * self.linear.weight
+            weight = self.lipschitz * self.linear.weight  # in training, one power iteration first
+            self._cached_weight, self._cache_key = weight.detach(), self._weight_key()
+            return weight
+        if self._cached_weight is None or self._weight_key() != self._cache_key:
+            self._cached_weight, self._cache_key = self.lipschitz * self.linear.weight, self._weight_key()
+        return self._cached_weight
+
+    def _weight_key(self) -> Tuple[int, ...]:
         parametrization = self.linear.parametrizations.weight
         original, norm = parametrization.original, parametrization[0]
         # data_ptr changes when .to() or load moves the tensors; _version when they change in place.
-        key = (original._version, original.data_ptr(), norm._u._version, norm._u.data_ptr(), norm._v._version)
-        if self._cached_weight is None or key != self._cache_key:
-            self._cached_weight, self._cache_key = self.lipschitz * self.linear.weight, key
-        return self._cached_weight
+        return (original._version, original.data_ptr(), norm._u._version, norm._u.data_ptr(), norm._v._version)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         return nn.functional.linear(x, self.weight, self.linear.bias)
@@ -207,15 +212,17 @@ class Discriminator(nn.Module):
             torso_heads["mix_logits"] = K
 
         self.torso: Optional[nn.Sequential] = None
+        self.head: Optional[nn.Module] = None
+        #: (name, size) of each head, in the order of the head layer's outputs
+        self.head_sizes: Tuple[Tuple[str, int], ...] = tuple(torso_heads.items())
         if torso_heads:
             layers, width = [], self.goal_dim
             for hidden in config.hidden_sizes:
                 layers += [self._linear(width, hidden), nn.ReLU()]
                 width = hidden
             self.torso = nn.Sequential(*layers)
-            self.heads = nn.ModuleDict({name: self._linear(width, size) for name, size in torso_heads.items()})
-        else:
-            self.heads = nn.ModuleDict()
+            # All heads in one linear layer: one matmul (and one spectral norm) instead of one per head.
+            self.head = self._linear(width, sum(torso_heads.values()))
         self.linear_mean = self._linear(self.goal_dim, n_mean) if mapping == "linear" else None
         # Empty buffer that follows .to(device): the identity/fixed-std q has no parameters.
         self.register_buffer("_device_anchor", th.zeros(0), persistent=False)
@@ -238,8 +245,10 @@ class Discriminator(nn.Module):
             ``mean``, clipped), ``off_diag`` ``(batch, G(G-1)/2)``, ``mix_logits`` ``(batch, K)``.
         """
         cfg = self.config
-        hidden = self.torso(g) if self.torso is not None else None
-        out = {name: head(hidden) for name, head in self.heads.items()}
+        out: Dict[str, th.Tensor] = {}
+        if self.torso is not None:
+            outputs = self.head(self.torso(g)).split([size for _, size in self.head_sizes], dim=-1)
+            out = {name: value for (name, _), value in zip(self.head_sizes, outputs)}
         if cfg.mapping == "identity":
             out["mean"] = g
         elif cfg.mapping == "linear":
@@ -342,20 +351,30 @@ def _fill_below_diagonal(matrix: th.Tensor, rows: th.Tensor, cols: th.Tensor, va
     return matrix + lower
 
 
-def split_params(params: Dict[str, th.Tensor], n: int) -> Tuple[Dict[str, th.Tensor], Dict[str, th.Tensor]]:
-    """Split :meth:`Discriminator.params` of a stacked batch into its first ``n`` rows and the rest."""
-    return {k: v[:n] for k, v in params.items()}, {k: v[n:] for k, v in params.items()}
+def repeat_rows(params: Dict[str, th.Tensor], n: int) -> Dict[str, th.Tensor]:
+    """:meth:`Discriminator.params` of a batch with its first ``n`` rows appended again, ``(batch + n, ...)``.
+
+    Lets one density evaluation score two latents for the same state.
+    """
+    return {k: th.cat((v, v[:n])) for k, v in params.items()}
 
 
 def intrinsic_reward(
-    discriminator: Discriminator, prior: Prior, z: th.Tensor, g_next: Union[th.Tensor, Dict[str, th.Tensor]]
+    discriminator: Discriminator,
+    prior: Prior,
+    z: th.Tensor,
+    g_next: Optional[th.Tensor] = None,
+    log_q: Optional[th.Tensor] = None,
 ) -> th.Tensor:
     """The VGCRL reward ``log q(z | g') - log p(z)`` in nats, shape ``(batch,)`` (no gradient).
 
     :param z: latents, ``(batch, G)``.
-    :param g_next: goal features of the reached state, ``(batch, goal_dim)``, or q's
-        :meth:`~Discriminator.params` for them when the caller already ran the forward pass.
+    :param g_next: goal features of the reached state, ``(batch, goal_dim)``.
+    :param log_q: ``log q(z | g')`` ``(batch,)`` when the caller has already evaluated it
+        instead of ``g_next`` (then no forward pass runs).
     """
     with th.no_grad():
-        params = g_next if isinstance(g_next, dict) else discriminator.params(g_next)
-        return discriminator.log_prob_from(params, z) - prior.log_prob(z)
+        if log_q is None:
+            assert g_next is not None, "give g_next or log_q"
+            log_q = discriminator.log_prob(z, g_next)
+        return log_q.detach() - prior.log_prob(z)

@@ -35,8 +35,12 @@ class VGCRLSAC(SAC):
         its fields (e.g. ``dict(family="gaussian", std="learned", mapping="mlp")``) or a family name.
     :param spectral_norm: Lipschitz scale c of every layer of q (0 = no spectral normalisation).
     :param disc_learning_rate: Adam learning rate of q.
-    :param disc_batch_size: batch of real ``(z, g')`` pairs per step of q.
-    :param disc_gradient_steps: steps of q per SAC gradient step (integer >= 0).
+    :param disc_batch_size: ``None`` (default): q trains on the real ``(z, g')`` pairs of the
+        transitions each SAC gradient step samples (its batch is SAC's ``batch_size``), reusing
+        the forward pass of q that computes their rewards. An integer: q samples batches of
+        that many real pairs of its own (uniform over stored transitions), one forward more per step.
+    :param disc_gradient_steps: steps of q per SAC gradient step (integer >= 0). With a shared
+        batch the first rides on SAC's sample and any others sample their own ``batch_size`` pairs.
     :param replay_buffer_class: a :class:`~sb3_vgcrl.PosteriorHerReplayBuffer` (sub)class (default).
     :param replay_buffer_kwargs: P-HER options: ``n_sampled_goal`` (4), ``goal_selection_strategy``
         (``"future"``), ``relabel`` (True), ``relabel_latent`` (``"sample"`` or ``"mode"``).
@@ -54,7 +58,7 @@ class VGCRLSAC(SAC):
         posterior: Union[None, str, Dict[str, Any], PosteriorConfig] = None,
         spectral_norm: float = 0.0,
         disc_learning_rate: float = 3e-4,
-        disc_batch_size: int = 256,
+        disc_batch_size: Optional[int] = None,
         disc_gradient_steps: int = 1,
         replay_buffer_class: Optional[Type[PosteriorHerReplayBuffer]] = None,
         replay_buffer_kwargs: Optional[Dict[str, Any]] = None,
@@ -65,7 +69,7 @@ class VGCRLSAC(SAC):
         self.posterior = PosteriorConfig.from_any(posterior)
         self.spectral_norm = spectral_norm  # checked by the Discriminator, built before the buffer
         self.disc_learning_rate = _check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict=True)
-        self.disc_batch_size = _check_int("disc_batch_size", disc_batch_size, minimum=1)
+        self.disc_batch_size = None if disc_batch_size is None else _check_int("disc_batch_size", disc_batch_size, minimum=1)
         self.disc_gradient_steps = _check_int("disc_gradient_steps", disc_gradient_steps, minimum=0)
         replay_buffer_class = PosteriorHerReplayBuffer if replay_buffer_class is None else replay_buffer_class
         if not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, PosteriorHerReplayBuffer)):
@@ -74,6 +78,7 @@ class VGCRLSAC(SAC):
                 f"PosteriorHerReplayBuffer (sub)class, got {replay_buffer_class!r}"
             )
         self.disc_n_updates = 0
+        self.disc_last_step: Optional[Tuple[th.Tensor, th.Tensor]] = None
         self.prior: Optional[Prior] = None
         super().__init__(
             policy,
@@ -137,24 +142,41 @@ class VGCRLSAC(SAC):
         super().set_env(env, force_reset)
         self._attach_to_env(self.env)
 
-    def train_discriminator_step(self) -> Tuple[th.Tensor, th.Tensor]:
-        """One maximum-likelihood step of q on real pairs from the buffer.
+    @property
+    def shares_sac_batch(self) -> bool:
+        """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
+        return self.disc_batch_size is None and self.disc_gradient_steps > 0
 
-        :return: the loss ``-mean log q(z | g')`` and the batch estimate of F (nats, 0-d tensors).
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if not self.shares_sac_batch:
+            return super().train(gradient_steps, batch_size)
+        with self.replay_buffer.training_discriminator(self.discriminator_step):  # type: ignore[union-attr]
+            super().train(gradient_steps, batch_size)
+
+    def discriminator_step(self, log_q: th.Tensor, latents: th.Tensor) -> None:
+        """One Adam step of q on the loss ``-mean log q(z | g')`` of a batch of real pairs.
+
+        :param log_q: ``log q(z | g')``, ``(batch,)``, with autograd.
+        :param latents: the real z, ``(batch, G)`` (for the batch estimate of F).
         """
-        assert self.replay_buffer is not None
-        latents, next_goals = self.replay_buffer.sample_latent_pairs(self.disc_batch_size)
-        self.discriminator.train()
-        log_q = self.discriminator.log_prob(latents, next_goals)
         loss = -log_q.mean()
         if self.disc_optimizer is not None:
             self.disc_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.disc_optimizer.step()
-        self.discriminator.eval()
         self.disc_n_updates += 1
         f_batch = (log_q.detach() - self.prior.log_prob(latents)).mean()  # type: ignore[union-attr]
-        return loss.detach(), f_batch
+        #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
+        self.disc_last_step = (loss.detach(), f_batch)
+
+    def train_discriminator_step(self) -> None:
+        """One step of q on a batch of real pairs sampled for it alone (``disc_batch_size`` or ``batch_size``)."""
+        assert self.replay_buffer is not None
+        latents, next_goals = self.replay_buffer.sample_latent_pairs(self.disc_batch_size or self.batch_size)
+        self.discriminator.train()
+        log_q = self.discriminator.log_prob(latents, next_goals)
+        self.discriminator.eval()
+        self.discriminator_step(log_q, latents)
 
     def _setup_learn(
         self,
@@ -199,7 +221,7 @@ class VGCRLSAC(SAC):
         self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr]
 
     def _excluded_save_params(self) -> List[str]:
-        return super()._excluded_save_params() + ["discriminator", "disc_optimizer"]
+        return super()._excluded_save_params() + ["discriminator", "disc_optimizer", "disc_last_step"]
 
     def _get_torch_save_params(self) -> Tuple[List[str], List[str]]:
         state_dicts, variables = super()._get_torch_save_params()

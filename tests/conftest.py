@@ -28,7 +28,6 @@ TINY_SAC = dict(
     learning_starts=100,
     batch_size=64,
     buffer_size=5_000,
-    disc_batch_size=64,
     policy_kwargs=dict(net_arch=[32, 32]),
 )
 

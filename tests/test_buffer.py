@@ -106,6 +106,27 @@ def test_real_pairs_for_the_discriminator_are_never_relabelled():
     assert all(tuple(z) in stored for z in latents.numpy())
 
 
+def test_training_inside_sample_sees_the_real_pairs_of_the_batch():
+    """With a shared batch, q's step gets log q(z | g') of each row's REAL z, with autograd,
+    while the rewards use the relabelled z and q as it was before its step."""
+    model = filled_model(n_envs=2, posterior=dict(family="gaussian", std="learned"))
+    buffer, q = model.replay_buffer, model.discriminator
+    seen = []
+    with buffer.training_discriminator(lambda log_q, z: seen.append((log_q, z, q.training))):
+        batch = buffer.sample(100)
+    assert buffer._discriminator_step is None, "the context leaves sample() as it was"
+    (log_q, latents, in_training), = seen
+    assert in_training is False and not q.training, "q is back in eval mode when its step runs"
+    assert log_q.shape == (100,) and log_q.requires_grad
+    real = [buffer.observations["desired_goal"][idx, env] for idx, env in locate(buffer, batch.observations["observation"].numpy())]
+    np.testing.assert_array_equal(latents.numpy(), np.stack(real))
+    g_next = batch.next_observations["achieved_goal"]
+    th.testing.assert_close(log_q.detach(), q.log_prob(latents, g_next).detach(), atol=1e-5, rtol=1e-5)
+    used = batch.observations["desired_goal"]
+    assert not th.equal(used[:80], latents[:80]) and th.equal(used[80:], latents[80:])
+    th.testing.assert_close(batch.rewards.squeeze(1), expected_rewards(model, batch).detach(), atol=1e-5, rtol=1e-5)
+
+
 def test_only_finished_episodes_are_sampled():
     model = filled_model(steps=50)  # two finished episodes of 20 and one running
     buffer = model.replay_buffer

@@ -114,12 +114,19 @@ def test_continuous_samples_and_modes_lie_in_the_box(config):
         assert th.isfinite(q.log_prob(z, g)).all(), "log q must stay finite on the edge of the box"
 
 
+def head_bias(q, name):
+    """The part of the head layer's bias that feeds head ``name``."""
+    names = [n for n, _ in q.head_sizes]
+    start = sum(size for _, size in q.head_sizes[: names.index(name)])
+    return q.head.bias[start : start + dict(q.head_sizes)[name]]
+
+
 @pytest.mark.parametrize("family", ["gaussian", "gmm"])
 @pytest.mark.parametrize("bias, bound", [(100.0, math.log(10.0)), (-100.0, math.log(0.3))])
 def test_log_std_clip(family, bias, bound):
     q = make(family=family, std="learned")
     with th.no_grad():
-        q.heads["log_std"].bias.fill_(bias)
+        head_bias(q, "log_std").fill_(bias)
     log_std = q.params(th.randn(BATCH, DIM_G))["log_std"]
     th.testing.assert_close(log_std, th.full_like(log_std, bound))
 
@@ -127,7 +134,7 @@ def test_log_std_clip(family, bias, bound):
 def test_full_covariance_diagonal_clip():
     q = make(std="full")
     with th.no_grad():
-        q.heads["log_std"].bias.fill_(100.0)
+        head_bias(q, "log_std").fill_(100.0)
     std = th.diagonal(q._scale_tril(q.params(th.randn(BATCH, DIM_G))), dim1=-2, dim2=-1)
     th.testing.assert_close(std, th.full_like(std, 10.0))
 
@@ -145,7 +152,7 @@ def test_gcrl_equivalence():
 def test_spectral_norm_bounds_every_layer(c):
     q = make(std="full", lipschitz=c)
     layers = [m for m in q.modules() if isinstance(m, LipschitzLinear)]
-    assert len(layers) == 2 + 3, "two hidden layers and three heads"
+    assert len(layers) == 2 + 1, "two hidden layers and the layer of the three heads"
     assert not any(type(m) is th.nn.Linear and m not in [l.linear for l in layers] for m in q.modules())
     # Power iteration runs when q trains; a few steps converge the estimate.
     q.train()
