@@ -41,7 +41,7 @@ KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = {
     "posterior": ((dict, str), "model"),
     "spectral_norm": (_number, "model"),
     "disc_learning_rate": (_number, "model"),
-    "disc_batch_size": ((int,), "model"),
+    "disc_batch_size": ((int, _none), "model"),
     "disc_gradient_steps": ((int,), "model"),
     # P-HER
     "n_sampled_goal": ((int,), "buffer"),
@@ -53,6 +53,7 @@ KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = {
     "latent_dim": ((int,), "wrapper"),
     "goal_indices": ((list, _none), "wrapper"),
     "goal_info_keys": ((list, _none), "wrapper"),
+    "step_reward": ((str,), "wrapper"),
     # the run
     "n_timesteps": (_number, "run"),
     "n_envs": ((int,), "run"),

@@ -49,7 +49,7 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
     for start in range(0, len(latents), batch_envs):
         chunk = latents[start: start + batch_envs]
         vec_env = DummyVecEnv([make_env for _ in chunk])
-        vec_env.set_attr("step_reward", False)  # q is evaluated in batch below, not per step
+        vec_env.set_attr("step_reward", "off")  # q is evaluated in batch below, not per step
         vec_env.seed(seed + start)
         vec_env.set_options([{"latent": z} for z in chunk])
         obs = vec_env.reset()

@@ -17,6 +17,9 @@ _RESET_INFO_FALLBACKS: Dict[str, Callable[[gym.Env], float]] = {
 }
 
 
+STEP_REWARDS = ("episode", "step", "off")
+
+
 class LatentGoalWrapper(gym.Wrapper):
     """Samples a latent goal z from the prior at every reset; rewards ``log q(z|g') - log p(z)``.
 
@@ -27,8 +30,8 @@ class LatentGoalWrapper(gym.Wrapper):
     ``info["env_return"]`` (give ``Monitor`` ``info_keywords=("env_return",)`` to log it).
 
     Until a discriminator is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it), ``step``
-    reports reward 0 and :meth:`compute_reward` raises. The step reward is for the
-    monitor and the logs; SAC's rewards are recomputed in the replay buffer.
+    reports reward 0 and :meth:`compute_reward` raises. The reward ``step`` returns is for
+    the monitor and the logs only: SAC's rewards are recomputed in the replay buffer.
 
     :param env: an env with a 1-D ``Box`` observation space.
     :param prior: ``"uniform"`` (box ``[-1,1]^G``), ``"categorical"``, or a :class:`Prior`.
@@ -36,8 +39,18 @@ class LatentGoalWrapper(gym.Wrapper):
     :param goal_indices: indices of the observation that form g; default: all of it.
     :param goal_info_keys: names of scalar ``info`` entries that form g instead (e.g.
         ``["x_position", "y_position"]`` for Ant-v4's torso). Exclusive with ``goal_indices``.
-    :param step_reward: compute the intrinsic reward at every step (one q forward pass of
-        batch 1); turn off to save that cost when the monitor's return is not needed.
+    :param step_reward: what ``step`` returns as reward (decision; default ``"episode"``):
+
+        - ``"episode"``: 0 until the episode ends, then the episode's intrinsic return
+          ``sum_t log q(z|g_t) - log p(z)``, from ONE batched q forward pass per episode; the
+          per-step values come with it in ``info["intrinsic_rewards"]`` (shape ``(T,)``).
+          Monitor returns, ``rollout/ep_rew_mean`` and evaluations are exact; a q forward
+          of batch 1 at every step costs about 3 % of VGCRL-SAC's training time.
+        - ``"step"``: the reward of each step (GoalEnv's ``reward == compute_reward(...)``).
+        - ``"off"``: always 0.
+
+        The episode's end must be seen here (a TimeLimit inside this wrapper, as
+        ``gym.make`` builds it).
     """
 
     def __init__(
@@ -47,7 +60,7 @@ class LatentGoalWrapper(gym.Wrapper):
         latent_dim: int = 2,
         goal_indices: Optional[Sequence[int]] = None,
         goal_info_keys: Optional[Sequence[str]] = None,
-        step_reward: bool = True,
+        step_reward: str = "episode",
     ):
         super().__init__(env)
         obs_space = env.observation_space
@@ -90,7 +103,10 @@ class LatentGoalWrapper(gym.Wrapper):
                 "desired_goal": z_space,
             }
         )
+        if step_reward not in STEP_REWARDS:
+            raise ValueError(f"step_reward: unknown value {step_reward!r}; allowed: {', '.join(STEP_REWARDS)}")
         self.step_reward = step_reward
+        self._episode_goals: List[np.ndarray] = []
         self.discriminator: Optional[Discriminator] = None
         self.latent = np.zeros(self.prior.dim, dtype=np.float32)
         self._env_return = 0.0
@@ -136,6 +152,7 @@ class LatentGoalWrapper(gym.Wrapper):
         else:
             self.latent = self.prior.sample_numpy(self.np_random)
         self._env_return = 0.0
+        self._episode_goals = []
         return self._observation(obs, self.goal_features(obs, info, at_reset=True)), info
 
     def step(self, action: Any) -> Tuple[Dict[str, np.ndarray], SupportsFloat, bool, bool, Dict[str, Any]]:
@@ -145,8 +162,18 @@ class LatentGoalWrapper(gym.Wrapper):
         info["env_return"] = self._env_return
         g = self.goal_features(obs, info)
         reward = 0.0
-        if self.step_reward and self.discriminator is not None:
+        if self.discriminator is None or self.step_reward == "off":
+            pass
+        elif self.step_reward == "step":
             reward = float(self.compute_reward(g, self.latent, info))
+        else:
+            self._episode_goals.append(g)
+            if terminated or truncated:
+                goals = np.stack(self._episode_goals)
+                rewards = self.compute_reward(goals, np.repeat(self.latent[None], len(goals), axis=0), info)
+                info["intrinsic_rewards"] = rewards
+                reward = float(rewards.sum(dtype=np.float64))
+                self._episode_goals = []
         return self._observation(obs, g), reward, terminated, truncated, info
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:

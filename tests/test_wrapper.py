@@ -59,7 +59,7 @@ def test_ant_torso_position_from_info():
 
 
 def test_compute_reward_is_vectorised_and_matches_the_step_reward():
-    env = pendulum()
+    env = pendulum(step_reward="step")
     model = VGCRLSAC("MultiInputPolicy", env, **TINY_SAC)
     obs, _ = env.reset(seed=0)
     obs, reward, *_ = env.step(env.action_space.sample())
@@ -70,6 +70,33 @@ def test_compute_reward_is_vectorised_and_matches_the_step_reward():
     expected = model.discriminator.log_prob(th.as_tensor(z), th.as_tensor(g)) + 3 * np.log(2)
     assert rewards.shape == (7,)
     np.testing.assert_allclose(rewards, expected.detach().numpy(), atol=1e-5)
+
+
+def test_episode_reward_timing_reports_the_exact_return_at_the_end():
+    envs = {timing: pendulum(step_reward=timing) for timing in ("step", "episode", "off")}
+    model = VGCRLSAC("MultiInputPolicy", envs["step"], **TINY_SAC)
+    for env in envs.values():
+        env.attach_discriminator(model.discriminator)
+        env.reset(seed=4)
+    actions = [envs["step"].action_space.sample() for _ in range(20)]
+    rewards = {timing: [] for timing in envs}
+    infos = {}
+    for action in actions:
+        for timing, env in envs.items():
+            _, reward, terminated, truncated, infos[timing] = env.step(action)
+            rewards[timing].append(reward)
+    assert truncated and not terminated, "pendulum() episodes end by the time limit after 20 steps"
+    assert rewards["off"] == [0.0] * 20
+    assert rewards["episode"][:-1] == [0.0] * 19
+    assert rewards["episode"][-1] == pytest.approx(sum(rewards["step"]), abs=1e-4)
+    np.testing.assert_allclose(infos["episode"]["intrinsic_rewards"], rewards["step"], atol=1e-6)
+    assert "intrinsic_rewards" not in infos["step"]
+    assert len(envs["episode"]._episode_goals) == 0, "the next episode starts empty"
+
+
+def test_bad_step_reward():
+    with pytest.raises(ValueError, match="step_reward: unknown value 'always'; allowed: episode, step, off"):
+        pendulum(step_reward="always")
 
 
 def test_without_a_discriminator():
