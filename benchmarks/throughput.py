@@ -7,7 +7,12 @@ Both are timed after the same warm-up (random actions until ``learning_starts``)
 alternating repeats so drifts in machine speed hit both. SB3's HER relabels z with g, so
 the goal features are ``--goal-indices`` (as many as ``--latent-dim``) for both.
 
-    python benchmarks/throughput.py --env HalfCheetah-v4 --steps 2000 --repeats 2
+    python benchmarks/throughput.py --env HalfCheetah-v4 --steps 2000 --repeats 3
+    python benchmarks/throughput.py --spectral-norm 2.0                  # the paper's c
+
+Defaults are VGCRLSAC's and LatentGoalWrapper's (learned diagonal std, no spectral norm,
+q trained on SAC's batch, step rewards reported per episode); ``--step-reward step``
+measures the per-step reward instead.
 """
 
 import argparse
@@ -44,7 +49,7 @@ def build(kind: str, args: argparse.Namespace):
     if kind == "sac":
         env = FixedRewardWrapper(gym.make(args.env), **wrapper)
         return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, **common)
-    env = LatentGoalWrapper(gym.make(args.env), **wrapper)
+    env = LatentGoalWrapper(gym.make(args.env), step_reward=args.step_reward, **wrapper)
     return VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std), spectral_norm=args.spectral_norm,
                     disc_gradient_steps=1, disc_batch_size=args.disc_batch_size, replay_buffer_kwargs=her, **common)
 
@@ -88,10 +93,12 @@ def main() -> None:
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--goal-indices", type=int, nargs="+", default=[0, 8],
                         help="observation indices of g; G = their number (HalfCheetah: torso z, x velocity)")
-    parser.add_argument("--std", default="full", choices=["fixed", "learned", "full"], help="q's std (gaussian)")
-    parser.add_argument("--spectral-norm", type=float, default=2.0, help="q's Lipschitz scale c (0 = off)")
+    parser.add_argument("--std", default="learned", choices=["fixed", "learned", "full"], help="q's std (gaussian)")
+    parser.add_argument("--spectral-norm", type=float, default=0.0, help="q's Lipschitz scale c (0 = off, VGCRLSAC's default)")
     parser.add_argument("--disc-batch-size", type=int, default=None,
                         help="q's own batch per update (default: q trains on SAC's batch)")
+    parser.add_argument("--step-reward", default="episode", choices=["episode", "step", "off"],
+                        help="what VGCRL's env reports as reward (LatentGoalWrapper's step_reward)")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="write the result as JSON here")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
@@ -106,6 +113,8 @@ def main() -> None:
             detail = ", ".join(f"{k} {v:.2f}" for k, v in breakdown.items())
             print(f"repeat {repeat}: {kind:10s} {rate:7.2f} env-steps/s  (ms per env step: {detail})", flush=True)
     sac, vgcrl = float(np.median(rates["sac"])), float(np.median(rates["vgcrl_sac"]))
+    # Each repeat times both back to back: its ratio is the least affected by drifts in machine speed.
+    pair_ratios = [v / s for s, v in zip(rates["sac"], rates["vgcrl_sac"])]
     result = {
         **run_metadata(),
         "settings": {k: v for k, v in vars(args).items() if k != "out"},
@@ -113,9 +122,12 @@ def main() -> None:
         "ms_per_env_step_by_part": parts,
         "median": {"sac": sac, "vgcrl_sac": vgcrl},
         "ratio_vgcrl_over_sac": vgcrl / sac,
+        "ratio_per_repeat": pair_ratios,
+        "median_ratio_per_repeat": float(np.median(pair_ratios)),
         "target_ratio": 0.85,
     }
-    print(f"median: SAC {sac:.2f}  VGCRL-SAC {vgcrl:.2f} env-steps/s  ratio {vgcrl / sac:.3f} (target >= 0.85)")
+    print(f"median: SAC {sac:.2f}  VGCRL-SAC {vgcrl:.2f} env-steps/s  ratio {vgcrl / sac:.3f}; "
+          f"per repeat {', '.join(f'{r:.3f}' for r in pair_ratios)}, median {np.median(pair_ratios):.3f} (target >= 0.85)")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".tmp")
