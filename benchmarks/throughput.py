@@ -3,8 +3,8 @@
 Plain SAC uses SB3's own HerReplayBuffer on the same LatentGoalWrapper with a fixed
 reward (``compute_reward`` returns 0), so the ratio isolates what VGCRL adds on SAC's hot
 path: the step reward, P-HER with recomputed rewards, and the discriminator's updates.
-Both are timed after the same warm-up (random actions until ``learning_starts``), with
-alternating repeats so drifts in machine speed hit both. SB3's HER relabels z with g, so
+Both are timed after the same warm-up (random actions until ``learning_starts``) and
+trained in alternating chunks, so drifts in machine speed hit both. SB3's HER relabels z with g, so
 the goal features are ``--goal-indices`` (as many as ``--latent-dim``) for both.
 
     python benchmarks/throughput.py --env HalfCheetah-v4 --steps 2000 --repeats 3
@@ -41,9 +41,12 @@ class FixedRewardWrapper(LatentGoalWrapper):
         return np.zeros(np.asarray(achieved_goal).shape[:-1], dtype=np.float32)
 
 
-def build(kind: str, args: argparse.Namespace):
+KINDS = ("sac", "vgcrl_sac")
+
+
+def build(kind: str, args: argparse.Namespace, seed: int):
     common = dict(batch_size=args.batch_size, buffer_size=args.buffer_size, learning_starts=args.warmup,
-                  train_freq=1, gradient_steps=1, seed=0, device="cpu")
+                  train_freq=1, gradient_steps=1, seed=seed, device="cpu")
     her = dict(n_sampled_goal=4, goal_selection_strategy="future")
     wrapper = dict(prior="uniform", latent_dim=len(args.goal_indices), goal_indices=args.goal_indices)
     if kind == "sac":
@@ -67,28 +70,40 @@ def timed(obj, name: str, label: str, totals: dict) -> None:
     setattr(obj, name, wrapper)
 
 
-def measure(kind: str, args: argparse.Namespace):
-    """:return: env-steps/s and the ms per env step spent in each part of the loop."""
-    model = build(kind, args)
-    model.learn(args.warmup)  # random actions, no updates yet
-    totals: dict = collections.defaultdict(float)
-    timed(model.replay_buffer, "sample", "buffer.sample", totals)
-    timed(model, "train", "sac.train (incl. sample)", totals)
-    timed(model.env, "step_wait", "env.step (incl. step reward)", totals)
-    if isinstance(model, VGCRLSAC):
-        timed(model, "discriminator_step", "q's update (backward, Adam)", totals)
-    start = time.perf_counter()
-    model.learn(args.steps, reset_num_timesteps=False)
-    elapsed = time.perf_counter() - start
-    return args.steps / elapsed, {k: 1e3 * v / args.steps for k, v in totals.items()}
+def measure(args: argparse.Namespace, seed: int):
+    """Both models, built and warmed up alike, then trained in alternating chunks of
+    ``--chunk`` env steps, so that drifts in machine speed (seconds to minutes on a shared
+    host) hit both alike.
+
+    :return: per kind, env-steps/s and the ms per env step spent in each part of the loop.
+    """
+    models, totals, elapsed = {}, {}, {}
+    for kind in KINDS:
+        model = models[kind] = build(kind, args, seed)
+        model.learn(args.warmup)  # random actions, no updates yet
+        parts = totals[kind] = collections.defaultdict(float)
+        timed(model.replay_buffer, "sample", "buffer.sample", parts)
+        timed(model, "train", "sac.train (incl. sample)", parts)
+        timed(model.env, "step_wait", "env.step (incl. step reward)", parts)
+        if isinstance(model, VGCRLSAC):
+            timed(model, "discriminator_step", "q's update (backward, Adam)", parts)
+        elapsed[kind] = 0.0
+    for _ in range(args.steps // args.chunk):
+        for kind, model in models.items():
+            start = time.perf_counter()
+            model.learn(args.chunk, reset_num_timesteps=False)
+            elapsed[kind] += time.perf_counter() - start
+    steps = args.chunk * (args.steps // args.chunk)
+    return {kind: (steps / elapsed[kind], {k: 1e3 * v / steps for k, v in totals[kind].items()}) for kind in KINDS}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="HalfCheetah-v4")
-    parser.add_argument("--steps", type=int, default=2000, help="timed env steps (one SAC gradient step each)")
+    parser.add_argument("--steps", type=int, default=2000, help="timed env steps per model and repeat (one SAC gradient step each)")
+    parser.add_argument("--chunk", type=int, default=250, help="env steps per turn when the two models alternate")
     parser.add_argument("--warmup", type=int, default=1100, help="learning_starts: untimed random steps")
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3, help="fresh pairs of models (seeds 0, 1, ...)")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--goal-indices", type=int, nargs="+", default=[0, 8],
@@ -103,17 +118,15 @@ def main() -> None:
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
 
-    rates = {"sac": [], "vgcrl_sac": []}
-    parts = {"sac": [], "vgcrl_sac": []}
+    rates = {kind: [] for kind in KINDS}
+    parts = {kind: [] for kind in KINDS}
     for repeat in range(args.repeats):
-        for kind in ("sac", "vgcrl_sac"):
-            rate, breakdown = measure(kind, args)
+        for kind, (rate, breakdown) in measure(args, seed=repeat).items():
             rates[kind].append(rate)
             parts[kind].append(breakdown)
             detail = ", ".join(f"{k} {v:.2f}" for k, v in breakdown.items())
             print(f"repeat {repeat}: {kind:10s} {rate:7.2f} env-steps/s  (ms per env step: {detail})", flush=True)
     sac, vgcrl = float(np.median(rates["sac"])), float(np.median(rates["vgcrl_sac"]))
-    # Each repeat times both back to back: its ratio is the least affected by drifts in machine speed.
     pair_ratios = [v / s for s, v in zip(rates["sac"], rates["vgcrl_sac"])]
     result = {
         **run_metadata(),
@@ -121,13 +134,12 @@ def main() -> None:
         "env_steps_per_s": {"sac_her_fixed_reward": rates["sac"], "vgcrl_sac": rates["vgcrl_sac"]},
         "ms_per_env_step_by_part": parts,
         "median": {"sac": sac, "vgcrl_sac": vgcrl},
-        "ratio_vgcrl_over_sac": vgcrl / sac,
         "ratio_per_repeat": pair_ratios,
-        "median_ratio_per_repeat": float(np.median(pair_ratios)),
+        "median_ratio": float(np.median(pair_ratios)),
         "target_ratio": 0.85,
     }
-    print(f"median: SAC {sac:.2f}  VGCRL-SAC {vgcrl:.2f} env-steps/s  ratio {vgcrl / sac:.3f}; "
-          f"per repeat {', '.join(f'{r:.3f}' for r in pair_ratios)}, median {np.median(pair_ratios):.3f} (target >= 0.85)")
+    print(f"median: SAC {sac:.2f}  VGCRL-SAC {vgcrl:.2f} env-steps/s; ratio per repeat "
+          f"{', '.join(f'{r:.3f}' for r in pair_ratios)}, median {np.median(pair_ratios):.3f} (target >= 0.85)")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".tmp")
