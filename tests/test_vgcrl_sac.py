@@ -120,7 +120,8 @@ def test_load_with_env_and_replay_buffer_continues_training(tmp_path):
     [
         (dict(family="gaussian", std="fixed", mapping="identity", tanh=False), "uniform", 17, {}),
         (dict(family="gmm", n_components=3), "uniform", 2, dict(spectral_norm=0.95)),
-        (dict(family="categorical"), "categorical", 4, dict(replay_buffer_kwargs=dict(relabel=False))),
+        # q on batches of its own (not SAC's), here with P-HER off
+        (dict(family="categorical"), "categorical", 4, dict(replay_buffer_kwargs=dict(relabel=False), disc_batch_size=32)),
     ],
 )
 def test_families_train(posterior, prior, latent_dim, kwargs):
