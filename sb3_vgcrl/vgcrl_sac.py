@@ -148,6 +148,7 @@ class VGCRLSAC(SAC):
         return self.disc_batch_size is None and self.disc_gradient_steps > 0
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """SAC's update; with a shared batch each of its samples also takes one step of q."""
         if not self.shares_sac_batch:
             return super().train(gradient_steps, batch_size)
         with self.replay_buffer.training_discriminator(self.discriminator_step):  # type: ignore[union-attr]
