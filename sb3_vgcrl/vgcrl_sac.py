@@ -11,7 +11,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
 
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
@@ -135,6 +135,13 @@ class VGCRLSAC(SAC):
                 "VGCRLSAC: with a VecEnv other than DummyVecEnv the workers hold a copy of q, so the "
                 "step rewards (monitor, rollout/ logs) use q as it was when attached. Training rewards "
                 "are recomputed with the current q in the buffer and are not affected."
+            )
+        vec_normalize = unwrap_vec_normalize(env)
+        if vec_normalize is not None and vec_normalize.norm_reward and set(env.get_attr("step_reward")) != {"step"}:
+            warnings.warn(
+                "VGCRLSAC: VecNormalize(norm_reward=True) learns its reward scale from the rewards the env "
+                "reports, and LatentGoalWrapper(step_reward='episode') reports one per episode; give the "
+                "wrapper step_reward='step' (or norm_reward=False) so that the recomputed rewards are scaled right."
             )
         env.env_method("attach_discriminator", self.discriminator)
 

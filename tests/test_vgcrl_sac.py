@@ -1,6 +1,7 @@
 """VGCRLSAC end to end on HalfCheetah-v4: training, callbacks, logs, save/load."""
 
 import csv
+import warnings
 
 import numpy as np
 import pytest
@@ -146,3 +147,15 @@ def test_trains_under_vecnormalize_with_raw_goal_features_for_q():
     z = batch.observations["desired_goal"]
     expected = model.discriminator.log_prob(z, batch.next_observations["achieved_goal"]) - model.prior.log_prob(z)
     th.testing.assert_close(batch.rewards.squeeze(1), expected.detach())
+
+
+def test_reward_normalisation_needs_per_step_rewards():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    env = VecNormalize(DummyVecEnv([cheetah]), norm_obs=False, norm_reward=True)
+    with pytest.warns(UserWarning, match="step_reward='step'"):
+        VGCRLSAC("MultiInputPolicy", env, **FAST)
+    env = VecNormalize(DummyVecEnv([lambda: cheetah(step_reward="step")]), norm_obs=False, norm_reward=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        VGCRLSAC("MultiInputPolicy", env, **FAST)
