@@ -159,3 +159,12 @@ def test_reward_normalisation_needs_per_step_rewards():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         VGCRLSAC("MultiInputPolicy", env, **FAST)
+
+
+def test_zero_discriminator_steps_leave_q_as_it_is():
+    model = make_model(disc_gradient_steps=0)
+    before = {k: v.clone() for k, v in model.discriminator.state_dict().items()}
+    model.learn(600)
+    assert model._n_updates > 0 and model.disc_n_updates == 0 and not model.shares_sac_batch
+    for key, value in model.discriminator.state_dict().items():
+        assert th.equal(value, before[key]), key
