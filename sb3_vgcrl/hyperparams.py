@@ -68,8 +68,10 @@ class HyperparamError(ValueError):
 
 
 def parse_value(text: str) -> Any:
-    """A value from the command line: rl-zoo's ``dict(...)`` or any YAML scalar, list or mapping."""
+    """A value from the command line: rl-zoo's ``dict(...)``, Python's ``None``, or any YAML scalar, list or mapping."""
     text = text.strip()
+    if text == "None":
+        return None
     if text.startswith("dict("):
         return parse_dict_literal(text)
     return yaml.safe_load(text)

@@ -16,7 +16,8 @@ from conftest import pendulum
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 
 ENV = "WindyPointMass2D-v0"
-TINY = ["-params", "learning_starts:150", "batch_size:32", "disc_batch_size:32", "policy_kwargs:dict(net_arch=[32, 32])"]
+# disc_batch_size:None (the default, spelled as rl-zoo users write it): q trains on SAC's batch.
+TINY = ["-params", "learning_starts:150", "batch_size:32", "disc_batch_size:None", "policy_kwargs:dict(net_arch=[32, 32])"]
 
 
 def run(*args, timeout=300, check=True):
@@ -45,6 +46,7 @@ def test_train_writes_the_rl_zoo_layout(trained):
     config = yaml.safe_load((folder / ENV / "config.yml").read_text())
     assert config["n_timesteps"] == 400 and config["learning_starts"] == 150 and config["latent_dim"] == 2
     assert config["policy_kwargs"] == {"net_arch": [32, 32]}
+    assert "disc_batch_size" in config and config["disc_batch_size"] is None
     assert "sb3_vgcrl.train" in (folder / ENV / "command.txt").read_text()
     evaluations = np.load(folder / "evaluations.npz")
     np.testing.assert_array_equal(evaluations["timesteps"], [200, 400])
@@ -55,7 +57,7 @@ def test_train_writes_the_rl_zoo_layout(trained):
     assert (folder / "learning_curve.png").stat().st_size > 1000
 
     model = VGCRLSAC.load(folder / f"{ENV}.zip")
-    assert model.num_timesteps == 400
+    assert model.num_timesteps == 400 and model.disc_batch_size is None and model.shares_sac_batch
     obs = {"observation": np.zeros(4, np.float32), "achieved_goal": np.zeros(2, np.float32),
            "desired_goal": np.full(2, 0.5, np.float32)}
     action, _ = model.predict(obs, deterministic=True)
