@@ -21,7 +21,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_vgcrl.discriminator import Discriminator
+from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
 from sb3_vgcrl.priors import Prior
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -86,7 +86,7 @@ def intrinsic_objective(rollouts: Rollouts, discriminator: Discriminator, prior:
     with th.no_grad():
         for z, goals in zip(rollouts.latents, rollouts.goals):
             latents = _torch(np.repeat(z[None], len(goals), axis=0), discriminator)
-            values = discriminator.log_prob(latents, _torch(goals, discriminator)) - prior.log_prob(latents)
+            values = intrinsic_reward(discriminator, prior, latents, _torch(goals, discriminator))
             total, count = total + float(values.sum()), count + len(goals)
     return total / max(count, 1)
 

@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_nor
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, intrinsic_reward
 from sb3_vgcrl.priors import Prior
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -173,7 +173,7 @@ class VGCRLSAC(SAC):
             loss.backward()
             self.disc_optimizer.step()
         self.disc_n_updates += 1
-        f_batch = (log_q.detach() - self.prior.log_prob(latents)).mean()  # type: ignore[union-attr]
+        f_batch = intrinsic_reward(self.discriminator, self.prior, latents, log_q=log_q).mean()  # type: ignore[arg-type]
         #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
         self.disc_last_step = (loss.detach(), f_batch)
 
