@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     from sb3_vgcrl.atomic import atomic_open
-    from sb3_vgcrl.experts import available_target_states, load_target_states, velocity_layout
+    from sb3_vgcrl.experts import target_states_for
     from sb3_vgcrl.metrics import model_metrics
     from sb3_vgcrl.enjoy import load_normalizer
     from sb3_vgcrl.runs import RunNotFound, find_model, load_run_config, make_latent_env
@@ -41,13 +41,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         folder, model_path = find_model(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint)
         hyperparams = load_run_config(folder, args.env)
-        name = args.target_states
-        if name is None and args.env in available_target_states():
-            name = args.env
-        target_states = None
-        if name is not None:
-            target_states = load_target_states(name)
-            velocity_layout(args.env)
+        target_states = target_states_for(args.env, args.target_states)
+        name = args.target_states or (args.env if target_states is not None else None)
         model = VGCRLSAC.load(model_path, device=args.device)
         normalizer = load_normalizer(folder / args.env / "vecnormalize.pkl", make_latent_env(args.env, hyperparams))
         metrics = model_metrics(model, args.env, hyperparams, target_states, n_episodes=args.n_episodes,

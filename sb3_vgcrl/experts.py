@@ -232,6 +232,21 @@ def load_target_states(name_or_path: str) -> TargetStates:
                             metadata)
 
 
+def target_states_for(env_id: str, name: Optional[str] = None) -> Optional[TargetStates]:
+    """The set to judge ``env_id`` on: ``name`` (a shipped set or a ``.npz`` path), or by default
+    the set shipped for ``env_id`` (None when there is none).
+
+    :raises ValueError: an unknown set, or an env without a velocity layout (LGR_v needs one).
+    """
+    if name is None:
+        if env_id not in available_target_states():
+            return None
+        name = env_id
+    states = load_target_states(name)
+    velocity_layout(env_id)
+    return states
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.experts", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -222,15 +222,12 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
 def train(args: argparse.Namespace) -> int:
     hyperparams = resolve_config(args)
     groups = split_hyperparams(hyperparams)
-    from sb3_vgcrl.experts import available_target_states, load_target_states, velocity_layout
+    from sb3_vgcrl.experts import target_states_for
 
     target_states, states_name = None, args.eval_target_states
-    if states_name == "auto":
-        states_name = args.env if args.env in available_target_states() else "none"
     if states_name != "none" and args.eval_freq > 0:
         try:
-            target_states = load_target_states(states_name)
-            velocity_layout(args.env)
+            target_states = target_states_for(args.env, None if states_name == "auto" else states_name)
         except ValueError as error:
             raise UserError(f"--eval-target-states: {error}") from None
     trained_agent = pathlib.Path(args.trained_agent) if args.trained_agent else None

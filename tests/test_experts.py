@@ -17,6 +17,7 @@ from sb3_vgcrl.experts import (
     load_target_states,
     make_task_env,
     save_target_states,
+    target_states_for,
     target_velocities,
     train_expert,
 )
@@ -90,3 +91,11 @@ def test_shipped_sets(env_id, n_states):
     assert states.observations.shape[0] == n_states
     for key in ("expert_budget_timesteps", "mean_tracking_error", "tracking_error_per_target", "velocity_obs_indices"):
         assert key in states.metadata
+
+
+def test_target_states_for_an_env():
+    assert target_states_for("WindyPointMass2D-v0") is None, "no set is shipped for it: LGR is skipped"
+    assert target_states_for("Ant-v4").observations.shape[0] == 294
+    assert target_states_for("Ant-v4", "HalfCheetah-v4").observations.shape[0] == 42
+    with pytest.raises(ValueError, match=r"env: no velocity layout for 'WindyPointMass2D-v0'"):
+        target_states_for("WindyPointMass2D-v0", "Ant-v4")
