@@ -46,6 +46,13 @@ def add_run_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="cpu")
 
 
+def load_run_from_flags(args: argparse.Namespace):
+    """The :class:`~sb3_vgcrl.runs.TrainedRun` that :func:`add_run_flags`' flags name."""
+    from sb3_vgcrl.runs import load_run
+
+    return load_run(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint, args.device)
+
+
 def latents_to_run(args: argparse.Namespace, prior, rng: np.random.Generator) -> List[np.ndarray]:
     if args.z is not None:
         try:
@@ -87,20 +94,18 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     if args.video is not None and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         os.environ["MUJOCO_GL"] = "egl"  # offscreen MuJoCo rendering on a machine without a screen
-    from sb3_vgcrl.runs import RunNotFound, find_model, load_run_config, make_latent_env
-    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+    from sb3_vgcrl.runs import RunNotFound
 
     try:
-        folder, model_path = find_model(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint)
-        hyperparams = load_run_config(folder, args.env)
-        model = VGCRLSAC.load(model_path, device=args.device)
+        trained = load_run_from_flags(args)
+        model, folder = trained.model, trained.folder
         latents = latents_to_run(args, model.prior, np.random.default_rng(args.seed))
     except (RunNotFound, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    env = make_latent_env(args.env, hyperparams, **({"render_mode": "rgb_array"} if args.video else {}))
+    env = trained.make_env(**({"render_mode": "rgb_array"} if args.video else {}))
     env.attach_discriminator(model.discriminator)
-    normalizer = load_normalizer(folder / args.env / "vecnormalize.pkl", env)
+    normalizer = trained.observation_normalizer(env)
 
     frames: list = []
     print(f"{'episode':>7}  {'latent':<28} {'intrinsic return':>16} {'F (nats/step)':>14} {'env return':>11} {'steps':>6}")
@@ -123,17 +128,6 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"video: {path}")
     env.close()
     return 0
-
-
-def load_normalizer(path: pathlib.Path, env):
-    """The run's VecNormalize statistics, when it was trained with ``normalize``."""
-    if not path.is_file():
-        return None
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    normalizer = VecNormalize.load(str(path), DummyVecEnv([lambda: env]))
-    normalizer.training = False
-    return normalizer
 
 
 def video_path(args: argparse.Namespace, folder: pathlib.Path) -> pathlib.Path:

@@ -32,20 +32,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     from sb3_vgcrl.atomic import atomic_open
+    from sb3_vgcrl.enjoy import load_run_from_flags
     from sb3_vgcrl.experts import target_states_for
     from sb3_vgcrl.metrics import model_metrics
-    from sb3_vgcrl.enjoy import load_normalizer
-    from sb3_vgcrl.runs import RunNotFound, find_model, load_run_config, make_latent_env
-    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+    from sb3_vgcrl.runs import RunNotFound
 
     try:
-        folder, model_path = find_model(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint)
-        hyperparams = load_run_config(folder, args.env)
+        trained = load_run_from_flags(args)
         target_states = target_states_for(args.env, args.target_states)
         name = args.target_states or (args.env if target_states is not None else None)
-        model = VGCRLSAC.load(model_path, device=args.device)
-        normalizer = load_normalizer(folder / args.env / "vecnormalize.pkl", make_latent_env(args.env, hyperparams))
-        metrics = model_metrics(model, args.env, hyperparams, target_states, n_episodes=args.n_episodes,
+        model, model_path = trained.model, trained.model_path
+        normalizer = trained.observation_normalizer()
+        metrics = model_metrics(model, args.env, trained.hyperparams, target_states, n_episodes=args.n_episodes,
                                 n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed,
                                 normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
     except (RunNotFound, ValueError) as error:

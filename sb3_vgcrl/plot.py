@@ -53,19 +53,16 @@ def parse_groups(specs: List[str]) -> Dict[str, List[pathlib.Path]]:
 
 
 def skills(args: argparse.Namespace) -> pathlib.Path:
-    from sb3_vgcrl.enjoy import sweep_latents
+    from sb3_vgcrl.enjoy import load_run_from_flags, sweep_latents
     from sb3_vgcrl.experts import VELOCITY_LAYOUTS
     from sb3_vgcrl.metrics import rollout
     from sb3_vgcrl.plots import plot_skills
-    from sb3_vgcrl.runs import find_model, load_run_config, make_latent_env
-    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 
-    folder, model_path = find_model(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint)
-    hyperparams = load_run_config(folder, args.env)
-    model = VGCRLSAC.load(model_path, device=args.device)
+    trained = load_run_from_flags(args)
+    model, folder = trained.model, trained.folder
     latents = np.stack(sweep_latents(model.prior, args.sweep))
     layout = VELOCITY_LAYOUTS.get(args.env)
-    result = rollout(model, lambda: make_latent_env(args.env, hyperparams), latents, seed=args.seed,
+    result = rollout(model, trained.make_env, latents, seed=args.seed,
                      max_steps=args.episode_steps, position_keys=layout.position_keys if layout else ())
     if layout is not None:
         trajectories, labels = result.positions, ("torso x", "torso y")

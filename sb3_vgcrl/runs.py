@@ -1,5 +1,6 @@
 """Finding and rebuilding trained runs from an rl-zoo-style log folder (train, enjoy, evaluate)."""
 
+import dataclasses
 import pathlib
 from typing import Any, Dict, Optional, Tuple
 
@@ -58,3 +59,48 @@ def load_run_config(folder: pathlib.Path, env_id: str) -> Dict[str, Any]:
     if not path.is_file():
         raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.train")
     return yaml.safe_load(path.read_text())
+
+
+@dataclasses.dataclass
+class TrainedRun:
+    """A run written by ``sb3_vgcrl.train`` and its loaded model (enjoy, evaluate, plot)."""
+
+    env_id: str
+    folder: pathlib.Path
+    model_path: pathlib.Path
+    #: the hyperparameters it was trained with
+    hyperparams: Dict[str, Any]
+    #: the loaded :class:`~sb3_vgcrl.VGCRLSAC` (no env)
+    model: Any
+
+    def make_env(self, **make_kwargs: Any) -> LatentGoalWrapper:
+        """One env built as the run's hyperparameters say."""
+        return make_latent_env(self.env_id, self.hyperparams, **make_kwargs)
+
+    def observation_normalizer(self, env: Optional[LatentGoalWrapper] = None):
+        """The run's ``VecNormalize`` (not training) when it was trained with ``normalize``, else None.
+
+        The policy must see ``normalizer.normalize_obs(obs)``; q reads the raw goal features.
+        """
+        path = self.folder / self.env_id / "vecnormalize.pkl"
+        if not path.is_file():
+            return None
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+        env = self.make_env() if env is None else env
+        normalizer = VecNormalize.load(str(path), DummyVecEnv([lambda: env]))
+        normalizer.training = False
+        return normalizer
+
+
+def load_run(log_folder: str, env_id: str, exp_id: int = 0, load_best: bool = False,
+             load_checkpoint: Optional[int] = None, device: str = "auto") -> TrainedRun:
+    """Find a run (see :func:`find_model`), read its hyperparameters and load its model.
+
+    :raises RunNotFound: no such run, model or config.
+    """
+    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+
+    folder, model_path = find_model(log_folder, env_id, exp_id, load_best, load_checkpoint)
+    hyperparams = load_run_config(folder, env_id)
+    return TrainedRun(env_id, folder, model_path, hyperparams, VGCRLSAC.load(model_path, device=device))
