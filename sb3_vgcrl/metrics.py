@@ -161,7 +161,7 @@ def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, ma
     return result
 
 
-class _NormalizedPolicy:
+class NormalizedPolicy:
     """A policy fed normalised observations (runs trained under VecNormalize); q still sees raw ones."""
 
     def __init__(self, policy: Any, normalize_obs: Callable[[Any], Any]):
@@ -196,7 +196,7 @@ def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_s
         goals = target_states.goal_features(wrapper.get("goal_indices"), wrapper.get("goal_info_keys"))
         kwargs = dict(target_goals=goals[chosen], target_observations=target_states.observations[chosen],
                       velocity_indices=target_states.velocity_obs_indices)
-    policy = model if normalize_obs is None else _NormalizedPolicy(model, normalize_obs)
+    policy = model if normalize_obs is None else NormalizedPolicy(model, normalize_obs)
     return evaluate_metrics(policy, model.discriminator, model.prior, lambda: make_latent_env(env_id, hyperparams),
                             n_episodes=n_episodes, max_steps=max_steps, seed=seed,
                             position_keys=layout.position_keys if layout else (), **kwargs)

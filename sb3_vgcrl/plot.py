@@ -62,7 +62,7 @@ def skills(args: argparse.Namespace) -> pathlib.Path:
     model, folder = trained.model, trained.folder
     latents = np.stack(sweep_latents(model.prior, args.sweep))
     layout = VELOCITY_LAYOUTS.get(args.env)
-    result = rollout(model, trained.make_env, latents, seed=args.seed,
+    result = rollout(trained.policy(), trained.make_env, latents, seed=args.seed,
                      max_steps=args.episode_steps, position_keys=layout.position_keys if layout else ())
     if layout is not None:
         trajectories, labels = result.positions, ("torso x", "torso y")

@@ -92,6 +92,14 @@ class TrainedRun:
         normalizer.training = False
         return normalizer
 
+    def policy(self) -> Any:
+        """The model as a policy of raw observations: it normalises them first when the run was
+        trained with ``normalize`` (``predict(obs, deterministic=True)``)."""
+        from sb3_vgcrl.metrics import NormalizedPolicy
+
+        normalizer = self.observation_normalizer()
+        return self.model if normalizer is None else NormalizedPolicy(self.model, normalizer.normalize_obs)
+
 
 def load_run(log_folder: str, env_id: str, exp_id: int = 0, load_best: bool = False,
              load_checkpoint: Optional[int] = None, device: str = "auto") -> TrainedRun:

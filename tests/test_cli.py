@@ -14,6 +14,7 @@ import yaml
 
 from conftest import pendulum
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
+from sb3_vgcrl.runs import load_run
 
 ENV = "WindyPointMass2D-v0"
 # disc_batch_size:None (the default, spelled as rl-zoo users write it): q trains on SAC's batch.
@@ -237,3 +238,10 @@ def test_normalize_writes_statistics_used_by_evaluate(tmp_path):
     out = tmp_path / "m.json"
     run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--n-episodes", "2", "--json", str(out))
     assert np.isfinite(json.loads(out.read_text())["F"])
+    # What plot skills rolls out: the policy fed the run's normalised observations.
+    trained = load_run(str(tmp_path), ENV)
+    normalizer = trained.observation_normalizer()
+    assert normalizer is not None and not normalizer.training
+    obs, _ = trained.make_env().reset(seed=0)
+    expected, _ = trained.model.predict(normalizer.normalize_obs(obs), deterministic=True)
+    np.testing.assert_array_equal(trained.policy().predict(obs, deterministic=True)[0], expected)
