@@ -33,6 +33,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
+from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.hyperparams import (
     HyperparamError,
     check,
@@ -176,8 +177,6 @@ def normalized(venv, training: bool):
 
 
 def atomic_text(path: pathlib.Path, text: str) -> None:
-    from sb3_vgcrl.atomic import atomic_open
-
     with atomic_open(path, "w") as file:
         file.write(text)
 
@@ -298,7 +297,8 @@ def train(args: argparse.Namespace) -> int:
         if args.save_replay_buffer:
             model.save_replay_buffer(run / "replay_buffer.pkl")
         if isinstance(env, VecNormalize):
-            env.save(str(config_dir / "vecnormalize.pkl"))
+            with atomic_path(config_dir / "vecnormalize.pkl") as tmp:
+                env.save(str(tmp))
     plot = plot_learning_curve([run], run / "learning_curve.png", title=args.env)
     if args.verbose:
         print(f"{'Stopped' if interrupted else 'Done'} after {model.num_timesteps} steps in {time.time() - start:.0f} s")
