@@ -115,12 +115,12 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     from stable_baselines3 import SAC
     from stable_baselines3.common.monitor import Monitor
 
-    from sb3_vgcrl.atomic import atomic_open
+    from sb3_vgcrl.atomic import atomic_open, with_suffix
 
     model = SAC("MlpPolicy", Monitor(make_task_env(env_id)), seed=seed, verbose=verbose, **sac_kwargs)
     start = time.time()
     model.learn(n_timesteps, progress_bar=False)
-    with atomic_open(out if out.suffix else out.with_suffix(".zip")) as file:
+    with atomic_open(with_suffix(out, "zip")) as file:
         model.save(file)
     return model, time.time() - start
 
@@ -267,12 +267,15 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     from stable_baselines3 import SAC
 
+    from sb3_vgcrl.atomic import atomic_open
+
     if args.command == "train":
         _, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed,
                                   learning_starts=args.learning_starts)
         meta = {"env_id": args.env, "n_timesteps": args.n_timesteps, "seconds": round(seconds, 1), "seed": args.seed,
                 "learning_starts": args.learning_starts}
-        (args.out.with_suffix(".json")).write_text(json.dumps(meta, indent=2) + "\n")
+        with atomic_open(args.out.with_suffix(".json"), "w") as file:
+            file.write(json.dumps(meta, indent=2) + "\n")
         print(f"expert: {args.out} ({args.n_timesteps} steps, {seconds:.0f} s)")
         return 0
     if not args.model.is_file():
