@@ -11,6 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
+from sb3_vgcrl.checks import check_choice, check_int
 from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward, repeat_rows
 from sb3_vgcrl.priors import Prior
 
@@ -52,10 +53,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             raise ValueError(
                 f"goal_selection_strategy: unknown strategy {goal_selection_strategy!r}; allowed: {', '.join(strategies)}"
             )
-        if relabel_latent not in RELABEL_LATENTS:
-            raise ValueError(f"relabel_latent: unknown value {relabel_latent!r}; allowed: {', '.join(RELABEL_LATENTS)}")
-        if isinstance(n_sampled_goal, bool) or not isinstance(n_sampled_goal, int) or n_sampled_goal < 0:
-            raise ValueError(f"n_sampled_goal: must be an integer >= 0, got {n_sampled_goal!r}")
+        check_choice("relabel_latent", relabel_latent, RELABEL_LATENTS)
+        n_sampled_goal = check_int("n_sampled_goal", n_sampled_goal, minimum=0)
         super().__init__(
             buffer_size,
             observation_space,
@@ -77,7 +76,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             self.her_ratio = 0.0
         self.discriminator: Optional[Discriminator] = None
         self.prior: Optional[Prior] = None
-        self._discriminator_step: Optional[Callable[[th.Tensor, th.Tensor], None]] = None
+        self._discriminator_step: Optional[Callable[[Optional[th.Tensor], th.Tensor], None]] = None
+        self._share_batch = False
         #: mean reward of the last sampled batch (a 0-d tensor; read it when logging)
         self.last_reward_mean: Optional[th.Tensor] = None
 
@@ -120,6 +120,11 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         buffer_idx, env_idx = np.unravel_index(sampled, is_valid.shape)
         return buffer_idx, env_idx
 
+    def has_finished_episode(self) -> bool:
+        """Whether any stored episode has ended: P-HER samples transitions of finished episodes only."""
+        upper = self.buffer_size if self.full else self.pos
+        return bool(np.any(self.ep_length[:upper] > 0))
+
     def relabel_latents(self, hindsight_params: Dict[str, th.Tensor]) -> th.Tensor:
         """z' from q's params for hindsight goal features: a sample or the mode, ``(n, G)``."""
         assert self.discriminator is not None, "attach() a discriminator before sampling"
@@ -128,19 +133,23 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         return self.discriminator.sample_from(hindsight_params)
 
     @contextlib.contextmanager
-    def training_discriminator(self, step: Callable[[th.Tensor, th.Tensor], None]) -> Iterator[None]:
-        """Inside this context every :meth:`sample` also trains q on the batch's real pairs.
+    def training_discriminator(self, step: Callable[[Optional[th.Tensor], th.Tensor], None],
+                               share_batch: bool = True) -> Iterator[None]:
+        """Inside this context every :meth:`sample` calls ``step(log_q, z)`` once, after the rewards.
 
-        The forward pass of q on the reached states ``g'`` that gives the rewards is run
-        with autograd (q in training mode), and ``step(log_q, z)`` gets ``log q(z | g')``
-        ``(batch,)`` of the REAL latents ``z`` ``(batch, G)`` (never the relabelled ones),
-        so q's update reuses it instead of sampling and evaluating a batch of its own.
+        ``z`` ``(batch, G)`` are the batch's REAL latents (never the relabelled ones). With
+        ``share_batch`` the forward pass of q on the reached states ``g'`` that gives the
+        rewards runs with autograd (q in training mode) and ``log_q`` is ``log q(z | g')``
+        ``(batch,)`` of those real pairs, so q's update reuses it instead of evaluating a
+        batch of its own; without, ``log_q`` is ``None``. The rewards use q as it was before
+        ``step``. VGCRLSAC opens this context around SAC's update, with its
+        :class:`~sb3_vgcrl.callbacks.DiscriminatorTrainer`'s ``on_sac_batch`` as ``step``.
         """
-        self._discriminator_step = step
+        self._discriminator_step, self._share_batch = step, share_batch
         try:
             yield
         finally:
-            self._discriminator_step = None
+            self._discriminator_step, self._share_batch = None, False
 
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
         """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled.
@@ -149,33 +158,53 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             ``log q(z | g') - log p(z)`` under the discriminator as it was at sampling time.
         """
         assert self.discriminator is not None and self.prior is not None, "attach() a discriminator before sampling"
-        q, step = self.discriminator, self._discriminator_step
+        step, with_grad = self._discriminator_step, self._discriminator_step is not None and self._share_batch
         batch_idx, env_idx = self._sample_valid_indices(batch_size)
         obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
         # z is constant within an episode: next_obs takes obs's (possibly relabelled) z below.
         next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
                     if key != "desired_goal"}
-
         real_latents = self.to_torch(obs["desired_goal"])
         n_virtual = int(self.her_ratio * batch_size)
-        q.train(step is not None)  # spectral norm's power iteration runs only when q learns
-        with th.set_grad_enabled(step is not None):
-            next_params = q.params(self.to_torch(next_obs["achieved_goal"]))
+        latents, rewards, log_q_real = self._latents_and_rewards(
+            real_latents, self.to_torch(next_obs["achieved_goal"]), batch_idx[:n_virtual], env_idx[:n_virtual], with_grad)
+        self.last_reward_mean = rewards.mean()
+        if step is not None:
+            step(log_q_real, real_latents)
+        return self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env)
+
+    def _latents_and_rewards(self, real_latents: th.Tensor, next_goals: th.Tensor, virtual_batch_idx: np.ndarray,
+                             virtual_env_idx: np.ndarray, with_grad: bool) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:
+        """Relabel the first ``n`` rows and score every row with one density evaluation.
+
+        :param real_latents: stored z, ``(batch, G)``. :param next_goals: g' ``(batch, dim_g)``.
+        :param virtual_batch_idx: buffer indices of the ``n`` rows to relabel (and ``virtual_env_idx``).
+        :param with_grad: run q's forward on ``g'`` with autograd, for q's own step.
+        :return: the batch's latents (relabelled first), their rewards ``(batch,)`` (no
+            gradient), and ``log q(z | g')`` of the REAL latents ``(batch,)`` when ``with_grad``.
+        """
+        q, batch_size, n_virtual = self.discriminator, len(real_latents), len(virtual_batch_idx)
+        assert q is not None and self.prior is not None
+        q.train(with_grad)  # spectral norm's power iteration runs only when q learns
+        with th.set_grad_enabled(with_grad):
+            next_params = q.params(next_goals)
             q.eval()
             new_latents = real_latents[:0]
             if n_virtual > 0:
                 with th.no_grad():
-                    hindsight_goals = self.to_torch(self._sample_goals(batch_idx[:n_virtual], env_idx[:n_virtual]))
+                    hindsight_goals = self.to_torch(self._sample_goals(virtual_batch_idx, virtual_env_idx))
                     new_latents = self.relabel_latents(q.params(hindsight_goals))
-            # One density evaluation: rows [0, batch) score the real z, the rest the relabelled z.
+            # Rows [0, batch) score the real z (q's loss), the rest the relabelled z (rewards).
             log_q = q.log_prob_from(repeat_rows(next_params, n_virtual), th.cat((real_latents, new_latents)))
         latents = th.cat((new_latents, real_latents[n_virtual:]))
         reward_log_q = th.cat((log_q[batch_size:], log_q[n_virtual:batch_size]))
-        rewards = intrinsic_reward(q, self.prior, latents, log_q=reward_log_q).reshape(-1, 1)
-        self.last_reward_mean = rewards.mean()
-        if step is not None:
-            step(log_q[:batch_size], real_latents)
+        rewards = intrinsic_reward(q, self.prior, latents, log_q=reward_log_q)
+        return latents, rewards, log_q[:batch_size] if with_grad else None
 
+    def _assemble(self, obs: Dict[str, np.ndarray], next_obs: Dict[str, np.ndarray], latents: th.Tensor,
+                  rewards: th.Tensor, batch_idx: np.ndarray, env_idx: np.ndarray,
+                  env: Optional[VecNormalize]) -> DictReplayBufferSamples:
+        """SB3's sample assembly with ``latents`` as both observations' z; VecNormalize as SB3 applies it."""
         dones = self.dones[batch_idx, env_idx] * (1 - self.timeouts[batch_idx, env_idx])
         if env is None:
             observations = {key: self.to_torch(value) for key, value in obs.items() if key != "desired_goal"}

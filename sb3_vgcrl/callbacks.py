@@ -1,54 +1,102 @@
-"""SB3 callbacks of the method: the discriminator's training loop and intrinsic evaluation."""
+"""SB3 callbacks of the method: q's training (its steps and logs) and intrinsic evaluation."""
 
-from typing import TYPE_CHECKING, Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-if TYPE_CHECKING:
-    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.discriminator import intrinsic_reward
 
 
 class DiscriminatorTrainer(BaseCallback):
-    """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs from the replay buffer.
+    """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's steps and logs.
 
-    :meth:`VGCRLSAC.learn` adds it by itself, first in the callback list. q takes
-    ``disc_gradient_steps`` steps per SAC gradient step, under SAC's own condition
-    (``num_timesteps > learning_starts``). With a shared batch (``disc_batch_size=None``)
-    the first of them happens inside SAC's update (see :meth:`VGCRLSAC.train`); this
-    callback takes the others at the end of each rollout, just before SAC's update.
-    Logs ``train/disc_loss`` (nats), ``train/F_batch`` (the batch estimate of F, nats),
-    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch) and
-    ``train/disc_n_updates``, all from the latest step.
+    :class:`~sb3_vgcrl.VGCRLSAC` builds it and installs it first in the callback list of
+    every ``learn()``; nothing else steps q's optimizer. q follows SAC's schedule without
+    re-deriving it: inside ``VGCRLSAC.train`` every batch SAC samples from the replay buffer
+    calls :meth:`on_sac_batch` once (the buffer's ``training_discriminator`` hook), and q
+    takes ``gradient_steps`` steps there. With ``batch_size=None`` the first of them trains
+    on the real pairs of SAC's own batch, whose ``log q(z | g')`` the buffer computed with
+    autograd while computing the rewards; the others (all of them with an integer
+    ``batch_size``) on batches of real pairs sampled for q alone.
+
+    Logs, recorded at every episode end (before SB3 dumps its rollout logs) from the latest
+    step: ``train/disc_loss`` (nats), ``train/F_batch`` (batch estimate of F, nats),
+    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch, nats) and
+    ``train/disc_n_updates``.
+
+    :param gradient_steps: q's steps per SAC gradient step (>= 0).
+    :param batch_size: ``None``: share SAC's batch; an integer: q's own batch size.
     """
 
-    model: "VGCRLSAC"
+    model: Any  # a VGCRLSAC; typed loosely so that this module does not import the algorithm
 
-    def __init__(self, verbose: int = 0):
+    def __init__(self, gradient_steps: int = 1, batch_size: Optional[int] = None, verbose: int = 0):
         super().__init__(verbose)
-        self._rollout_env_steps = 0
+        self.gradient_steps = gradient_steps
+        self.batch_size = batch_size
+        #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
+        self.last_step: Optional[tuple] = None
 
-    def _on_rollout_start(self) -> None:
-        self._rollout_env_steps = 0
+    @property
+    def shares_sac_batch(self) -> bool:
+        """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
+        return self.batch_size is None and self.gradient_steps > 0
+
+    def on_sac_batch(self, log_q: Optional[th.Tensor], latents: th.Tensor) -> None:
+        """q's steps for one SAC gradient step, called by the buffer once SAC's batch is sampled.
+
+        :param log_q: ``log q(z | g')`` of the batch's real pairs, ``(batch,)``, with autograd,
+            when the batch is shared; ``None`` otherwise.
+        :param latents: the batch's real z, ``(batch, G)``.
+        """
+        own_steps = self.gradient_steps
+        if log_q is not None:
+            self.step(log_q, latents)
+            own_steps -= 1
+        for _ in range(own_steps):
+            self.step_on_own_batch()
+
+    def step(self, log_q: th.Tensor, latents: th.Tensor) -> None:
+        """One optimizer step of q on the loss ``-mean log q(z | g')`` of a batch of real pairs.
+
+        :param log_q: ``log q(z | g')``, ``(batch,)``, with autograd.
+        :param latents: the real z, ``(batch, G)`` (for the batch estimate of F).
+        """
+        model = self.model
+        loss = -log_q.mean()
+        if model.disc_optimizer is not None:
+            model.disc_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            model.disc_optimizer.step()
+        model.disc_n_updates += 1
+        f_batch = intrinsic_reward(model.discriminator, model.prior, latents, log_q=log_q).mean()
+        self.last_step = (loss.detach(), f_batch)
+
+    def step_on_own_batch(self) -> None:
+        """One step on real pairs sampled for q alone (``batch_size``, or SAC's when sharing)."""
+        model, q = self.model, self.model.discriminator
+        latents, next_goals = model.replay_buffer.sample_latent_pairs(self.batch_size or model.batch_size)
+        q.train()  # spectral norm's power iteration runs only when q learns
+        log_q = q.log_prob(latents, next_goals)
+        q.eval()
+        self.step(log_q, latents)
 
     def _on_step(self) -> bool:
-        self._rollout_env_steps += self.model.n_envs
+        if np.any(self.locals.get("dones", False)):
+            self.record_logs()
         return True
 
-    def _on_rollout_end(self) -> None:
-        model = self.model
-        if not model.num_timesteps > model.learning_starts:
-            return
-        sac_steps = model.gradient_steps if model.gradient_steps >= 0 else self._rollout_env_steps
-        steps_per_sac_step = model.disc_gradient_steps - int(model.shares_sac_batch)
-        for _ in range(sac_steps * steps_per_sac_step):
-            model.train_discriminator_step()
-        if model.disc_last_step is not None:
-            loss, f_batch = model.disc_last_step
+    def record_logs(self) -> None:
+        """Record q's latest step and the latest batch's mean reward in the logger."""
+        if self.last_step is not None:
+            loss, f_batch = self.last_step
             self.logger.record("train/disc_loss", loss.item())
             self.logger.record("train/F_batch", f_batch.item())
-            self.logger.record("train/disc_n_updates", model.disc_n_updates, exclude="tensorboard")
-        last_reward = model.replay_buffer.last_reward_mean  # type: ignore[union-attr]
+            self.logger.record("train/disc_n_updates", self.model.disc_n_updates, exclude="tensorboard")
+        last_reward = self.model.replay_buffer.last_reward_mean
         if last_reward is not None:
             self.logger.record("train/intrinsic_reward", last_reward.item())
 
@@ -56,11 +104,13 @@ class DiscriminatorTrainer(BaseCallback):
 class IntrinsicEvalCallback(EvalCallback):
     """SB3's EvalCallback judged by the intrinsic objective.
 
-    The eval env is a LatentGoalWrapper env (z from the prior at each reset); the callback
-    attaches the model's q to it, so episode returns are intrinsic returns
-    ``sum_t log q(z|s_t) - log p(z)``. It also logs ``eval/F`` (the per-step mean, nats)
-    and stores it as ``F`` in ``evaluations.npz``; the best model is the one with the
-    highest mean intrinsic return (the same ranking as F for fixed-length episodes).
+    The eval env is a LatentGoalWrapper env (z from the prior at each reset); the model
+    attaches its q to it (VGCRLSAC does so for the eval env of every EvalCallback given to
+    ``learn``), so episode returns are intrinsic returns ``sum_t log q(z|s_t) - log p(z)``.
+    It also logs ``eval/F`` (the per-step mean, nats) and stores it as ``F`` in
+    ``evaluations.npz``; the best model is the one with the highest mean intrinsic return
+    (the same ranking as F for fixed-length episodes). Every ``eval/*`` value is in the
+    logger's dump of its own evaluation, at that evaluation's step.
 
     :param extra_metrics: called with the model at each evaluation; its values (e.g. LGR_z,
         LGR_v, coverage from :func:`sb3_vgcrl.metrics.model_metrics`) are logged as
@@ -75,32 +125,39 @@ class IntrinsicEvalCallback(EvalCallback):
         self.evaluations_f: List[float] = []
         self.evaluations_extra: Dict[str, List[float]] = {}
 
-    def _init_callback(self) -> None:
-        super()._init_callback()
-        self.eval_env.env_method("attach_discriminator", self.model.discriminator)
-
     def _on_step(self) -> bool:
-        n_before = len(self.evaluations_results)
-        keep_going = super()._on_step()
-        if len(self.evaluations_results) > n_before:
-            returns = np.asarray(self.evaluations_results[-1], dtype=np.float64)
-            lengths = np.asarray(self.evaluations_length[-1], dtype=np.float64)
-            self.evaluations_f.append(float(np.sum(returns) / np.sum(lengths)))
-            self.logger.record("eval/F", self.evaluations_f[-1])
-            if self.extra_metrics is not None:
-                for key, value in self.extra_metrics(self.model).items():
-                    if key == "F":
-                        continue  # F comes from the evaluation episodes above
-                    value = np.nan if value is None else float(value)
-                    self.evaluations_extra.setdefault(key, []).append(value)
-                    self.logger.record(f"eval/{key}", value)
-            if self.log_path is not None:
-                np.savez(
-                    self.log_path,
-                    timesteps=self.evaluations_timesteps,
-                    results=self.evaluations_results,
-                    ep_lengths=self.evaluations_length,
-                    F=self.evaluations_f,
-                    **self.evaluations_extra,
-                )
+        if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+            return super()._on_step()
+        logger, dump, recorded = self.logger, self.logger.dump, []
+
+        def record_then_dump(step: int = 0) -> None:
+            if not recorded:
+                self._record_intrinsic_metrics()
+                recorded.append(True)
+            dump(step)
+
+        # SB3 dumps the logger inside its _on_step, right after the evaluation: our values
+        # must be recorded before that dump to appear at this evaluation's step.
+        logger.dump = record_then_dump  # type: ignore[method-assign]
+        try:
+            keep_going = super()._on_step()
+        finally:
+            del logger.dump
+        if self.log_path is not None:
+            with atomic_open(f"{self.log_path}.npz") as file:
+                np.savez(file, timesteps=self.evaluations_timesteps, results=self.evaluations_results,
+                         ep_lengths=self.evaluations_length, F=self.evaluations_f, **self.evaluations_extra)
         return keep_going
+
+    def _record_intrinsic_metrics(self) -> None:
+        values = self.logger.name_to_value
+        # sum of returns / sum of lengths = mean return / mean length
+        self.evaluations_f.append(float(values["eval/mean_reward"] / values["eval/mean_ep_length"]))
+        self.logger.record("eval/F", self.evaluations_f[-1])
+        if self.extra_metrics is not None:
+            for key, value in self.extra_metrics(self.model).items():
+                if key == "F":
+                    continue  # F comes from the evaluation episodes above
+                value = np.nan if value is None else float(value)
+                self.evaluations_extra.setdefault(key, []).append(value)
+                self.logger.record(f"eval/{key}", value)

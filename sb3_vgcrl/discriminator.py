@@ -34,12 +34,14 @@ from torch.distributions import (
 )
 from torch.nn.utils.parametrizations import spectral_norm
 
+from sb3_vgcrl.checks import check_choice, check_int, check_number
 from sb3_vgcrl.priors import Prior
 
 FAMILIES = ("gaussian", "gmm", "categorical")
 STD_MODES = ("fixed", "learned", "full")
 MAPPINGS = ("mlp", "identity", "linear")
-# z is clamped this far inside (-1, 1) before atanh, so log q stays finite on the edge.
+# Under tanh every z (sampled, mode, or given) lies this far inside (-1, 1): |u| <= atanh(1 - 1e-6)
+# = 7.25, so log q stays finite and a sampled z is scored exactly where it lies.
 TANH_EPS = 1e-6
 
 
@@ -105,18 +107,17 @@ class PosteriorConfig:
 
     def check_choices(self, prior: Prior) -> None:
         """The checks that need no goal-feature size (the train command runs them before any env exists)."""
-        _check_choice("posterior.family", self.family, FAMILIES)
-        _check_choice("posterior.mapping", self.mapping, MAPPINGS)
+        check_choice("posterior.family", self.family, FAMILIES)
+        check_choice("posterior.mapping", self.mapping, MAPPINGS)
         if self.family == "gaussian":
-            _check_choice("posterior.std", self.std, STD_MODES)
+            check_choice("posterior.std", self.std, STD_MODES)
         if prior.discrete != (self.family == "categorical"):
             allowed = "categorical" if prior.discrete else "gaussian or gmm"
             raise ValueError(
                 f"posterior.family: {self.family!r} does not fit the {prior.name!r} prior; allowed: {allowed}"
             )
         if self.family == "gmm":
-            if isinstance(self.n_components, bool) or not isinstance(self.n_components, int) or self.n_components < 2:
-                raise ValueError(f"posterior.n_components: a GMM needs K >= 2 components, got {self.n_components!r}")
+            check_int("posterior.n_components", self.n_components, minimum=2, message="a GMM needs K >= 2 components")
             if self.mapping == "identity":
                 raise ValueError("posterior.mapping: 'identity' is not defined for a GMM; allowed: mlp, linear")
         if not self.log_std_min < self.log_std_max:
@@ -129,13 +130,21 @@ class PosteriorConfig:
             raise ValueError("posterior.tanh: a categorical posterior has no tanh; allowed: None or False")
 
 
-def _check_choice(field: str, value: Any, allowed: Tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ValueError(f"{field}: unknown value {value!r}; allowed: {', '.join(allowed)}")
+def check_spectral_norm(c: Any) -> float:
+    """The Lipschitz scale c of ``spectral_norm`` (0 = off). :return: it as ``float``."""
+    try:
+        return check_number("spectral_norm", c, minimum=0.0)
+    except ValueError:
+        raise ValueError(f"spectral_norm: the Lipschitz scale c must be a finite number >= 0 (0 = off), got {c!r}") from None
 
 
 class LipschitzLinear(nn.Module):
     """A spectrally normalised linear layer scaled by ``c``: its weight has largest singular value c.
+
+    The weight is torch's ``spectral_norm`` parametrization times c, recomputed at every
+    forward (no cache of ours: a cached weight went stale under fused Adam, whose step does
+    not bump the parameters' versions). In training mode each forward first runs one power
+    iteration; in eval mode it only divides by the current estimate of sigma_max.
 
     :param in_features: input size.
     :param out_features: output size.
@@ -146,30 +155,11 @@ class LipschitzLinear(nn.Module):
         super().__init__()
         self.linear = spectral_norm(nn.Linear(in_features, out_features))
         self.lipschitz = float(lipschitz)
-        self._cached_weight: Optional[th.Tensor] = None
-        self._cache_key: Tuple[int, ...] = ()
 
     @property
     def weight(self) -> th.Tensor:
-        """The effective weight ``c * W / sigma_max(W)``, shape ``(out, in)``.
-
-        Outside training and autograd (rewards, relabelling) it is reused until W or the
-        power-iteration vectors change: recomputing it costs more than the layer itself.
-        A weight computed with autograd is kept (detached) for that reuse as well.
-        """
-        if self.training or th.is_grad_enabled():
-            weight = self.lipschitz * self.linear.weight  # in training, one power iteration first
-            self._cached_weight, self._cache_key = weight.detach(), self._weight_key()
-            return weight
-        if self._cached_weight is None or self._weight_key() != self._cache_key:
-            self._cached_weight, self._cache_key = self.lipschitz * self.linear.weight, self._weight_key()
-        return self._cached_weight
-
-    def _weight_key(self) -> Tuple[int, ...]:
-        parametrization = self.linear.parametrizations.weight
-        original, norm = parametrization.original, parametrization[0]
-        # data_ptr changes when .to() or load moves the tensors; _version when they change in place.
-        return (original._version, original.data_ptr(), norm._u._version, norm._u.data_ptr(), norm._v._version)
+        """The effective weight ``c * W / sigma_max(W)``, shape ``(out, in)``."""
+        return self.lipschitz * self.linear.weight
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         return nn.functional.linear(x, self.weight, self.linear.bias)
@@ -186,8 +176,7 @@ class Discriminator(nn.Module):
 
     def __init__(self, goal_dim: int, prior: Prior, config: PosteriorConfig, lipschitz: float = 0.0):
         super().__init__()
-        if isinstance(lipschitz, bool) or not isinstance(lipschitz, (int, float)) or lipschitz < 0 or not math.isfinite(lipschitz):
-            raise ValueError(f"spectral_norm: the Lipschitz scale c must be a finite number >= 0 (0 = off), got {lipschitz!r}")
+        check_spectral_norm(lipschitz)
         config.validate(prior, goal_dim)
         self.goal_dim = int(goal_dim)
         self.latent_dim = prior.dim
@@ -291,22 +280,35 @@ class Discriminator(nn.Module):
         """q(. | g) for a batch ``g`` of shape ``(batch, goal_dim)``."""
         return self.distribution_from(self.params(g))
 
+    def _inside_box(self, z: th.Tensor) -> th.Tensor:
+        """Under tanh, z clipped to ``[-1 + TANH_EPS, 1 - TANH_EPS]``; otherwise z itself."""
+        return z.clamp(-1.0 + TANH_EPS, 1.0 - TANH_EPS) if self.use_tanh else z
+
     def log_prob_from(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
-        """``log q(z | g)`` in nats, shape ``(batch,)``, from :meth:`params`' output."""
-        if self.use_tanh:
-            z = z.clamp(-1.0 + TANH_EPS, 1.0 - TANH_EPS)
-        return self.distribution_from(params).log_prob(z)
+        """``log q(z | g)`` in nats, shape ``(batch,)``, from :meth:`params`' output.
+
+        Under tanh a z on the box's edge is scored at the clipped point (see ``TANH_EPS``).
+        """
+        return self.distribution_from(params).log_prob(self._inside_box(z))
 
     def sample_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:
-        """One z per row of :meth:`params`' output, ``(batch, G)``, in the prior's support."""
+        """One z per row of :meth:`params`' output, ``(batch, G)``, in the prior's support.
+
+        Under tanh the sample is clipped to ``1 - TANH_EPS`` in absolute value (a wide q
+        draws |u| > 7.25, whose tanh rounds to 1), so the z a relabelled transition carries
+        is the z its reward scores.
+        """
         with th.no_grad():
-            return self.distribution_from(params).sample()
+            return self._inside_box(self.distribution_from(params).sample())
 
     def mode_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:
-        """The most likely z, ``(batch, G)``, from :meth:`params`' output.
+        """The deterministic latent of each row, ``(batch, G)``, from :meth:`params`' output.
 
-        Decision: for a GMM, the mean of the component with the largest weight; under tanh,
-        ``tanh`` of the mode of u (the usual deterministic choice; exact for identity GCRL).
+        Decision: categorical: the most likely class; Gaussian without tanh: the mean (the
+        mode); GMM: the mean of the component with the largest weight; under tanh:
+        ``tanh`` of that point of u. Under tanh this is NOT the most likely z once the
+        std of u exceeds about 0.71 (the density of z then peaks elsewhere, up to the box's
+        edge); it is the usual deterministic choice and exact for identity GCRL.
         """
         cfg, mean = self.config, params["mean"]
         if cfg.family == "categorical":
@@ -314,7 +316,7 @@ class Discriminator(nn.Module):
         if cfg.family == "gmm":
             best = params["mix_logits"].argmax(dim=-1)
             mean = mean[th.arange(mean.shape[0], device=mean.device), best]
-        return th.tanh(mean) if self.use_tanh else mean
+        return self._inside_box(th.tanh(mean)) if self.use_tanh else mean
 
     def log_prob(self, z: th.Tensor, g: th.Tensor) -> th.Tensor:
         """:param z: ``(batch, G)`` (one-hot for categorical). :param g: ``(batch, goal_dim)``.
@@ -328,7 +330,7 @@ class Discriminator(nn.Module):
         return self.sample_from(self.params(g))
 
     def mode(self, g: th.Tensor) -> th.Tensor:
-        """The most likely z for each row of g, shape ``(batch, G)`` (see :meth:`mode_from`)."""
+        """The deterministic latent for each row of g, shape ``(batch, G)`` (see :meth:`mode_from`)."""
         return self.mode_from(self.params(g))
 
     def stddev(self, g: th.Tensor) -> th.Tensor:

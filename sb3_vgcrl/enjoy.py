@@ -104,6 +104,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     env = trained.make_env(**({"render_mode": "rgb_array"} if args.video else {}))
+    env.step_reward = "step"  # every step's reward, so that an episode cut by -n is summed too
     env.attach_discriminator(model.discriminator)
     normalizer = trained.observation_normalizer(env)
 

@@ -12,6 +12,9 @@ import pathlib
 from typing import Any, Dict, Optional, Tuple, Union
 
 import yaml
+from stable_baselines3.common.utils import LinearSchedule
+
+from sb3_vgcrl.checks import check_int, check_number
 
 DEFAULT_FILE = "vgcrl_sac.yml"
 
@@ -55,12 +58,13 @@ KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = {
     "goal_info_keys": ((list, _none), "wrapper"),
     "step_reward": ((str,), "wrapper"),
     # the run
-    "n_timesteps": (_number, "run"),
+    "n_timesteps": (_number, "run"),  # floats such as 1e6 are read as integers
     "n_envs": ((int,), "run"),
     "normalize": ((bool,), "run"),
     "env_kwargs": ((dict, str), "run"),
 }
 _DICT_KEYS = ("policy_kwargs", "posterior", "env_kwargs")
+_SCHEDULE_KEYS = ("learning_rate",)
 
 
 class HyperparamError(ValueError):
@@ -131,8 +135,24 @@ def entry_for(env_id: str, data: Dict[str, Dict[str, Any]], source: str) -> Dict
     return dict(data[env_id])
 
 
+def _as_number(key: str, value: Any, types: Tuple[type, ...]) -> Any:
+    """PyYAML reads ``1e-4`` and ``2e2`` as strings (YAML 1.1 wants ``1.0e-4``): read them as numbers.
+    A float with an integral value is an int where the key takes integers (``2e2`` -> 200)."""
+    if isinstance(value, str) and (float in types or int in types):
+        try:
+            value = float(value)
+        except ValueError:
+            return value
+    if isinstance(value, float) and value.is_integer() and int in types and (float not in types or key == "n_timesteps"):
+        value = int(value)
+    return value
+
+
 def check(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
-    """Check every key and type; parse ``dict(...)`` strings. :return: a checked copy."""
+    """Check every key and type; parse ``dict(...)`` strings and numbers written as strings.
+
+    :return: a checked copy.
+    """
     checked: Dict[str, Any] = {}
     for key, value in hyperparams.items():
         if key not in KEYS:
@@ -140,8 +160,13 @@ def check(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
         types, _ = KEYS[key]
         if key in _DICT_KEYS and isinstance(value, str):
             value = parse_dict_literal(value)
-        if key == "n_timesteps" and isinstance(value, float) and value.is_integer():
-            value = int(value)
+        value = _as_number(key, value, types)
+        if key in _SCHEDULE_KEYS and isinstance(value, str) and parse_schedule(value) is None:
+            raise HyperparamError(f"{where}: {key!r} must be a number or rl-zoo's lin_<initial value>, got {value!r}")
+        if key == "train_freq" and isinstance(value, list):
+            if not (len(value) == 2 and isinstance(value[0], int) and not isinstance(value[0], bool) and value[0] >= 1
+                    and value[1] in ("step", "episode")):
+                raise HyperparamError(f"{where}: 'train_freq' must be an integer or [n, step|episode], got {value!r}")
         wrong_bool = isinstance(value, bool) and bool not in types
         if wrong_bool or not isinstance(value, types):
             allowed = " or ".join("null" if t is _none else t.__name__ for t in types)
@@ -156,3 +181,74 @@ def split_hyperparams(hyperparams: Dict[str, Any]) -> Dict[str, Dict[str, Any]]:
     for key, value in hyperparams.items():
         groups[KEYS[key][1]][key] = value
     return groups
+
+
+def parse_schedule(text: str) -> Optional[float]:
+    """The initial value of rl-zoo's ``"lin_<value>"`` (a linear decay to 0), else None."""
+    kind, sep, initial = text.partition("_")
+    if kind != "lin" or not sep:
+        return None
+    try:
+        value = float(initial)
+    except ValueError:
+        return None
+    return value if value > 0 else None
+
+
+def model_arguments(model_hyperparams: Dict[str, Any]) -> Dict[str, Any]:
+    """The model group of checked hyperparameters as VGCRLSAC's keyword arguments, converted as
+    rl-zoo converts them: ``lin_<v>`` -> a linear schedule from v to 0, ``train_freq`` lists -> tuples."""
+    arguments = dict(model_hyperparams)
+    for key in _SCHEDULE_KEYS:
+        if isinstance(arguments.get(key), str):
+            arguments[key] = LinearSchedule(parse_schedule(arguments[key]), 0.0, 1.0)
+    if isinstance(arguments.get("train_freq"), list):
+        arguments["train_freq"] = tuple(arguments["train_freq"])
+    return arguments
+
+
+def check_ranges(hyperparams: Dict[str, Any]) -> None:
+    """Value ranges of checked hyperparameters (types are :func:`check`'s); the rest (q's
+    choices, P-HER options, dims) is checked by the wrapper and the model as they are built.
+
+    :raises ValueError: naming the key, the value and the allowed range.
+    """
+    h = hyperparams
+    for key in ("n_timesteps", "n_envs", "batch_size", "buffer_size", "target_update_interval"):
+        if key in h:
+            check_int(key, h[key], minimum=1)
+    if "learning_starts" in h:
+        check_int("learning_starts", h["learning_starts"], minimum=0)
+    if "gradient_steps" in h and h["gradient_steps"] != -1:
+        check_int("gradient_steps", h["gradient_steps"], minimum=1)
+    if "gamma" in h:
+        check_number("gamma", h["gamma"], minimum=0.0, maximum=1.0)
+    if "tau" in h:
+        check_number("tau", h["tau"], minimum=0.0, maximum=1.0, strict_minimum=True)
+    for key in ("learning_rate", "disc_learning_rate"):
+        if key in h and not isinstance(h[key], str):
+            check_number(key, h[key], minimum=0.0, strict_minimum=True)
+    if isinstance(h.get("train_freq"), int):
+        check_int("train_freq", h["train_freq"], minimum=1)
+    ent_coef = h.get("ent_coef")
+    if isinstance(ent_coef, str):
+        kind, sep, initial = ent_coef.partition("_")
+        if kind != "auto" or (sep and not _positive_float(initial)):
+            raise ValueError(f"ent_coef: must be a number > 0, 'auto' or 'auto_<initial value > 0>', got {ent_coef!r}")
+    elif ent_coef is not None:
+        check_number("ent_coef", ent_coef, minimum=0.0, strict_minimum=True)
+    net_arch = (h.get("policy_kwargs") or {}).get("net_arch")
+    if net_arch is not None:
+        layers = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]
+        for sizes in layers:
+            if not isinstance(sizes, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1
+                                                      for n in sizes):
+                raise ValueError(f"policy_kwargs.net_arch: layer sizes must be integers >= 1 "
+                                 f"(a list, or a dict of lists for pi and qf), got {net_arch!r}")
+
+
+def _positive_float(text: str) -> bool:
+    try:
+        return float(text) > 0
+    except ValueError:
+        return False

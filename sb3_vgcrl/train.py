@@ -37,8 +37,10 @@ from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.hyperparams import (
     HyperparamError,
     check,
+    check_ranges,
     close_matches,
     entry_for,
+    model_arguments,
     parse_key_values,
     read_file,
     split_hyperparams,
@@ -133,9 +135,7 @@ def check_values(hyperparams: Dict[str, Any]) -> None:
     try:
         prior = make_prior(hyperparams.get("prior", "uniform"), hyperparams.get("latent_dim", 2))
         PosteriorConfig.from_any(hyperparams.get("posterior")).check_choices(prior)
-        for key in ("n_timesteps", "n_envs"):
-            if key in hyperparams and hyperparams[key] < 1:
-                raise ValueError(f"{key}: must be >= 1, got {hyperparams[key]!r}")
+        check_ranges(hyperparams)
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
 
@@ -206,7 +206,7 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
             if args.verbose:
                 print(f"Loaded the replay buffer from {buffer_path}")
         return env, model
-    model_kwargs = dict(groups["model"])
+    model_kwargs = model_arguments(groups["model"])
     policy = model_kwargs.pop("policy", "MultiInputPolicy")
     if groups["buffer"]:
         model_kwargs["replay_buffer_kwargs"] = groups["buffer"]
@@ -252,8 +252,8 @@ def train(args: argparse.Namespace) -> int:
     n_envs = groups["run"].get("n_envs", 1)
     try:
         env, model = build_env_and_model(args, hyperparams, run, seed, trained_agent)
-    except UserError:
-        shutil.rmtree(run)  # nothing was trained: leave no empty run behind
+    except BaseException:
+        shutil.rmtree(run, ignore_errors=True)  # nothing was trained: leave no half-made run behind
         raise
 
     callbacks: List[Any] = []
@@ -303,8 +303,10 @@ def train(args: argparse.Namespace) -> int:
     if args.verbose:
         print(f"{'Stopped' if interrupted else 'Done'} after {model.num_timesteps} steps in {time.time() - start:.0f} s")
         print(f"  model:          {run / (args.env + '.zip')}")
-        if args.eval_freq > 0:
+        if (run / "best_model.zip").is_file():
             print(f"  best model:     {run / 'best_model.zip'} (by the intrinsic objective)")
+        elif args.eval_freq > 0:
+            print(f"  best model:     none (no evaluation ran: the run was shorter than --eval-freq {args.eval_freq})")
         print(f"  logs:           {run} (monitor files, evaluations.npz, {args.env}/config.yml)")
         if plot is not None:
             print(f"  learning curve: {plot}")

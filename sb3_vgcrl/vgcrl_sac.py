@@ -1,22 +1,44 @@
-"""VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q."""
+"""VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q.
+
+One SAC gradient step, in order (``VGCRLSAC.train`` -> SB3's ``SAC.train``):
+
+1. sample: SAC asks the :class:`~sb3_vgcrl.PosteriorHerReplayBuffer` for a batch of
+   transitions of finished episodes (uniform over them);
+2. relabel: its first ``her_ratio`` share of rows gets z' ~ q(. | g_h) (or the mode) of a
+   hindsight state g_h of the same episode (no gradient);
+3. rewards: one forward of q on the reached states g' (with autograd when q shares the
+   batch) scores the real z and the relabelled z' together; every row's reward is
+   ``log q(z | g') - log p(z)`` under q as it is now (detached);
+4. q's steps (:class:`~sb3_vgcrl.callbacks.DiscriminatorTrainer`): with ``disc_batch_size=None``
+   one Adam step on ``-mean log q(z | g')`` of the batch's REAL pairs (reusing step 3's
+   forward), then ``disc_gradient_steps - 1`` steps on real pairs sampled for q alone
+   (all ``disc_gradient_steps`` of them with an integer ``disc_batch_size``);
+5. SAC's step on the batch of step 1-3: critics, actor, entropy coefficient, target update;
+6. logs: SAC's ``train/*`` at the end of each ``train()`` call; q's ``train/disc_*`` by the
+   trainer at every episode end.
+
+Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) AND an episode
+has finished (P-HER samples finished episodes only); a run continued without its replay
+buffer first collects ``learning_starts`` fresh transitions.
+"""
 
 import io
 import pathlib
 import warnings
 from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
 
-import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from stable_baselines3.common.callbacks import BaseCallback, ConvertCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
 
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, intrinsic_reward
+from sb3_vgcrl.checks import check_int, check_number
+from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, check_spectral_norm
 from sb3_vgcrl.priors import Prior
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -27,7 +49,10 @@ class VGCRLSAC(SAC):
 
     The env must be a :class:`~sb3_vgcrl.LatentGoalWrapper` (it holds the prior p(z)).
     The model builds q(z | g) (``model.discriminator``) and its optimizer, attaches them to
-    the env and the replay buffer, and trains q through a callback that ``learn()`` adds.
+    the env and the replay buffer, and trains q through a
+    :class:`~sb3_vgcrl.callbacks.DiscriminatorTrainer` callback that ``learn()`` installs.
+    ``seed`` seeds q's initial weights too. The eval env of every ``EvalCallback`` given to
+    ``learn`` gets q attached; for other envs (e.g. ``evaluate_policy``) call :meth:`attach`.
 
     :param policy: as SAC (``"MultiInputPolicy"`` for the wrapper's dict observations).
     :param env: a LatentGoalWrapper env, or a VecEnv of them.
@@ -67,10 +92,10 @@ class VGCRLSAC(SAC):
     ):
         # Checks that need no env come first, so bad input fails before anything is built.
         self.posterior = PosteriorConfig.from_any(posterior)
-        self.spectral_norm = spectral_norm  # checked by the Discriminator, built before the buffer
-        self.disc_learning_rate = _check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict=True)
-        self.disc_batch_size = None if disc_batch_size is None else _check_int("disc_batch_size", disc_batch_size, minimum=1)
-        self.disc_gradient_steps = _check_int("disc_gradient_steps", disc_gradient_steps, minimum=0)
+        self.spectral_norm = check_spectral_norm(spectral_norm)
+        self.disc_learning_rate = check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict_minimum=True)
+        self.disc_batch_size = None if disc_batch_size is None else check_int("disc_batch_size", disc_batch_size, minimum=1)
+        self.disc_gradient_steps = check_int("disc_gradient_steps", disc_gradient_steps, minimum=0)
         replay_buffer_class = PosteriorHerReplayBuffer if replay_buffer_class is None else replay_buffer_class
         if not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, PosteriorHerReplayBuffer)):
             raise ValueError(
@@ -78,8 +103,11 @@ class VGCRLSAC(SAC):
                 f"PosteriorHerReplayBuffer (sub)class, got {replay_buffer_class!r}"
             )
         self.disc_n_updates = 0
-        self.disc_last_step: Optional[Tuple[th.Tensor, th.Tensor]] = None
         self.prior: Optional[Prior] = None
+        self.disc_trainer = DiscriminatorTrainer(self.disc_gradient_steps, self.disc_batch_size)
+        # Env step after which training may start (a run continued without its buffer).
+        self._train_after_step = 0
+        self._buffer_has_episode = False
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -101,14 +129,8 @@ class VGCRLSAC(SAC):
             )
         assert self.prior is not None, "the prior comes from the env (or from the saved model)"
         goal_dim = int(obs_space["achieved_goal"].shape[0])
-        # Built first: its checks (dims, families) must fail before the buffer is allocated.
-        self.discriminator = Discriminator(goal_dim, self.prior, self.posterior, self.spectral_norm).to(self.device)
-        # Eval mode outside its own updates: spectral norm's power iteration runs only when q trains.
-        self.discriminator.eval()
-        parameters = list(self.discriminator.parameters())
-        # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
-        fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {}
-        self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate, **fused) if parameters else None
+        # q's checks (dims, families) must fail before the buffer is allocated.
+        self.posterior.validate(self.prior, goal_dim)
         if self.replay_buffer is None:
             # Our buffer needs no env, so (unlike SB3's HER) the model loads without one.
             self.replay_buffer = self.replay_buffer_class(  # type: ignore[assignment]
@@ -122,12 +144,29 @@ class VGCRLSAC(SAC):
                 **self.replay_buffer_kwargs,
             )
         super()._setup_model()
+        # Built after SAC's setup, which seeds torch: q's weights follow ``seed`` and the
+        # policy's are those plain SAC builds with the same seed.
+        self.discriminator = Discriminator(goal_dim, self.prior, self.posterior, self.spectral_norm).to(self.device)
+        # Eval mode outside its own updates: spectral norm's power iteration runs only when q trains.
+        self.discriminator.eval()
+        parameters = list(self.discriminator.parameters())
+        # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
+        fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {}
+        self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate, **fused) if parameters else None
         self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr]
-        self._attach_to_env(self.env)
+        self.attach(self.env)
 
-    def _attach_to_env(self, env: Optional[VecEnv]) -> None:
+    def attach(self, env: Optional[GymEnv]) -> None:
+        """Give ``env`` (a LatentGoalWrapper env or a VecEnv of them) this model's q for its
+        step rewards, e.g. before ``evaluate_policy(model, env)``; the model's own env and
+        the eval envs of ``learn``'s EvalCallbacks get it without this call.
+
+        :raises ValueError: an env without a LatentGoalWrapper, or with another prior.
+        """
         if env is None:
             return
+        if not isinstance(env, VecEnv):
+            env = DummyVecEnv([lambda: env])  # type: ignore[list-item, return-value]
         if _prior_of(env) != self.prior:
             raise ValueError(f"env: its prior {_prior_of(env)!r} differs from the model's {self.prior!r}")
         if not isinstance(env.unwrapped, DummyVecEnv):
@@ -147,44 +186,38 @@ class VGCRLSAC(SAC):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
-        self._attach_to_env(self.env)
+        self.attach(self.env)
 
     @property
     def shares_sac_batch(self) -> bool:
         """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
-        return self.disc_batch_size is None and self.disc_gradient_steps > 0
+        return self.disc_trainer.shares_sac_batch
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """SAC's update; with a shared batch each of its samples also takes one step of q."""
-        if not self.shares_sac_batch:
-            return super().train(gradient_steps, batch_size)
-        with self.replay_buffer.training_discriminator(self.discriminator_step):  # type: ignore[union-attr]
+        """SAC's update, with q's steps taken by the trainer at each sampled batch (see the module docstring)."""
+        if not self._ready_to_train():
+            return
+        trainer = self.disc_trainer
+        if getattr(trainer, "model", None) is not self:
+            trainer.init_callback(self)  # train() called outside learn()
+        share = trainer.shares_sac_batch
+        with self.replay_buffer.training_discriminator(trainer.on_sac_batch, share_batch=share):  # type: ignore[union-attr]
             super().train(gradient_steps, batch_size)
 
-    def discriminator_step(self, log_q: th.Tensor, latents: th.Tensor) -> None:
-        """One Adam step of q on the loss ``-mean log q(z | g')`` of a batch of real pairs.
-
-        :param log_q: ``log q(z | g')``, ``(batch,)``, with autograd.
-        :param latents: the real z, ``(batch, G)`` (for the batch estimate of F).
-        """
-        loss = -log_q.mean()
-        if self.disc_optimizer is not None:
-            self.disc_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.disc_optimizer.step()
-        self.disc_n_updates += 1
-        f_batch = intrinsic_reward(self.discriminator, self.prior, latents, log_q=log_q).mean()  # type: ignore[arg-type]
-        #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
-        self.disc_last_step = (loss.detach(), f_batch)
-
-    def train_discriminator_step(self) -> None:
-        """One step of q on a batch of real pairs sampled for it alone (``disc_batch_size`` or ``batch_size``)."""
-        assert self.replay_buffer is not None
-        latents, next_goals = self.replay_buffer.sample_latent_pairs(self.disc_batch_size or self.batch_size)
-        self.discriminator.train()
-        log_q = self.discriminator.log_prob(latents, next_goals)
-        self.discriminator.eval()
-        self.discriminator_step(log_q, latents)
+    def _ready_to_train(self) -> bool:
+        """SB3 calls train() once ``num_timesteps > learning_starts``; P-HER also needs a finished episode,
+        and a run continued without its buffer needs ``learning_starts`` fresh transitions first."""
+        if self.num_timesteps <= self._train_after_step:
+            return False
+        if not self._buffer_has_episode:
+            self._buffer_has_episode = self.replay_buffer.has_finished_episode()  # type: ignore[union-attr]
+            if not self._buffer_has_episode:
+                if self.verbose >= 1 and not getattr(self, "_warned_no_episode", False):
+                    print(f"VGCRLSAC: learning_starts={self.learning_starts} but no episode has finished yet; "
+                          f"gradient steps wait for the first one (P-HER samples finished episodes only)")
+                    self._warned_no_episode = True
+                return False
+        return True
 
     def _setup_learn(
         self,
@@ -194,16 +227,26 @@ class VGCRLSAC(SAC):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> Tuple[int, BaseCallback]:
-        trainer = DiscriminatorTrainer()
-        if callback is None:
-            callbacks: List[BaseCallback] = [trainer]
-        elif isinstance(callback, list):
-            callbacks = [trainer, *callback]
-        elif isinstance(callback, BaseCallback):
-            callbacks = [trainer, callback]
-        else:
-            callbacks = [trainer, ConvertCallback(callback)]
-        return super()._setup_learn(total_timesteps, callbacks, reset_num_timesteps, tb_log_name, progress_bar)
+        buffer_empty = self.replay_buffer is not None and self.replay_buffer.size() == 0
+        result = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        self._buffer_has_episode = False
+        if buffer_empty and self.num_timesteps > 0:
+            # Continued without its replay buffer (rl-zoo's habit): collect before training.
+            self._train_after_step = self.num_timesteps + self.learning_starts
+            if self.verbose >= 1:
+                print(f"VGCRLSAC: continuing at step {self.num_timesteps} with an empty replay buffer; "
+                      f"collecting {self.learning_starts} transitions (learning_starts) before training")
+        return result
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        """SB3's callback set-up, with q's trainer first and q attached to every EvalCallback's env."""
+        user_callback = super()._init_callback(callback, progress_bar)
+        for eval_env in _eval_envs_of(user_callback):
+            self.attach(eval_env)
+        callbacks = CallbackList([self.disc_trainer])
+        callbacks.init_callback(self)
+        callbacks.callbacks.append(user_callback)  # already initialised by SB3 above
+        return callbacks
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
               tb_log_name: str = "VGCRLSAC", reset_num_timesteps: bool = True, progress_bar: bool = False) -> "VGCRLSAC":
@@ -227,9 +270,13 @@ class VGCRLSAC(SAC):
     def load_replay_buffer(self, path: Union[str, pathlib.Path, io.BufferedIOBase], truncate_last_traj: bool = True) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
         self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr]
+        self._buffer_has_episode = False
 
     def _excluded_save_params(self) -> List[str]:
-        return super()._excluded_save_params() + ["discriminator", "disc_optimizer", "disc_last_step"]
+        return super()._excluded_save_params() + [
+            "discriminator", "disc_optimizer", "disc_trainer", "disc_last_step", "_train_after_step",
+            "_buffer_has_episode", "_warned_no_episode",
+        ]
 
     def _get_torch_save_params(self) -> Tuple[List[str], List[str]]:
         state_dicts, variables = super()._get_torch_save_params()
@@ -246,15 +293,8 @@ def _prior_of(env: VecEnv) -> Prior:
         raise ValueError(f"env: VGCRLSAC needs an env wrapped in LatentGoalWrapper, got {env!r}") from None
 
 
-def _check_number(name: str, value: Any, minimum: float, strict: bool = False) -> float:
-    ok = not isinstance(value, bool) and isinstance(value, (int, float, np.floating)) and np.isfinite(value)
-    if not ok or value < minimum or (strict and value == minimum):
-        bound = f"> {minimum}" if strict else f">= {minimum}"
-        raise ValueError(f"{name}: must be a finite number {bound}, got {value!r}")
-    return float(value)
-
-
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+def _eval_envs_of(callback: BaseCallback) -> List[VecEnv]:
+    """The eval envs of every EvalCallback in a (nested) callback list."""
+    if isinstance(callback, CallbackList):
+        return [env for child in callback.callbacks for env in _eval_envs_of(child)]
+    return [callback.eval_env] if isinstance(callback, EvalCallback) else []

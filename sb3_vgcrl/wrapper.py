@@ -1,5 +1,6 @@
 """LatentGoalWrapper: turns any Box-observation env into a GoalEnv over latent goals z."""
 
+import warnings
 from typing import Any, Callable, Dict, List, Optional, Sequence, SupportsFloat, Tuple, Union
 
 import gymnasium as gym
@@ -108,6 +109,7 @@ class LatentGoalWrapper(gym.Wrapper):
         self.step_reward = step_reward
         self._episode_goals: List[np.ndarray] = []
         self.discriminator: Optional[Discriminator] = None
+        self._warned_unattached = False
         self.latent = np.zeros(self.prior.dim, dtype=np.float32)
         self._env_return = 0.0
 
@@ -162,8 +164,16 @@ class LatentGoalWrapper(gym.Wrapper):
         info["env_return"] = self._env_return
         g = self.goal_features(obs, info)
         reward = 0.0
-        if self.discriminator is None or self.step_reward == "off":
+        if self.step_reward == "off":
             pass
+        elif self.discriminator is None:
+            if (terminated or truncated) and not self._warned_unattached:
+                warnings.warn(
+                    "LatentGoalWrapper: no discriminator is attached, so the rewards it reports are 0 (not "
+                    "intrinsic rewards). VGCRLSAC attaches its q to its own env and to the eval env of every "
+                    "EvalCallback given to learn(); call model.attach(env) before evaluate_policy(model, env)."
+                )
+                self._warned_unattached = True
         elif self.step_reward == "step":
             reward = float(self.compute_reward(g, self.latent, info))
         else:
@@ -180,15 +190,20 @@ class LatentGoalWrapper(gym.Wrapper):
         """Vectorised ``log q(z | g) - log p(z)``, nats.
 
         :param achieved_goal: g, shape ``(dim_g,)`` or ``(batch, dim_g)``.
-        :param desired_goal: z, shape ``(G,)`` or ``(batch, G)``.
-        :return: float32, shape ``()`` or ``(batch,)``.
+        :param desired_goal: z, shape ``(G,)`` or ``(batch, G)``; a single g or z is paired
+            with every row of the other (NumPy broadcasting over the batch).
+        :return: float32, shape ``()`` when both are single, else ``(batch,)``.
         """
         if self.discriminator is None:
             raise RuntimeError("compute_reward: no discriminator attached; VGCRLSAC attaches one when it is built")
+        g, z = np.asarray(achieved_goal, dtype=np.float32), np.asarray(desired_goal, dtype=np.float32)
+        try:
+            batch = np.broadcast_shapes(g.shape[:-1], z.shape[:-1])
+        except ValueError:
+            raise ValueError(f"compute_reward: batch shapes of achieved_goal {g.shape} and desired_goal {z.shape} "
+                             f"do not broadcast") from None
         device = self.discriminator.device
-        g = th.as_tensor(np.asarray(achieved_goal, dtype=np.float32), device=device)
-        z = th.as_tensor(np.asarray(desired_goal, dtype=np.float32), device=device)
-        single = g.ndim == 1
-        reward = intrinsic_reward(self.discriminator, self.prior, z.reshape(-1, z.shape[-1]), g.reshape(-1, g.shape[-1]))
-        reward = reward.cpu().numpy().astype(np.float32)
-        return reward[0] if single else reward
+        g_t = th.as_tensor(np.broadcast_to(g, batch + g.shape[-1:]).reshape(-1, g.shape[-1]).copy(), device=device)
+        z_t = th.as_tensor(np.broadcast_to(z, batch + z.shape[-1:]).reshape(-1, z.shape[-1]).copy(), device=device)
+        reward = intrinsic_reward(self.discriminator, self.prior, z_t, g_t).cpu().numpy().astype(np.float32)
+        return reward[0] if batch == () else reward.reshape(batch)

@@ -80,10 +80,12 @@ def test_continue_training_with_i(trained):
     assert after.num_timesteps == 500, "timesteps continue from the saved count"
     assert after.disc_n_updates == before.disc_n_updates + 100
     fresh = VGCRLSAC("MultiInputPolicy", pendulum(latent_dim=2, goal_indices=[0, 1]))
+    # An Adam step moves a weight by at most about lr (1 - beta1) / sqrt(1 - beta2) = 3.16 lr.
+    bound = 100 * 3.2 * before.disc_learning_rate
     for key, value in before.discriminator.state_dict().items():
         moved = (after.discriminator.state_dict()[key] - value).abs().max().item()
-        assert moved < 0.05, f"{key} must start from the saved weights"
-    assert any((fresh.discriminator.state_dict()[k] - v).abs().max() > 0.05
+        assert moved < bound, f"{key} must start from the saved weights"
+    assert any((fresh.discriminator.state_dict()[k] - v).abs().max() > 2 * bound
                for k, v in before.discriminator.state_dict().items())
 
 
