@@ -1,7 +1,7 @@
 """sb3-vgcrl: variational goal-conditioned RL (Choi et al., ICML 2021) for Stable-Baselines3."""
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
-from sb3_vgcrl.callbacks import DiscriminatorTrainer
+from sb3_vgcrl.callbacks import DiscriminatorTrainer, IntrinsicEvalCallback
 from sb3_vgcrl.envs import WindyPointMassEnv, register_envs
 from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, intrinsic_reward
 from sb3_vgcrl.priors import Prior, UniformBoxPrior, UniformCategoricalPrior, make_prior
@@ -16,6 +16,7 @@ __all__ = [
     "VGCRLSAC",
     "Discriminator",
     "DiscriminatorTrainer",
+    "IntrinsicEvalCallback",
     "LatentGoalWrapper",
     "PosteriorConfig",
     "PosteriorHerReplayBuffer",

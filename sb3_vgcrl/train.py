@@ -213,8 +213,8 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
     try:
         model = VGCRLSAC(policy, env, seed=seed, device=args.device, tensorboard_log=tensorboard_log,
                          verbose=args.verbose, **model_kwargs)
-    except ValueError as error:
-        raise UserError(str(error)) from None
+    except (ValueError, TypeError) as error:  # TypeError: a keyword the policy or SAC does not take
+        raise UserError(f"hyperparameters: {error}") from None
     return env, model
 
 

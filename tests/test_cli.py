@@ -247,3 +247,103 @@ def test_normalize_writes_statistics_used_by_evaluate(tmp_path):
     obs, _ = trained.make_env().reset(seed=0)
     expected, _ = trained.model.predict(normalizer.normalize_obs(obs), deterministic=True)
     np.testing.assert_array_equal(trained.policy().predict(obs, deterministic=True)[0], expected)
+
+
+def train_tiny(folder, *extra, n="400", seed="5"):
+    return run("sb3_vgcrl.train", "--env", ENV, "-n", n, "-f", str(folder), "--seed", seed, "--eval-freq", "200",
+               "--eval-episodes", "2", "--verbose", "0", *TINY, *extra)
+
+
+def test_two_processes_with_the_same_seed_give_the_same_run(tmp_path):
+    for name in ("a", "b"):
+        train_tiny(tmp_path / name)
+    a, b = (tmp_path / name / "vgcrl_sac" / f"{ENV}_1" for name in ("a", "b"))
+    model_a, model_b = VGCRLSAC.load(a / f"{ENV}.zip"), VGCRLSAC.load(b / f"{ENV}.zip")
+    for module in ("policy", "discriminator"):
+        state_a, state_b = getattr(model_a, module).state_dict(), getattr(model_b, module).state_dict()
+        for key, value in state_a.items():
+            assert th_equal(value, state_b[key]), f"{module}.{key}"
+    monitor_a, monitor_b = (np.genfromtxt(f / "0.monitor.csv", delimiter=",", skip_header=2)[:, :2] for f in (a, b))
+    np.testing.assert_array_equal(monitor_a, monitor_b)  # r and l (t is wall-clock time)
+    eval_a, eval_b = np.load(a / "evaluations.npz"), np.load(b / "evaluations.npz")
+    assert eval_a.files == eval_b.files
+    for key in eval_a.files:
+        np.testing.assert_array_equal(eval_a[key], eval_b[key], err_msg=key)
+
+
+def th_equal(a, b):
+    import torch as th
+
+    return th.equal(a, b)
+
+
+def test_evaluation_metrics_are_logged_at_their_own_step(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train_tiny(tmp_path / "logs", "-tb", str(tmp_path / "tb"))
+    (events,) = (tmp_path / "tb" / ENV).glob("VGCRLSAC_1/events.out.tfevents.*")
+    accumulator = EventAccumulator(str(events))
+    accumulator.Reload()
+    f_events = accumulator.Scalars("eval/F")
+    reward_events = accumulator.Scalars("eval/mean_reward")
+    assert [e.step for e in f_events] == [e.step for e in reward_events] == [200, 400], "the last one included"
+    stored = np.load(tmp_path / "logs" / "vgcrl_sac" / f"{ENV}_1" / "evaluations.npz")
+    np.testing.assert_allclose([e.value for e in f_events], stored["F"], rtol=1e-6)
+    np.testing.assert_allclose([e.value for e in f_events],
+                               stored["results"].mean(axis=1) / stored["ep_lengths"].mean(axis=1), rtol=1e-5)
+
+
+def test_rl_zoo_schedules_train_freq_lists_and_numbers_as_strings(tmp_path):
+    train_tiny(tmp_path, "learning_rate:lin_3e-4", "train_freq:[1, episode]", "disc_learning_rate:1e-4",
+               "learning_starts:2e2", n="300")
+    folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
+    model = VGCRLSAC.load(folder / f"{ENV}.zip")
+    assert model.lr_schedule(0.5) == pytest.approx(1.5e-4) and model.lr_schedule(1.0) == pytest.approx(3e-4)
+    assert model.train_freq.frequency == 1 and model.train_freq.unit.value == "episode"
+    assert model.disc_learning_rate == pytest.approx(1e-4) and model.learning_starts == 200
+    config = yaml.safe_load((folder / ENV / "config.yml").read_text())
+    assert config["learning_rate"] == "lin_3e-4", "config.yml records what the user wrote"
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        (["learning_rate:fast"], "'learning_rate' must be a number or rl-zoo's lin_<initial value>, got 'fast'"),
+        (["gamma:2"], "gamma: must be a finite number >= 0.0 and <= 1.0, got 2"),
+        (["tau:5"], "tau: must be a finite number > 0.0 and <= 1.0, got 5"),
+        (["batch_size:0"], "batch_size: must be an integer >= 1, got 0"),
+        (["ent_coef:autox"], "ent_coef: must be a number > 0, 'auto' or 'auto_<initial value > 0>', got 'autox'"),
+        (["policy_kwargs:dict(net_arch=[0])"], "policy_kwargs.net_arch: layer sizes must be integers >= 1"),
+        (["train_freq:[1, epoch]"], "'train_freq' must be an integer or [n, step|episode], got [1, 'epoch']"),
+        (["policy_kwargs:dict(net_arch=[8], foo=1)"], "foo"),
+    ],
+)
+def test_bad_values_exit_2_before_a_run_folder_is_left(tmp_path, params, message):
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "300", "-f", str(tmp_path), "-params", *params,
+                 check=False, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert not list(tmp_path.glob("vgcrl_sac/*")), "a refused run leaves no folder"
+
+
+def test_continue_with_i_without_a_saved_buffer(tmp_path):
+    train_tiny(tmp_path, n="300")
+    saved = tmp_path / "vgcrl_sac" / f"{ENV}_1" / f"{ENV}.zip"
+    assert not (saved.parent / "replay_buffer.pkl").exists()
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "200", "-f", str(tmp_path), "-i", str(saved),
+                 "--eval-freq", "-1")
+    assert "empty replay buffer; collecting 150 transitions" in result.stdout
+    after = VGCRLSAC.load(tmp_path / "vgcrl_sac" / f"{ENV}_2" / f"{ENV}.zip")
+    assert after.num_timesteps == 500 and after._n_updates == VGCRLSAC.load(saved)._n_updates + 50
+
+
+def test_enjoy_sums_an_episode_cut_short_and_train_names_only_written_files(tmp_path):
+    result = train_tiny(tmp_path, "--verbose", "1", n="200")  # --eval-freq 200: one evaluation
+    assert "best_model.zip (by the intrinsic objective)" in result.stdout
+    short = run("sb3_vgcrl.train", "--env", ENV, "-n", "160", "-f", str(tmp_path), "--eval-freq", "1000", *TINY)
+    assert "best model:     none (no evaluation ran" in short.stdout
+    assert not (tmp_path / "vgcrl_sac" / f"{ENV}_2" / "best_model.zip").exists()
+    result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--exp-id", "1", "--z", "0.5,-0.2",
+                 "--n-episodes", "1", "-n", "30")
+    (line,) = [line for line in result.stdout.splitlines() if line.strip().startswith("0")]
+    assert line.split()[-1] == "30" and float(line.split()[-4]) != 0.0

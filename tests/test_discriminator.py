@@ -183,12 +183,13 @@ def test_stddev_reports_learned_std():
     th.testing.assert_close(fixed.stddev(g), th.full((BATCH, G), 0.5))
 
 
-def test_cached_spectral_norm_weights_follow_updates_and_loads():
+@pytest.mark.parametrize("fused", [False, True])  # VGCRLSAC builds the fused one on CPU and CUDA
+def test_spectral_norm_weights_follow_updates_and_loads(fused):
     q = make(std="learned", lipschitz=2.0)
     g, z = th.randn(BATCH, DIM_G), random_z()
     with th.no_grad():
         before = q.log_prob(z, g)
-    optimizer = th.optim.Adam(q.parameters(), lr=1e-2)
+    optimizer = th.optim.Adam(q.parameters(), lr=1e-2, fused=fused)
     q.train()
     loss = -q.log_prob(z, g).mean()
     optimizer.zero_grad()
@@ -197,8 +198,9 @@ def test_cached_spectral_norm_weights_follow_updates_and_loads():
     q.eval()
     with th.no_grad():
         after = q.log_prob(z, g)
-        assert not th.allclose(before, after), "an update must invalidate the cached weights"
+        assert not th.allclose(before, after), "an update must change the no-grad outputs"
         fresh = make(std="learned", lipschitz=2.0).eval()
-        fresh.log_prob(z, g)  # fills its cache
+        fresh.log_prob(z, g)
         fresh.load_state_dict(q.state_dict())
         th.testing.assert_close(fresh.log_prob(z, g), after)
+    th.testing.assert_close(q.log_prob(z, g).detach(), after, atol=1e-5, rtol=1e-5)
