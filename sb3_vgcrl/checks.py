@@ -1,13 +1,18 @@
 """Argument checks shared by every module: each error names the field, the value and what is allowed.
 
-They raise :class:`ValueError` (a user error: the command line reports it as one line,
-exit code 2) before anything long starts.
+They raise :class:`ValueError` before anything long starts; the commands report a
+``ValueError`` (:class:`UserError` is one) as one line with exit code 2
+(:func:`sb3_vgcrl.cli.exit_on_user_error`).
 """
 
 import math
 from typing import Any, Iterable, Optional
 
 import numpy as np
+
+
+class UserError(ValueError):
+    """Bad input (a flag, a file, a hyperparameter, a run that does not exist); its message is one line."""
 
 
 def check_int(name: str, value: Any, minimum: Optional[int] = None, message: Optional[str] = None) -> int:

@@ -16,7 +16,12 @@ import pathlib
 import sys
 from typing import List, Optional
 
+import imageio.v2 as imageio
 import numpy as np
+
+from sb3_vgcrl.atomic import atomic_path
+from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
+from sb3_vgcrl.priors import sweep_latents
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,23 +39,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--video", nargs="?", const="auto", default=None,
                         help="write an mp4 (default path: <run>/videos/<Env>-<latents>.mp4)")
     return parser
-
-
-def add_run_flags(parser: argparse.ArgumentParser) -> None:
-    """The flags that find a run (shared with ``sb3_vgcrl.evaluate``)."""
-    parser.add_argument("--env", required=True, help="environment id")
-    parser.add_argument("-f", "--folder", default="logs", help="log folder")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
-    parser.add_argument("--load-best", action="store_true", help="load best_model.zip")
-    parser.add_argument("--load-checkpoint", type=int, default=None, help="load rl_model_<N>_steps.zip")
-    parser.add_argument("--device", default="cpu")
-
-
-def load_run_from_flags(args: argparse.Namespace):
-    """The :class:`~sb3_vgcrl.runs.TrainedRun` that :func:`add_run_flags`' flags name."""
-    from sb3_vgcrl.runs import load_run
-
-    return load_run(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint, args.device)
 
 
 def latents_to_run(args: argparse.Namespace, prior, rng: np.random.Generator) -> List[np.ndarray]:
@@ -75,34 +63,17 @@ def latents_to_run(args: argparse.Namespace, prior, rng: np.random.Generator) ->
     return [prior.sample_numpy(rng) for _ in range(args.n_episodes)]
 
 
-def sweep_latents(prior, n: int) -> List[np.ndarray]:
-    """A grid of latents: every skill (categorical), or n latents spread over the box."""
-    if prior.discrete:
-        return list(np.eye(prior.dim, dtype=np.float32))
-    if n < 1:
-        raise ValueError(f"--sweep: need N >= 1, got {n}")
-    latents = np.zeros((n, prior.dim), dtype=np.float32)
-    if prior.dim == 1:
-        latents[:, 0] = np.linspace(-0.8, 0.8, n)
-    else:
-        angles = 2 * np.pi * np.arange(n) / n
-        latents[:, 0], latents[:, 1] = 0.8 * np.cos(angles), 0.8 * np.sin(angles)
-    return list(latents.round(6))  # no 1e-17 crumbs in labels
-
-
 def main(argv: Optional[List[str]] = None) -> int:
+    return exit_on_user_error(enjoy, argv)
+
+
+def enjoy(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     if args.video is not None and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         os.environ["MUJOCO_GL"] = "egl"  # offscreen MuJoCo rendering on a machine without a screen
-    from sb3_vgcrl.runs import RunNotFound
-
-    try:
-        trained = load_run_from_flags(args)
-        model, folder = trained.model, trained.folder
-        latents = latents_to_run(args, model.prior, np.random.default_rng(args.seed))
-    except (RunNotFound, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    trained = load_run_from_flags(args)
+    model, folder = trained.model, trained.folder
+    latents = latents_to_run(args, model.prior, np.random.default_rng(args.seed))
     env = trained.make_env(**({"render_mode": "rgb_array"} if args.video else {}))
     env.step_reward = "step"  # every step's reward, so that an episode cut by -n is summed too
     env.attach_discriminator(model.discriminator)
@@ -140,10 +111,6 @@ def video_path(args: argparse.Namespace, folder: pathlib.Path) -> pathlib.Path:
 
 
 def write_video(path: pathlib.Path, frames: list, fps: int) -> None:
-    import imageio.v2 as imageio
-
-    from sb3_vgcrl.atomic import atomic_path
-
     with atomic_path(path) as tmp:
         imageio.mimwrite(tmp, frames, fps=fps, macro_block_size=1)
 

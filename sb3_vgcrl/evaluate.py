@@ -13,7 +13,10 @@ import json
 import sys
 from typing import List, Optional
 
-from sb3_vgcrl.enjoy import add_run_flags
+from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
+from sb3_vgcrl.experts import target_states_for
+from sb3_vgcrl.metrics import model_metrics
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,25 +33,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
-    from sb3_vgcrl.atomic import atomic_open
-    from sb3_vgcrl.enjoy import load_run_from_flags
-    from sb3_vgcrl.experts import target_states_for
-    from sb3_vgcrl.metrics import model_metrics
-    from sb3_vgcrl.runs import RunNotFound
+    return exit_on_user_error(evaluate, argv)
 
-    try:
-        trained = load_run_from_flags(args)
-        target_states = target_states_for(args.env, args.target_states)
-        name = args.target_states or (args.env if target_states is not None else None)
-        model, model_path = trained.model, trained.model_path
-        normalizer = trained.observation_normalizer()
-        metrics = model_metrics(model, args.env, trained.hyperparams, target_states, n_episodes=args.n_episodes,
-                                n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed,
-                                normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
-    except (RunNotFound, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+
+def evaluate(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    trained = load_run_from_flags(args)
+    target_states = target_states_for(args.env, args.target_states)
+    name = args.target_states or (args.env if target_states is not None else None)
+    model, model_path = trained.model, trained.model_path
+    normalizer = trained.observation_normalizer()
+    metrics = model_metrics(model, args.env, trained.hyperparams, target_states, n_episodes=args.n_episodes,
+                            n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed,
+                            normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
 
     def show(value, digits=3):
         return "-" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)

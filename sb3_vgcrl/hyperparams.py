@@ -14,7 +14,7 @@ from typing import Any, Dict, Optional, Tuple, Union
 import yaml
 from stable_baselines3.common.utils import LinearSchedule
 
-from sb3_vgcrl.checks import check_int, check_number
+from sb3_vgcrl.checks import UserError, check_int, check_number
 
 DEFAULT_FILE = "vgcrl_sac.yml"
 
@@ -67,8 +67,8 @@ _DICT_KEYS = ("policy_kwargs", "posterior", "env_kwargs")
 _SCHEDULE_KEYS = ("learning_rate",)
 
 
-class HyperparamError(ValueError):
-    """A user error in a hyperparameter file or override; its message is one line."""
+#: a user error in a hyperparameter file or override (kept as a name; it is :class:`UserError`)
+HyperparamError = UserError
 
 
 def parse_value(text: str) -> Any:

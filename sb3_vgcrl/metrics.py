@@ -22,7 +22,10 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
+from sb3_vgcrl.experts import VELOCITY_LAYOUTS, velocity_layout
+from sb3_vgcrl.hyperparams import split_hyperparams
 from sb3_vgcrl.priors import Prior
+from sb3_vgcrl.runs import NormalizedPolicy, make_latent_env
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 LAST_FRACTION = 0.1
@@ -161,16 +164,6 @@ def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, ma
     return result
 
 
-class NormalizedPolicy:
-    """A policy fed normalised observations (runs trained under VecNormalize); q still sees raw ones."""
-
-    def __init__(self, policy: Any, normalize_obs: Callable[[Any], Any]):
-        self.policy, self.normalize_obs = policy, normalize_obs
-
-    def predict(self, obs: Any, deterministic: bool = True):
-        return self.policy.predict(self.normalize_obs(obs), deterministic=deterministic)
-
-
 def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_states: Any = None,
                   n_episodes: int = 10, n_targets: Optional[int] = None, max_steps: Optional[int] = None,
                   seed: int = 0, normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
@@ -181,10 +174,6 @@ def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_s
     :param normalize_obs: the run's ``VecNormalize.normalize_obs`` when it was trained with ``normalize``.
     :raises ValueError: target states for an env without a velocity layout.
     """
-    from sb3_vgcrl.experts import VELOCITY_LAYOUTS, velocity_layout
-    from sb3_vgcrl.hyperparams import split_hyperparams
-    from sb3_vgcrl.runs import make_latent_env
-
     wrapper = split_hyperparams(hyperparams)["wrapper"]
     layout = VELOCITY_LAYOUTS.get(env_id)
     kwargs: Dict[str, Any] = {}

@@ -18,7 +18,11 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from sb3_vgcrl.enjoy import add_run_flags
+from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
+from sb3_vgcrl.experts import VELOCITY_LAYOUTS
+from sb3_vgcrl.metrics import rollout
+from sb3_vgcrl.plots import plot_metric_curves, plot_skills
+from sb3_vgcrl.priors import sweep_latents
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,11 +57,6 @@ def parse_groups(specs: List[str]) -> Dict[str, List[pathlib.Path]]:
 
 
 def skills(args: argparse.Namespace) -> pathlib.Path:
-    from sb3_vgcrl.enjoy import load_run_from_flags, sweep_latents
-    from sb3_vgcrl.experts import VELOCITY_LAYOUTS
-    from sb3_vgcrl.metrics import rollout
-    from sb3_vgcrl.plots import plot_skills
-
     trained = load_run_from_flags(args)
     model, folder = trained.model, trained.folder
     latents = np.stack(sweep_latents(model.prior, args.sweep))
@@ -73,19 +72,15 @@ def skills(args: argparse.Namespace) -> pathlib.Path:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    return exit_on_user_error(plot, argv)
+
+
+def plot(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
-    from sb3_vgcrl.runs import RunNotFound
-
-    try:
-        if args.command == "curves":
-            from sb3_vgcrl.plots import plot_metric_curves
-
-            out = plot_metric_curves(parse_groups(args.groups), args.out, args.metrics, args.title)
-        else:
-            out = skills(args)
-    except (RunNotFound, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    if args.command == "curves":
+        out = plot_metric_curves(parse_groups(args.groups), args.out, args.metrics, args.title)
+    else:
+        out = skills(args)
     print(f"plot: {out}")
     return 0
 

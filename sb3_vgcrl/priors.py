@@ -6,11 +6,11 @@ rebuilt without an env. ``sample`` and ``log_prob`` work on torch tensors;
 """
 
 import math
-from typing import Union
+from typing import List, Union
 
 import numpy as np
 import torch as th
-from torch.distributions import OneHotCategorical, Uniform, Independent
+from torch.distributions import Independent, OneHotCategorical, Uniform
 
 PRIOR_NAMES = ("uniform", "categorical")
 
@@ -107,3 +107,18 @@ def make_prior(name: str, dim: int) -> Prior:
     if dim < 2:
         raise ValueError(f"latent_dim: the categorical prior needs K >= 2 classes, got {dim}")
     return UniformCategoricalPrior(int(dim))
+
+
+def sweep_latents(prior: Prior, n: int) -> List[np.ndarray]:
+    """A grid of latents: every skill (categorical), or n latents spread over the box."""
+    if prior.discrete:
+        return list(np.eye(prior.dim, dtype=np.float32))
+    if n < 1:
+        raise ValueError(f"--sweep: need N >= 1, got {n}")
+    latents = np.zeros((n, prior.dim), dtype=np.float32)
+    if prior.dim == 1:
+        latents[:, 0] = np.linspace(-0.8, 0.8, n)
+    else:
+        angles = 2 * np.pi * np.arange(n) / n
+        latents[:, 0], latents[:, 1] = 0.8 * np.cos(angles), 0.8 * np.sin(angles)
+    return list(latents.round(6))  # no 1e-17 crumbs in labels

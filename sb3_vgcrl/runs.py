@@ -2,19 +2,32 @@
 
 import dataclasses
 import pathlib
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import gymnasium as gym
 import yaml
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.hyperparams import split_hyperparams
+from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 ALGO = "vgcrl_sac"
 
 
-class RunNotFound(Exception):
+class RunNotFound(UserError):
     """A run or model the user named does not exist; the message is one line."""
+
+
+class NormalizedPolicy:
+    """A policy fed normalised observations (runs trained under VecNormalize); q still sees raw ones."""
+
+    def __init__(self, policy: Any, normalize_obs: Callable[[Any], Any]):
+        self.policy, self.normalize_obs = policy, normalize_obs
+
+    def predict(self, obs: Any, deterministic: bool = True):
+        return self.policy.predict(self.normalize_obs(obs), deterministic=deterministic)
 
 
 def make_latent_env(env_id: str, hyperparams: Dict[str, Any], **make_kwargs: Any) -> LatentGoalWrapper:
@@ -85,8 +98,6 @@ class TrainedRun:
         path = self.folder / self.env_id / "vecnormalize.pkl"
         if not path.is_file():
             return None
-        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
         env = self.make_env() if env is None else env
         normalizer = VecNormalize.load(str(path), DummyVecEnv([lambda: env]))
         normalizer.training = False
@@ -95,8 +106,6 @@ class TrainedRun:
     def policy(self) -> Any:
         """The model as a policy of raw observations: it normalises them first when the run was
         trained with ``normalize`` (``predict(obs, deterministic=True)``)."""
-        from sb3_vgcrl.metrics import NormalizedPolicy
-
         normalizer = self.observation_normalizer()
         return self.model if normalizer is None else NormalizedPolicy(self.model, normalizer.normalize_obs)
 
@@ -107,8 +116,6 @@ def load_run(log_folder: str, env_id: str, exp_id: int = 0, load_best: bool = Fa
 
     :raises RunNotFound: no such run, model or config.
     """
-    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
-
     folder, model_path = find_model(log_folder, env_id, exp_id, load_best, load_checkpoint)
     hyperparams = load_run_config(folder, env_id)
     return TrainedRun(env_id, folder, model_path, hyperparams, VGCRLSAC.load(model_path, device=device))

@@ -4,7 +4,6 @@
     python -m sb3_vgcrl.train --env Ant-v4 -n 200000 --eval-freq 20000 -params spectral_norm:0.95
 
 Flags follow rl_zoo3's ``train.py``; runs are laid out as rl_zoo3 lays them::
-
     logs/vgcrl_sac/<Env>_<N>/<Env>.zip            final model (also written on Ctrl-C or a crash)
                             best_model.zip        best by the intrinsic objective (--eval-freq)
                             evaluations.npz       timesteps, results (intrinsic returns), ep_lengths, F
@@ -32,8 +31,17 @@ from typing import Any, Dict, List, Optional
 import gymnasium as gym
 import numpy as np
 import yaml
+from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
+import sb3_vgcrl  # noqa: F401  (registers our envs)
 from sb3_vgcrl.atomic import atomic_open, atomic_path
+from sb3_vgcrl.callbacks import IntrinsicEvalCallback
+from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.cli import exit_on_user_error
+from sb3_vgcrl.discriminator import PosteriorConfig
+from sb3_vgcrl.experts import target_states_for
 from sb3_vgcrl.hyperparams import (
     HyperparamError,
     check,
@@ -45,6 +53,11 @@ from sb3_vgcrl.hyperparams import (
     read_file,
     split_hyperparams,
 )
+from sb3_vgcrl.metrics import model_metrics
+from sb3_vgcrl.plots import plot_learning_curve
+from sb3_vgcrl.priors import make_prior
+from sb3_vgcrl.runs import ALGO, RunNotFound, make_latent_env, run_folder
+from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,10 +92,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class UserError(Exception):
-    """Reported as one line, exit code 2."""
-
-
 def resolve_config(args: argparse.Namespace) -> Dict[str, Any]:
     """Everything checked before an env is built: env id, entry, keys, types, values."""
     for module in args.gym_packages:
@@ -90,7 +99,6 @@ def resolve_config(args: argparse.Namespace) -> Dict[str, Any]:
             importlib.import_module(module)
         except ImportError as error:
             raise UserError(f"--gym-packages: cannot import {module!r}: {error}") from None
-    import sb3_vgcrl  # noqa: F401  (registers our envs)
 
     if args.env not in gym.registry:
         raise UserError(f"--env: unknown environment id {args.env!r}{close_matches(args.env, gym.registry)}")
@@ -129,9 +137,6 @@ def check_learning_starts(env_id: str, hyperparams: Dict[str, Any]) -> None:
 def check_values(hyperparams: Dict[str, Any]) -> None:
     """Value checks that need no env (the prior, q's choices, counts). The rest (P-HER options,
     scales, dims) is checked by the wrapper and the model as they are built, before training."""
-    from sb3_vgcrl.discriminator import PosteriorConfig
-    from sb3_vgcrl.priors import make_prior
-
     try:
         prior = make_prior(hyperparams.get("prior", "uniform"), hyperparams.get("latent_dim", 2))
         PosteriorConfig.from_any(hyperparams.get("posterior")).check_choices(prior)
@@ -142,8 +147,6 @@ def check_values(hyperparams: Dict[str, Any]) -> None:
 
 def next_run_folder(log_folder: str, env_id: str) -> pathlib.Path:
     """``<log_folder>/vgcrl_sac/<Env>_<N>`` with N one past the latest (rl_zoo3's numbering)."""
-    from sb3_vgcrl.runs import ALGO, RunNotFound, run_folder
-
     try:
         latest = int(run_folder(log_folder, env_id).name[len(env_id) + 1:])
     except RunNotFound:
@@ -153,11 +156,6 @@ def next_run_folder(log_folder: str, env_id: str) -> pathlib.Path:
 
 def make_envs(env_id: str, hyperparams: Dict[str, Any], n_envs: int, seed: Optional[int],
               monitor_dir: Optional[str], vec_env: str):
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    from sb3_vgcrl.runs import make_latent_env
-
     # A callable, so that SB3's Monitor goes outside the wrapper and records the intrinsic reward.
     return make_vec_env(
         lambda: make_latent_env(env_id, hyperparams),
@@ -171,8 +169,6 @@ def make_envs(env_id: str, hyperparams: Dict[str, Any], n_envs: int, seed: Optio
 
 def normalized(venv, training: bool):
     """VecNormalize of the policy's observation only: q and the rewards read the raw goal features."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
     return VecNormalize(venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=["observation"])
 
 
@@ -184,8 +180,6 @@ def atomic_text(path: pathlib.Path, text: str) -> None:
 def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], run: pathlib.Path, seed: int,
                         trained_agent: Optional[pathlib.Path]):
     """The training VecEnv and a new (or, with ``-i``, a loaded) model. Bad values raise UserError."""
-    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
-
     groups = split_hyperparams(hyperparams)
     try:
         env = make_envs(args.env, hyperparams, groups["run"].get("n_envs", 1), seed, str(run), args.vec_env)
@@ -218,10 +212,34 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
     return env, model
 
 
+def build_callbacks(args: argparse.Namespace, hyperparams: Dict[str, Any], run: pathlib.Path, seed: int, env: Any,
+                    target_states: Any, n_envs: int) -> List[Any]:
+    """The run's checkpoint and evaluation callbacks, as the flags ask."""
+    callbacks: List[Any] = []
+    if args.save_freq > 0:
+        callbacks.append(CheckpointCallback(save_freq=max(args.save_freq // n_envs, 1), save_path=str(run),
+                                            name_prefix="rl_model", save_replay_buffer=args.save_replay_buffer,
+                                            save_vecnormalize=True, verbose=args.verbose))
+    if args.eval_freq > 0:
+        extra_metrics = None
+        if target_states is not None:
+            extra_metrics = functools.partial(model_metrics, env_id=args.env, hyperparams=hyperparams,
+                                              target_states=target_states, n_episodes=args.eval_episodes,
+                                              n_targets=args.eval_lgr_targets, seed=seed,
+                                              normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
+        eval_env = make_envs(args.env, hyperparams, args.n_eval_envs, seed + 10_000, None, "dummy")
+        if isinstance(env, VecNormalize):
+            eval_env = normalized(eval_env, training=False)
+        callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+                                               eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
+                                               best_model_save_path=str(run), deterministic=True,
+                                               verbose=args.verbose, extra_metrics=extra_metrics))
+    return callbacks
+
+
 def train(args: argparse.Namespace) -> int:
     hyperparams = resolve_config(args)
     groups = split_hyperparams(hyperparams)
-    from sb3_vgcrl.experts import target_states_for
 
     target_states, states_name = None, args.eval_target_states
     if states_name != "none" and args.eval_freq > 0:
@@ -234,12 +252,7 @@ def train(args: argparse.Namespace) -> int:
         if trained_agent.suffix != ".zip" or not trained_agent.is_file():
             raise UserError(f"-i: {args.trained_agent!r} is not an existing .zip file")
 
-    # Heavy imports only once the input is known to be good.
-    from stable_baselines3.common.callbacks import CheckpointCallback
-    from stable_baselines3.common.vec_env import VecNormalize
 
-    from sb3_vgcrl.callbacks import IntrinsicEvalCallback
-    from sb3_vgcrl.plots import plot_learning_curve
 
     seed = args.seed if args.seed >= 0 else int(np.random.randint(2**31 - 1))
     run = next_run_folder(args.log_folder, args.env)
@@ -252,31 +265,10 @@ def train(args: argparse.Namespace) -> int:
     n_envs = groups["run"].get("n_envs", 1)
     try:
         env, model = build_env_and_model(args, hyperparams, run, seed, trained_agent)
+        callbacks = build_callbacks(args, hyperparams, run, seed, env, target_states, n_envs)
     except BaseException:
         shutil.rmtree(run, ignore_errors=True)  # nothing was trained: leave no half-made run behind
         raise
-
-    callbacks: List[Any] = []
-    if args.save_freq > 0:
-        callbacks.append(CheckpointCallback(save_freq=max(args.save_freq // n_envs, 1), save_path=str(run),
-                                            name_prefix="rl_model", save_replay_buffer=args.save_replay_buffer,
-                                            save_vecnormalize=True, verbose=args.verbose))
-    if args.eval_freq > 0:
-        extra_metrics = None
-        if target_states is not None:
-            from sb3_vgcrl.metrics import model_metrics
-
-            extra_metrics = functools.partial(model_metrics, env_id=args.env, hyperparams=hyperparams,
-                                              target_states=target_states, n_episodes=args.eval_episodes,
-                                              n_targets=args.eval_lgr_targets, seed=seed,
-                                              normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
-        eval_env = make_envs(args.env, hyperparams, args.n_eval_envs, seed + 10_000, None, "dummy")
-        if isinstance(env, VecNormalize):
-            eval_env = normalized(eval_env, training=False)
-        callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
-                                               eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
-                                               best_model_save_path=str(run), deterministic=True,
-                                               verbose=args.verbose, extra_metrics=extra_metrics))
 
     learn_kwargs: Dict[str, Any] = dict(callback=callbacks, progress_bar=args.progress,
                                         reset_num_timesteps=trained_agent is None, tb_log_name="VGCRLSAC")
@@ -314,12 +306,7 @@ def train(args: argparse.Namespace) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return train(args)
-    except UserError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return exit_on_user_error(lambda args: train(build_parser().parse_args(args)), argv)
 
 
 if __name__ == "__main__":

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 import torch as th
+from conftest import TINY_SAC, pendulum
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.her import HerReplayBuffer
 
-from conftest import TINY_SAC, pendulum
 from sb3_vgcrl import VGCRLSAC, PosteriorHerReplayBuffer
 
 GCRL = dict(family="gaussian", std="fixed", mapping="identity", tanh=False)

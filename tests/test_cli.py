@@ -11,8 +11,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
-
 from conftest import pendulum
+
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 from sb3_vgcrl.runs import load_run
 

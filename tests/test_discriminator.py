@@ -153,7 +153,7 @@ def test_spectral_norm_bounds_every_layer(c):
     q = make(std="full", lipschitz=c)
     layers = [m for m in q.modules() if isinstance(m, LipschitzLinear)]
     assert len(layers) == 2 + 1, "two hidden layers and the layer of the three heads"
-    assert not any(type(m) is th.nn.Linear and m not in [l.linear for l in layers] for m in q.modules())
+    assert not any(type(m) is th.nn.Linear and m not in [layer.linear for layer in layers] for m in q.modules())
     # Power iteration runs when q trains; a few steps converge the estimate.
     q.train()
     optimizer = th.optim.Adam(q.parameters(), lr=1e-2)

@@ -2,8 +2,8 @@
 
 import gymnasium as gym
 import pytest
-
 from conftest import TINY_SAC, pendulum
+
 from sb3_vgcrl import VGCRLSAC, Discriminator, LatentGoalWrapper, PosteriorConfig, make_prior
 
 

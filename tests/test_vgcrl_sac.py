@@ -6,12 +6,12 @@ import warnings
 import numpy as np
 import pytest
 import torch as th
+from conftest import TINY_SAC, cheetah
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
-from conftest import TINY_SAC, cheetah
 from sb3_vgcrl import VGCRLSAC, Discriminator, PosteriorHerReplayBuffer
 
 # A few thousand env steps with few gradient steps: behaviour, not learning.

@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-
 from conftest import TINY_SAC, pendulum
+
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 
 

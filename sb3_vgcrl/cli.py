@@ -1,0 +1,64 @@
+"""What the commands share: the flags that find a run, one way to exit on a user error, and the
+``sb3-vgcrl`` console script.
+
+    sb3-vgcrl train --env WindyPointMass2D-v0      (the same as python -m sb3_vgcrl.train ...)
+    sb3-vgcrl enjoy | evaluate | plot | experts ...
+"""
+
+import argparse
+import importlib
+import sys
+from typing import Callable, List, Optional
+
+from sb3_vgcrl.runs import TrainedRun, load_run
+
+COMMANDS = {
+    "train": "train VGCRL-SAC from the hyperparameter file",
+    "enjoy": "run a trained agent for chosen latents; print intrinsic returns; write a video",
+    "evaluate": "F, LGR_v(s), LGR(z) and coverage of a trained agent",
+    "plot": "learning curves and skill trajectories (PNG)",
+    "experts": "target states for LGR from a velocity-conditioned expert",
+}
+
+
+def add_run_flags(parser: argparse.ArgumentParser) -> None:
+    """The flags that find a run (enjoy, evaluate, plot skills)."""
+    parser.add_argument("--env", required=True, help="environment id")
+    parser.add_argument("-f", "--folder", default="logs", help="log folder")
+    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
+    parser.add_argument("--load-best", action="store_true", help="load best_model.zip")
+    parser.add_argument("--load-checkpoint", type=int, default=None, help="load rl_model_<N>_steps.zip")
+    parser.add_argument("--device", default="cpu")
+
+
+def load_run_from_flags(args: argparse.Namespace) -> TrainedRun:
+    """The :class:`~sb3_vgcrl.runs.TrainedRun` that :func:`add_run_flags`' flags name."""
+    return load_run(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint, args.device)
+
+
+def exit_on_user_error(run: Callable[[Optional[List[str]]], int], argv: Optional[List[str]] = None) -> int:
+    """``run(argv)``; a user error (any ``ValueError``: :class:`~sb3_vgcrl.checks.UserError` and the
+    checks' errors) is printed as one line and gives exit code 2."""
+    try:
+        return run(argv)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """``sb3-vgcrl <command> ...``: the command's own ``main`` with the rest of the arguments."""
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] not in COMMANDS:
+        parser = argparse.ArgumentParser(prog="sb3-vgcrl", description=__doc__,
+                                         formatter_class=argparse.RawDescriptionHelpFormatter)
+        sub = parser.add_subparsers(dest="command", required=True, metavar="command")
+        for name, text in COMMANDS.items():
+            sub.add_parser(name, help=text, add_help=False)
+        parser.parse_args(argv[:1])  # prints usage and exits 2 for a missing or unknown command
+        return 2
+    return importlib.import_module(f"sb3_vgcrl.{argv[0]}").main(argv[1:])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
