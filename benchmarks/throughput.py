@@ -86,7 +86,7 @@ def measure(args: argparse.Namespace, seed: int):
         timed(model, "train", "sac.train (incl. sample)", parts)
         timed(model.env, "step_wait", "env.step (incl. step reward)", parts)
         if isinstance(model, VGCRLSAC):
-            timed(model, "discriminator_step", "q's update (backward, Adam)", parts)
+            timed(model.disc_trainer, "step", "q's update (backward, Adam)", parts)
         elapsed[kind] = 0.0
     for _ in range(args.steps // args.chunk):
         for kind, model in models.items():

@@ -274,7 +274,7 @@ class VGCRLSAC(SAC):
 
     def _excluded_save_params(self) -> List[str]:
         return super()._excluded_save_params() + [
-            "discriminator", "disc_optimizer", "disc_trainer", "disc_last_step", "_train_after_step",
+            "discriminator", "disc_optimizer", "disc_trainer", "_train_after_step",
             "_buffer_has_episode", "_warned_no_episode",
         ]
 
