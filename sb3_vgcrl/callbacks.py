@@ -27,23 +27,16 @@ class DiscriminatorTrainer(BaseCallback):
     ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch, nats) and
     ``train/disc_n_updates``.
 
-    :param gradient_steps: q's steps per SAC gradient step (>= 0).
-    :param batch_size: ``None``: share SAC's batch; an integer: q's own batch size.
+    Its settings are the model's (``disc_gradient_steps``, ``disc_batch_size``), read at
+    each step, so a loaded model trains q as it was saved.
     """
 
     model: Any  # a VGCRLSAC; typed loosely so that this module does not import the algorithm
 
-    def __init__(self, gradient_steps: int = 1, batch_size: Optional[int] = None, verbose: int = 0):
+    def __init__(self, verbose: int = 0):
         super().__init__(verbose)
-        self.gradient_steps = gradient_steps
-        self.batch_size = batch_size
         #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
         self.last_step: Optional[tuple] = None
-
-    @property
-    def shares_sac_batch(self) -> bool:
-        """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
-        return self.batch_size is None and self.gradient_steps > 0
 
     def on_sac_batch(self, log_q: Optional[th.Tensor], latents: th.Tensor) -> None:
         """q's steps for one SAC gradient step, called by the buffer once SAC's batch is sampled.
@@ -52,7 +45,7 @@ class DiscriminatorTrainer(BaseCallback):
             when the batch is shared; ``None`` otherwise.
         :param latents: the batch's real z, ``(batch, G)``.
         """
-        own_steps = self.gradient_steps
+        own_steps = self.model.disc_gradient_steps
         if log_q is not None:
             self.step(log_q, latents)
             own_steps -= 1
@@ -76,9 +69,9 @@ class DiscriminatorTrainer(BaseCallback):
         self.last_step = (loss.detach(), f_batch)
 
     def step_on_own_batch(self) -> None:
-        """One step on real pairs sampled for q alone (``batch_size``, or SAC's when sharing)."""
+        """One step on real pairs sampled for q alone (``disc_batch_size``, or SAC's ``batch_size``)."""
         model, q = self.model, self.model.discriminator
-        latents, next_goals = model.replay_buffer.sample_latent_pairs(self.batch_size or model.batch_size)
+        latents, next_goals = model.replay_buffer.sample_latent_pairs(model.disc_batch_size or model.batch_size)
         q.train()  # spectral norm's power iteration runs only when q learns
         log_q = q.log_prob(latents, next_goals)
         q.eval()

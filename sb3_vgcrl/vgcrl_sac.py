@@ -104,10 +104,11 @@ class VGCRLSAC(SAC):
             )
         self.disc_n_updates = 0
         self.prior: Optional[Prior] = None
-        self.disc_trainer = DiscriminatorTrainer(self.disc_gradient_steps, self.disc_batch_size)
+        self.disc_trainer = DiscriminatorTrainer()
         # Env step after which training may start (a run continued without its buffer).
         self._train_after_step = 0
         self._buffer_has_episode = False
+        self._warned_no_episode = False
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -191,7 +192,7 @@ class VGCRLSAC(SAC):
     @property
     def shares_sac_batch(self) -> bool:
         """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
-        return self.disc_trainer.shares_sac_batch
+        return self.disc_batch_size is None and self.disc_gradient_steps > 0
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SAC's update, with q's steps taken by the trainer at each sampled batch (see the module docstring)."""
@@ -200,8 +201,7 @@ class VGCRLSAC(SAC):
         trainer = self.disc_trainer
         if getattr(trainer, "model", None) is not self:
             trainer.init_callback(self)  # train() called outside learn()
-        share = trainer.shares_sac_batch
-        with self.replay_buffer.training_discriminator(trainer.on_sac_batch, share_batch=share):  # type: ignore[union-attr]
+        with self.replay_buffer.training_discriminator(trainer.on_sac_batch, share_batch=self.shares_sac_batch):  # type: ignore[union-attr]
             super().train(gradient_steps, batch_size)
 
     def _ready_to_train(self) -> bool:
@@ -212,7 +212,7 @@ class VGCRLSAC(SAC):
         if not self._buffer_has_episode:
             self._buffer_has_episode = self.replay_buffer.has_finished_episode()  # type: ignore[union-attr]
             if not self._buffer_has_episode:
-                if self.verbose >= 1 and not getattr(self, "_warned_no_episode", False):
+                if self.verbose >= 1 and not self._warned_no_episode:
                     print(f"VGCRLSAC: learning_starts={self.learning_starts} but no episode has finished yet; "
                           f"gradient steps wait for the first one (P-HER samples finished episodes only)")
                     self._warned_no_episode = True

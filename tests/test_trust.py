@@ -132,6 +132,16 @@ def test_continuing_without_the_replay_buffer_collects_first(tmp_path):
     assert loaded._n_updates - updates == 100
 
 
+@pytest.mark.parametrize("disc_gradient_steps, disc_batch_size", [(0, None), (2, 32)])
+def test_a_loaded_model_trains_q_as_it_was_saved(tmp_path, disc_gradient_steps, disc_batch_size):
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, disc_gradient_steps=disc_gradient_steps,
+                     disc_batch_size=disc_batch_size, **TINY)
+    model.save(tmp_path / "model")
+    loaded = VGCRLSAC.load(tmp_path / "model", env=pendulum())
+    loaded.learn(200)
+    assert loaded.disc_n_updates == disc_gradient_steps * loaded._n_updates and loaded._n_updates > 0
+
+
 def test_compute_reward_broadcasts_a_single_goal_or_latent():
     env = pendulum()
     VGCRLSAC("MultiInputPolicy", env, seed=0, **TINY)
