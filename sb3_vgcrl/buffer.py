@@ -122,8 +122,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
 
     def has_finished_episode(self) -> bool:
         """Whether any stored episode has ended: P-HER samples transitions of finished episodes only."""
-        upper = self.buffer_size if self.full else self.pos
-        return bool(np.any(self.ep_length[:upper] > 0))
+        return bool(np.any(self.ep_length[: self.size()] > 0))
 
     def relabel_latents(self, hindsight_params: Dict[str, th.Tensor]) -> th.Tensor:
         """z' from q's params for hindsight goal features: a sample or the mode, ``(n, G)``."""

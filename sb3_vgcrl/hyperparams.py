@@ -183,16 +183,21 @@ def split_hyperparams(hyperparams: Dict[str, Any]) -> Dict[str, Dict[str, Any]]:
     return groups
 
 
-def parse_schedule(text: str) -> Optional[float]:
-    """The initial value of rl-zoo's ``"lin_<value>"`` (a linear decay to 0), else None."""
+def _prefixed_value(text: str, prefix: str) -> Optional[float]:
+    """``v`` of ``"<prefix>_<v>"`` when v is a number > 0, else None (rl-zoo's ``lin_3e-4``, SAC's ``auto_0.1``)."""
     kind, sep, initial = text.partition("_")
-    if kind != "lin" or not sep:
+    if kind != prefix or not sep:
         return None
     try:
         value = float(initial)
     except ValueError:
         return None
     return value if value > 0 else None
+
+
+def parse_schedule(text: str) -> Optional[float]:
+    """The initial value of rl-zoo's ``"lin_<value>"`` (a linear decay to 0), else None."""
+    return _prefixed_value(text, "lin")
 
 
 def model_arguments(model_hyperparams: Dict[str, Any]) -> Dict[str, Any]:
@@ -232,8 +237,7 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
         check_int("train_freq", h["train_freq"], minimum=1)
     ent_coef = h.get("ent_coef")
     if isinstance(ent_coef, str):
-        kind, sep, initial = ent_coef.partition("_")
-        if kind != "auto" or (sep and not _positive_float(initial)):
+        if ent_coef != "auto" and _prefixed_value(ent_coef, "auto") is None:
             raise ValueError(f"ent_coef: must be a number > 0, 'auto' or 'auto_<initial value > 0>', got {ent_coef!r}")
     elif ent_coef is not None:
         check_number("ent_coef", ent_coef, minimum=0.0, strict_minimum=True)
@@ -245,10 +249,3 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
                                                       for n in sizes):
                 raise ValueError(f"policy_kwargs.net_arch: layer sizes must be integers >= 1 "
                                  f"(a list, or a dict of lists for pi and qf), got {net_arch!r}")
-
-
-def _positive_float(text: str) -> bool:
-    try:
-        return float(text) > 0
-    except ValueError:
-        return False

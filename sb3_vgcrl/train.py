@@ -4,6 +4,7 @@
     python -m sb3_vgcrl.train --env Ant-v4 -n 200000 --eval-freq 20000 -params spectral_norm:0.95
 
 Flags follow rl_zoo3's ``train.py``; runs are laid out as rl_zoo3 lays them::
+
     logs/vgcrl_sac/<Env>_<N>/<Env>.zip            final model (also written on Ctrl-C or a crash)
                             best_model.zip        best by the intrinsic objective (--eval-freq)
                             evaluations.npz       timesteps, results (intrinsic returns), ep_lengths, F
@@ -251,8 +252,6 @@ def train(args: argparse.Namespace) -> int:
     if trained_agent is not None:
         if trained_agent.suffix != ".zip" or not trained_agent.is_file():
             raise UserError(f"-i: {args.trained_agent!r} is not an existing .zip file")
-
-
 
     seed = args.seed if args.seed >= 0 else int(np.random.randint(2**31 - 1))
     run = next_run_folder(args.log_folder, args.env)
