@@ -3,7 +3,8 @@
 import contextlib
 import os
 import pathlib
-from typing import IO, Iterator, Union
+import re
+from typing import IO, Iterator, List, Optional, Union
 
 
 def with_suffix(path: Union[str, pathlib.Path], suffix: str) -> pathlib.Path:
@@ -34,3 +35,31 @@ def atomic_open(path: Union[str, pathlib.Path], mode: str = "wb") -> Iterator[IO
         yield file
         file.flush()
         os.fsync(file.fileno())
+
+
+def _temp_owner(path: pathlib.Path) -> Optional[int]:
+    """The process id in an :func:`atomic_path` temporary name ``.<stem>.tmp-<pid><suffix>``, else None."""
+    match = re.fullmatch(r"\..+\.tmp-(\d+)(\.[^.]*)?", path.name)
+    return int(match.group(1)) if match else None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale_temp_files(folder: Union[str, pathlib.Path]) -> List[pathlib.Path]:
+    """Remove the temporary files that a killed process (SIGKILL, power loss) left in ``folder``;
+    those of live processes stay. :return: the removed paths."""
+    removed = []
+    for path in pathlib.Path(folder).glob(".*.tmp-*"):
+        pid = _temp_owner(path)
+        if pid is not None and pid != os.getpid() and not _alive(pid) and path.is_file():
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed

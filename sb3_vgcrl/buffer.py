@@ -1,4 +1,6 @@
-"""Posterior hindsight relabelling (P-HER, SPEC section 4) on top of SB3's HerReplayBuffer."""
+"""Posterior hindsight relabelling (P-HER) on top of SB3's HerReplayBuffer: a relabelled latent is drawn from
+(or is the mode of) q(z | g_h) of an achieved goal g_h of the same episode, and every sampled reward is
+recomputed with the current q."""
 
 import contextlib
 from typing import Any, Callable, Dict, Iterator, Optional, Tuple, Union
@@ -48,11 +50,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         relabel: bool = True,
         relabel_latent: str = "sample",
     ):
-        strategies = [s.name.lower() for s in GoalSelectionStrategy]
-        if isinstance(goal_selection_strategy, str) and goal_selection_strategy.lower() not in strategies:
-            raise ValueError(
-                f"goal_selection_strategy: unknown strategy {goal_selection_strategy!r}; allowed: {', '.join(strategies)}"
-            )
+        if isinstance(goal_selection_strategy, str):
+            check_choice("goal_selection_strategy", goal_selection_strategy.lower(), [s.name.lower() for s in GoalSelectionStrategy])
         check_choice("relabel_latent", relabel_latent, RELABEL_LATENTS)
         n_sampled_goal = check_int("n_sampled_goal", n_sampled_goal, minimum=0)
         super().__init__(
@@ -184,10 +183,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         """
         q, batch_size, n_virtual = self.discriminator, len(real_latents), len(virtual_batch_idx)
         assert q is not None and self.prior is not None
-        q.train(with_grad)  # spectral norm's power iteration runs only when q learns
         with th.set_grad_enabled(with_grad):
-            next_params = q.params(next_goals)
-            q.eval()
+            next_params = q.training_params(next_goals) if with_grad else q.params(next_goals)
             new_latents = real_latents[:0]
             if n_virtual > 0:
                 with th.no_grad():
@@ -212,8 +209,10 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         else:
             # VecNormalize works on numpy; q always sees raw goal features.
             obs["desired_goal"] = next_obs["desired_goal"] = latents.cpu().numpy()
-            observations = {key: self.to_torch(value) for key, value in self._normalize_obs(obs, env).items()}
-            next_observations = {key: self.to_torch(value) for key, value in self._normalize_obs(next_obs, env).items()}
+            normalized: Dict[str, np.ndarray] = self._normalize_obs(obs, env)  # type: ignore[assignment]  # dict in, dict out
+            normalized_next: Dict[str, np.ndarray] = self._normalize_obs(next_obs, env)  # type: ignore[assignment]
+            observations = {key: self.to_torch(value) for key, value in normalized.items()}
+            next_observations = {key: self.to_torch(value) for key, value in normalized_next.items()}
             rewards = self.to_torch(self._normalize_reward(rewards.cpu().numpy(), env))
         return DictReplayBufferSamples(
             observations=observations,

@@ -72,9 +72,7 @@ class DiscriminatorTrainer(BaseCallback):
         """One step on real pairs sampled for q alone (``disc_batch_size``, or SAC's ``batch_size``)."""
         model, q = self.model, self.model.discriminator
         latents, next_goals = model.replay_buffer.sample_latent_pairs(model.disc_batch_size or model.batch_size)
-        q.train()  # spectral norm's power iteration runs only when q learns
-        log_q = q.log_prob(latents, next_goals)
-        q.eval()
+        log_q = q.log_prob_from(q.training_params(next_goals), latents)
         self.step(log_q, latents)
 
     def _on_step(self) -> bool:
@@ -121,7 +119,8 @@ class IntrinsicEvalCallback(EvalCallback):
     def _on_step(self) -> bool:
         if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
             return super()._on_step()
-        logger, dump, recorded = self.logger, self.logger.dump, []
+        logger, dump = self.logger, self.logger.dump
+        recorded: List[bool] = []
 
         def record_then_dump(step: int = 0) -> None:
             if not recorded:
@@ -138,8 +137,10 @@ class IntrinsicEvalCallback(EvalCallback):
             del logger.dump
         if self.log_path is not None:
             with atomic_open(f"{self.log_path}.npz") as file:
-                np.savez(file, timesteps=self.evaluations_timesteps, results=self.evaluations_results,
-                         ep_lengths=self.evaluations_length, F=self.evaluations_f, **self.evaluations_extra)
+                arrays: Dict[str, Any] = dict(timesteps=self.evaluations_timesteps, results=self.evaluations_results,
+                                              ep_lengths=self.evaluations_length, F=self.evaluations_f,
+                                              **self.evaluations_extra)
+                np.savez(file, **arrays)
         return keep_going
 
     def _record_intrinsic_metrics(self) -> None:

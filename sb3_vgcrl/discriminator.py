@@ -2,7 +2,7 @@
 
 The wrapper (step rewards), the replay buffer (relabelling and recomputed rewards),
 the algorithm (training) and the metrics all call :class:`Discriminator`; none of
-them repeats a density. Families and mappings follow SPEC section 3:
+them repeats a density. The families and mappings (Choi et al. 2021, section 3 and appendix A):
 
 ================  =====================================================
 family            q over the unbounded ``u`` (z = tanh(u) under the box prior)
@@ -159,10 +159,11 @@ class LipschitzLinear(nn.Module):
     @property
     def weight(self) -> th.Tensor:
         """The effective weight ``c * W / sigma_max(W)``, shape ``(out, in)``."""
-        return self.lipschitz * self.linear.weight
+        weight: th.Tensor = self.linear.weight  # type: ignore[assignment]  # spectral_norm's recomputed weight
+        return self.lipschitz * weight
 
     def forward(self, x: th.Tensor) -> th.Tensor:
-        return nn.functional.linear(x, self.weight, self.linear.bias)
+        return nn.functional.linear(x, self.weight, self.linear.bias)  # type: ignore[arg-type]
 
 
 class Discriminator(nn.Module):
@@ -173,6 +174,11 @@ class Discriminator(nn.Module):
     :param config: the parameterisation (see :class:`PosteriorConfig`).
     :param lipschitz: spectral-norm scale c of every linear layer; 0 turns SN off.
     """
+
+    # registered buffers (not saved): the module's device, and the indices below L's diagonal
+    _device_anchor: th.Tensor
+    _tril_rows: th.Tensor
+    _tril_cols: th.Tensor
 
     def __init__(self, goal_dim: int, prior: Prior, config: PosteriorConfig, lipschitz: float = 0.0):
         super().__init__()
@@ -202,6 +208,7 @@ class Discriminator(nn.Module):
 
         self.torso: Optional[nn.Sequential] = None
         self.head: Optional[nn.Module] = None
+        self.linear_mean: Optional[nn.Module] = None
         #: (name, size) of each head, in the order of the head layer's outputs
         self.head_sizes: Tuple[Tuple[str, int], ...] = tuple(torso_heads.items())
         if torso_heads:
@@ -212,7 +219,8 @@ class Discriminator(nn.Module):
             self.torso = nn.Sequential(*layers)
             # All heads in one linear layer: one matmul (and one spectral norm) instead of one per head.
             self.head = self._linear(width, sum(torso_heads.values()))
-        self.linear_mean = self._linear(self.goal_dim, n_mean) if mapping == "linear" else None
+        if mapping == "linear":
+            self.linear_mean = self._linear(self.goal_dim, n_mean)
         # Empty buffer that follows .to(device): the identity/fixed-std q has no parameters.
         self.register_buffer("_device_anchor", th.zeros(0), persistent=False)
         if G > 1:
@@ -235,12 +243,12 @@ class Discriminator(nn.Module):
         """
         cfg = self.config
         out: Dict[str, th.Tensor] = {}
-        if self.torso is not None:
+        if self.torso is not None and self.head is not None:
             outputs = self.head(self.torso(g)).split([size for _, size in self.head_sizes], dim=-1)
             out = {name: value for (name, _), value in zip(self.head_sizes, outputs)}
         if cfg.mapping == "identity":
             out["mean"] = g
-        elif cfg.mapping == "linear":
+        elif cfg.mapping == "linear" and self.linear_mean is not None:
             out["mean"] = self.linear_mean(g)
         if cfg.family == "gmm":
             shape = (g.shape[0], cfg.n_components, self.latent_dim)
@@ -283,6 +291,15 @@ class Discriminator(nn.Module):
     def _inside_box(self, z: th.Tensor) -> th.Tensor:
         """Under tanh, z clipped to ``[-1 + TANH_EPS, 1 - TANH_EPS]``; otherwise z itself."""
         return z.clamp(-1.0 + TANH_EPS, 1.0 - TANH_EPS) if self.use_tanh else z
+
+    def training_params(self, g: th.Tensor) -> Dict[str, th.Tensor]:
+        """:meth:`params` for q's own update: in train mode, so that spectral norm's power
+        iteration advances (q is in eval mode otherwise: it runs only when q learns)."""
+        self.train()
+        try:
+            return self.params(g)
+        finally:
+            self.eval()
 
     def log_prob_from(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
         """``log q(z | g)`` in nats, shape ``(batch,)``, from :meth:`params`' output.

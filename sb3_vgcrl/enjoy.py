@@ -14,7 +14,7 @@ import argparse
 import os
 import pathlib
 import sys
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 import imageio.v2 as imageio
 import numpy as np
@@ -83,7 +83,8 @@ def enjoy(argv: Optional[List[str]] = None) -> int:
     print(f"{'episode':>7}  {'latent':<28} {'intrinsic return':>16} {'F (nats/step)':>14} {'env return':>11} {'steps':>6}")
     for episode, latent in enumerate(latents):
         obs, _ = env.reset(seed=args.seed + episode, options={"latent": latent})
-        intrinsic, steps, done, info = 0.0, 0, False, {}
+        intrinsic, steps, done = 0.0, 0, False
+        info: Dict[str, Any] = {}
         while not done and (args.n_timesteps is None or steps < args.n_timesteps):
             policy_obs = normalizer.normalize_obs(obs) if normalizer is not None else obs
             action, _ = model.predict(policy_obs, deterministic=not args.stochastic)

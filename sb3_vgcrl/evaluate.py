@@ -43,7 +43,7 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
     name = args.target_states or (args.env if target_states is not None else None)
     model, model_path = trained.model, trained.model_path
     normalizer = trained.observation_normalizer()
-    metrics = model_metrics(model, args.env, trained.hyperparams, target_states, n_episodes=args.n_episodes,
+    metrics = model_metrics(model, args.env, trained.config, target_states, n_episodes=args.n_episodes,
                             n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed,
                             normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
 

@@ -1,4 +1,4 @@
-"""Expert target states for latent goal reaching (SPEC section 5, appendix D.2).
+"""Expert target states for latent goal reaching (the paper's appendix D.2).
 
 A single SAC expert conditioned on the target velocity (the target is appended to its
 observation) is trained across all targets, instead of 49 separate experts (the paper's
@@ -21,38 +21,20 @@ import json
 import pathlib
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_vgcrl.atomic import atomic_open, with_suffix
+from sb3_vgcrl.envs.layouts import VELOCITY_LAYOUTS, VelocityLayout, velocity_layout
 
 FORMAT_VERSION = 1
 TARGET_SPEEDS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0)
 STATES_PER_TARGET = 6
-
-
-@dataclasses.dataclass(frozen=True)
-class VelocityLayout:
-    """Where an env's torso velocity lives: ``info`` keys (for the task reward) and the matching
-    observation indices (instantaneous root velocity: the "velocity subspace" of LGR_v)."""
-
-    info_keys: Tuple[str, ...]
-    obs_indices: Tuple[int, ...]
-    position_keys: Tuple[str, ...]
-
-
-VELOCITY_LAYOUTS: Dict[str, VelocityLayout] = {
-    "HalfCheetah-v4": VelocityLayout(("x_velocity",), (8,), ("x_position",)),
-    "Ant-v4": VelocityLayout(("x_velocity", "y_velocity"), (13, 14), ("x_position", "y_position")),
-    "Humanoid-v4": VelocityLayout(("x_velocity", "y_velocity"), (22, 23), ("x_position", "y_position")),
-}
-
-
-def velocity_layout(env_id: str) -> VelocityLayout:
-    if env_id not in VELOCITY_LAYOUTS:
-        raise ValueError(f"env: no velocity layout for {env_id!r}; known: {', '.join(VELOCITY_LAYOUTS)}")
-    return VELOCITY_LAYOUTS[env_id]
 
 
 def target_velocities(n_axes: int) -> np.ndarray:
@@ -78,6 +60,7 @@ class TargetVelocityWrapper(gym.Wrapper):
         super().__init__(env)
         self.layout, self.alive_bonus = layout, float(alive_bonus)
         self.targets = target_velocities(len(layout.info_keys))
+        assert isinstance(env.observation_space, spaces.Box), "a Box observation"
         low, high = env.observation_space.low, env.observation_space.high
         speed = max(abs(s) for s in TARGET_SPEEDS)
         n_axes = len(layout.info_keys)
@@ -112,16 +95,11 @@ def make_task_env(env_id: str, **kwargs: Any) -> TargetVelocityWrapper:
 def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0, verbose: int = 0,
                  **sac_kwargs: Any):
     """SB3 SAC (default hyperparameters) on the target-velocity task; saved to ``out``."""
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.monitor import Monitor
-
-    from sb3_vgcrl.atomic import atomic_open, with_suffix
-
     model = SAC("MlpPolicy", Monitor(make_task_env(env_id)), seed=seed, verbose=verbose, **sac_kwargs)
     start = time.time()
     model.learn(n_timesteps, progress_bar=False)
     with atomic_open(with_suffix(out, "zip")) as file:
-        model.save(file)
+        model.save(file)  # type: ignore[arg-type]  # a binary file
     return model, time.time() - start
 
 
@@ -164,8 +142,6 @@ def collect_target_states(env_id: str, model, states_per_target: int = STATES_PE
 
 def save_target_states(path: pathlib.Path, env_id: str, data: Dict[str, Any], metadata: Dict[str, Any]) -> None:
     """Write a versioned set: arrays plus ``metadata`` (JSON) with env id, layout, budget, errors."""
-    from sb3_vgcrl.atomic import atomic_open
-
     layout = velocity_layout(env_id)
     meta = {
         "format_version": FORMAT_VERSION,
@@ -264,10 +240,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     collect_p.add_argument("--states-per-target", type=int, default=STATES_PER_TARGET)
     collect_p.add_argument("--episode-steps", type=int, default=1000)
     args = parser.parse_args(argv)
-
-    from stable_baselines3 import SAC
-
-    from sb3_vgcrl.atomic import atomic_open
 
     if args.command == "train":
         _, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed,

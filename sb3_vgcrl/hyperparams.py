@@ -6,64 +6,100 @@ Values given as rl-zoo's ``"dict(a=1, b='x')"`` strings are parsed as Python lit
 """
 
 import ast
+import collections.abc
+import dataclasses
 import difflib
 import importlib.resources
+import inspect
 import pathlib
+import types
+import typing
 from typing import Any, Dict, Optional, Tuple, Union
 
 import yaml
 from stable_baselines3.common.utils import LinearSchedule
 
+from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.checks import UserError, check_int, check_number
+from sb3_vgcrl.vgcrl_sac import VGCRLSAC, check_sac_options
+from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 DEFAULT_FILE = "vgcrl_sac.yml"
 
 _number = (int, float)
 _none = type(None)
-# key -> (allowed types, consumer). Consumers: "model" (VGCRLSAC/SAC argument), "buffer"
-# (replay_buffer_kwargs), "wrapper" (LatentGoalWrapper argument), "run" (the train command).
-KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = {
-    # SAC
-    "policy": ((str,), "model"),
-    "learning_rate": (_number + (str,), "model"),
-    "buffer_size": ((int,), "model"),
-    "learning_starts": ((int,), "model"),
-    "batch_size": ((int,), "model"),
-    "tau": (_number, "model"),
-    "gamma": (_number, "model"),
-    "train_freq": ((int, list), "model"),
-    "gradient_steps": ((int,), "model"),
-    "ent_coef": (_number + (str,), "model"),
-    "target_update_interval": ((int,), "model"),
-    "target_entropy": (_number + (str,), "model"),
-    "use_sde": ((bool,), "model"),
-    "sde_sample_freq": ((int,), "model"),
-    "use_sde_at_warmup": ((bool,), "model"),
-    "policy_kwargs": ((dict, str), "model"),
-    # VGCRL: q and its training
-    "posterior": ((dict, str), "model"),
-    "spectral_norm": (_number, "model"),
-    "disc_learning_rate": (_number, "model"),
-    "disc_batch_size": ((int, _none), "model"),
-    "disc_gradient_steps": ((int,), "model"),
-    # P-HER
-    "n_sampled_goal": ((int,), "buffer"),
-    "goal_selection_strategy": ((str,), "buffer"),
-    "relabel": ((bool,), "buffer"),
-    "relabel_latent": ((str,), "buffer"),
-    # the latent-goal wrapper
-    "prior": ((str,), "wrapper"),
-    "latent_dim": ((int,), "wrapper"),
-    "goal_indices": ((list, _none), "wrapper"),
-    "goal_info_keys": ((list, _none), "wrapper"),
-    "step_reward": ((str,), "wrapper"),
-    # the run
-    "n_timesteps": (_number, "run"),  # floats such as 1e6 are read as integers
-    "n_envs": ((int,), "run"),
-    "normalize": ((bool,), "run"),
-    "env_kwargs": ((dict, str), "run"),
+
+# Parameters of the consumers that are not hyperparameters: the train command's flags set them
+# (seed, device, verbose, tensorboard_log), the model builds them (the buffer's spaces, size and
+# env), or YAML cannot write them (action_noise, classes).
+_NOT_KEYS = {
+    "model": {"env", "replay_buffer_class", "replay_buffer_kwargs", "_init_setup_model", "action_noise",
+              "tensorboard_log", "verbose", "seed", "device"},
+    "buffer": {"buffer_size", "observation_space", "action_space", "env", "device", "n_envs",
+               "optimize_memory_usage", "handle_timeout_termination"},
+    "wrapper": {"env"},
 }
-_DICT_KEYS = ("policy_kwargs", "posterior", "env_kwargs")
+#: the train command's own keys (not arguments of a class)
+RUN_KEYS: Dict[str, Tuple[type, ...]] = {
+    "n_timesteps": _number,  # floats such as 1e6 are read as integers
+    "n_envs": (int,),
+    "normalize": (bool,),
+    "env_kwargs": (dict, str),
+}
+
+
+def yaml_types(annotation: Any) -> Tuple[type, ...]:
+    """The YAML value types that can stand for a parameter of this annotation: ``float`` takes
+    ints too, dicts take rl-zoo's ``"dict(...)"`` strings, tuples and sequences YAML lists, a
+    schedule (a callable) rl-zoo's ``"lin_<v>"``; other classes none."""
+    origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):
+        return tuple(dict.fromkeys(t for arg in typing.get_args(annotation) for t in yaml_types(arg)))
+    if annotation is float:
+        return _number
+    if annotation in (int, str, bool, _none):
+        return (annotation,)
+    if annotation is dict or origin is dict:
+        return (dict, str)
+    if annotation is tuple or origin in (tuple, collections.abc.Sequence):
+        return (list,)
+    if origin is collections.abc.Callable:
+        return (str,)
+    return ()
+
+
+def init_parameters(cls: type) -> Dict[str, inspect.Parameter]:
+    """The named parameters of ``cls.__init__``, and of its bases' while an ``__init__`` passes ``**kwargs`` on."""
+    parameters: Dict[str, inspect.Parameter] = {}
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass):
+            continue
+        signature = inspect.signature(klass.__init__)  # type: ignore[misc]
+        for name, parameter in list(signature.parameters.items())[1:]:
+            if parameter.kind not in (parameter.VAR_KEYWORD, parameter.VAR_POSITIONAL):
+                parameters.setdefault(name, parameter)
+        if not any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values()):
+            break
+    return parameters
+
+
+def _key_table() -> Dict[str, Tuple[Tuple[type, ...], str]]:
+    table: Dict[str, Tuple[Tuple[type, ...], str]] = {}
+    for consumer, cls in (("model", VGCRLSAC), ("buffer", PosteriorHerReplayBuffer), ("wrapper", LatentGoalWrapper)):
+        for name, parameter in init_parameters(cls).items():
+            allowed = yaml_types(parameter.annotation)
+            if name not in _NOT_KEYS[consumer] and allowed:
+                table[name] = (allowed, consumer)
+    table.update({key: (allowed, "run") for key, allowed in RUN_KEYS.items()})
+    return table
+
+
+#: key -> (allowed YAML types, consumer), read off the signatures of VGCRLSAC (and SAC, which it
+#: passes ``**kwargs`` to), PosteriorHerReplayBuffer and LatentGoalWrapper, plus :data:`RUN_KEYS`.
+#: Consumers: "model" (VGCRLSAC argument), "buffer" (replay_buffer_kwargs), "wrapper"
+#: (LatentGoalWrapper argument), "run" (the train command).
+KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = _key_table()
+_DICT_KEYS = tuple(key for key, (allowed, _) in KEYS.items() if dict in allowed)
 _SCHEDULE_KEYS = ("learning_rate",)
 
 
@@ -163,10 +199,6 @@ def check(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
         value = _as_number(key, value, types)
         if key in _SCHEDULE_KEYS and isinstance(value, str) and parse_schedule(value) is None:
             raise HyperparamError(f"{where}: {key!r} must be a number or rl-zoo's lin_<initial value>, got {value!r}")
-        if key == "train_freq" and isinstance(value, list):
-            if not (len(value) == 2 and isinstance(value[0], int) and not isinstance(value[0], bool) and value[0] >= 1
-                    and value[1] in ("step", "episode")):
-                raise HyperparamError(f"{where}: 'train_freq' must be an integer or [n, step|episode], got {value!r}")
         wrong_bool = isinstance(value, bool) and bool not in types
         if wrong_bool or not isinstance(value, types):
             allowed = " or ".join("null" if t is _none else t.__name__ for t in types)
@@ -181,6 +213,55 @@ def split_hyperparams(hyperparams: Dict[str, Any]) -> Dict[str, Dict[str, Any]]:
     for key, value in hyperparams.items():
         groups[KEYS[key][1]][key] = value
     return groups
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """One env's hyperparameters, checked once and split by consumer (rl-zoo's
+    ``_preprocess_hyperparams``); the train command, runs and metrics receive this, not the file's dict.
+
+    :param n_timesteps: the budget in env steps (None where a file gives none).
+    :param model: VGCRLSAC's keyword arguments as written (``lin_`` strings kept; see :meth:`model_arguments`).
+    :param buffer: PosteriorHerReplayBuffer's (``replay_buffer_kwargs``).
+    :param wrapper: LatentGoalWrapper's.
+    :param env_kwargs: ``gym.make``'s.
+    """
+
+    n_timesteps: Optional[int] = None
+    n_envs: int = 1
+    normalize: bool = False
+    env_kwargs: Dict[str, Any] = dataclasses.field(default_factory=dict)
+    model: Dict[str, Any] = dataclasses.field(default_factory=dict)
+    buffer: Dict[str, Any] = dataclasses.field(default_factory=dict)
+    wrapper: Dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @classmethod
+    def from_hyperparams(cls, hyperparams: Dict[str, Any], where: str = "hyperparameters") -> "RunConfig":
+        """Check keys and types (see :func:`check`) and split them.
+
+        :raises UserError: an unknown key or a wrong type, naming ``where``.
+        """
+        groups = split_hyperparams(check(hyperparams, where))
+        run = groups["run"]
+        n_timesteps = run.get("n_timesteps")
+        return cls(n_timesteps=None if n_timesteps is None else int(n_timesteps), n_envs=run.get("n_envs", 1),
+                   normalize=run.get("normalize", False), env_kwargs=dict(run.get("env_kwargs", {})),
+                   model=groups["model"], buffer=groups["buffer"], wrapper=groups["wrapper"])
+
+    def hyperparams(self) -> Dict[str, Any]:
+        """The flat mapping, keys sorted, as config.yml records it (it reads back to an equal config)."""
+        run: Dict[str, Any] = {"n_envs": self.n_envs, "normalize": self.normalize, "env_kwargs": dict(self.env_kwargs)}
+        if self.n_timesteps is not None:
+            run["n_timesteps"] = self.n_timesteps
+        return dict(sorted({**self.model, **self.buffer, **self.wrapper, **run}.items()))
+
+    def model_arguments(self) -> Dict[str, Any]:
+        """VGCRLSAC's keyword arguments, converted as rl-zoo converts them (:func:`model_arguments`),
+        with ``replay_buffer_kwargs`` (``policy`` included; the caller pops it)."""
+        arguments = model_arguments(self.model)
+        if self.buffer:
+            arguments["replay_buffer_kwargs"] = dict(self.buffer)
+        return arguments
 
 
 def _prefixed_value(text: str, prefix: str) -> Optional[float]:
@@ -206,7 +287,9 @@ def model_arguments(model_hyperparams: Dict[str, Any]) -> Dict[str, Any]:
     arguments = dict(model_hyperparams)
     for key in _SCHEDULE_KEYS:
         if isinstance(arguments.get(key), str):
-            arguments[key] = LinearSchedule(parse_schedule(arguments[key]), 0.0, 1.0)
+            initial = parse_schedule(arguments[key])
+            assert initial is not None, "check() admits lin_<v> strings only"
+            arguments[key] = LinearSchedule(initial, 0.0, 1.0)
     if isinstance(arguments.get("train_freq"), list):
         arguments["train_freq"] = tuple(arguments["train_freq"])
     return arguments
@@ -224,6 +307,9 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
             check_int(key, h[key], minimum=1)
     if "learning_starts" in h:
         check_int("learning_starts", h["learning_starts"], minimum=0)
+    if "stats_window_size" in h:
+        check_int("stats_window_size", h["stats_window_size"], minimum=1)
+    check_sac_options(h.get("n_steps", 1), h.get("optimize_memory_usage", False))
     if "gradient_steps" in h and h["gradient_steps"] != -1:
         check_int("gradient_steps", h["gradient_steps"], minimum=1)
     if "gamma" in h:
@@ -233,8 +319,13 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
     for key in ("learning_rate", "disc_learning_rate"):
         if key in h and not isinstance(h[key], str):
             check_number(key, h[key], minimum=0.0, strict_minimum=True)
-    if isinstance(h.get("train_freq"), int):
-        check_int("train_freq", h["train_freq"], minimum=1)
+    train_freq = h.get("train_freq")
+    if isinstance(train_freq, list):
+        if not (len(train_freq) == 2 and isinstance(train_freq[0], int) and not isinstance(train_freq[0], bool)
+                and train_freq[0] >= 1 and train_freq[1] in ("step", "episode")):
+            raise ValueError(f"train_freq: must be an integer >= 1 or [n >= 1, step|episode], got {train_freq!r}")
+    elif train_freq is not None:
+        check_int("train_freq", train_freq, minimum=1)
     ent_coef = h.get("ent_coef")
     if isinstance(ent_coef, str):
         if ent_coef != "auto" and _prefixed_value(ent_coef, "auto") is None:

@@ -1,4 +1,4 @@
-"""Evaluation metrics (SPEC section 5): F, LGR(z), LGR_v(s) and state coverage.
+"""Evaluation metrics of Choi et al. 2021 (section 5 and appendix D.2): F, LGR(z), LGR_v(s), and state coverage (ours).
 
 All rollouts run the deterministic policy in a ``DummyVecEnv`` of up to ``batch_envs``
 copies of the env, one latent each, so that the policy and q see whole batches; an env
@@ -22,8 +22,8 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
-from sb3_vgcrl.experts import VELOCITY_LAYOUTS, velocity_layout
-from sb3_vgcrl.hyperparams import split_hyperparams
+from sb3_vgcrl.envs import layouts
+from sb3_vgcrl.hyperparams import RunConfig
 from sb3_vgcrl.priors import Prior
 from sb3_vgcrl.runs import NormalizedPolicy, make_latent_env
 from sb3_vgcrl.wrapper import LatentGoalWrapper
@@ -66,7 +66,7 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
             obs, _, dones, infos = vec_env.step(actions)
             steps += 1
             for i in np.flatnonzero(live):
-                reached = infos[i]["terminal_observation"] if dones[i] else {k: v[i] for k, v in obs.items()}
+                reached = infos[i]["terminal_observation"] if dones[i] else {k: v[i] for k, v in obs.items()}  # type: ignore[union-attr]
                 trace_g[i].append(reached["achieved_goal"])
                 trace_o[i].append(reached["observation"])
                 trace_p[i].append([infos[i][k] for k in position_keys if k in infos[i]])
@@ -164,21 +164,20 @@ def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, ma
     return result
 
 
-def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_states: Any = None,
+def model_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any = None,
                   n_episodes: int = 10, n_targets: Optional[int] = None, max_steps: Optional[int] = None,
                   seed: int = 0, normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
-    """:func:`evaluate_metrics` for a trained VGCRL-SAC model on ``env_id`` built as ``hyperparams`` say.
+    """:func:`evaluate_metrics` for a trained VGCRL-SAC model on ``env_id`` built as ``config`` says.
 
     :param target_states: a :class:`~sb3_vgcrl.experts.TargetStates` (for LGR), or None.
     :param n_targets: use this many targets, evenly spaced through the set (all by default).
     :param normalize_obs: the run's ``VecNormalize.normalize_obs`` when it was trained with ``normalize``.
     :raises ValueError: target states for an env without a velocity layout.
     """
-    wrapper = split_hyperparams(hyperparams)["wrapper"]
-    layout = VELOCITY_LAYOUTS.get(env_id)
+    wrapper = config.wrapper
     kwargs: Dict[str, Any] = {}
     if target_states is not None:
-        velocity_layout(env_id)  # a clear error for an env without one
+        layouts.velocity_layout(env_id)  # a clear error for an env without one
         chosen = np.arange(len(target_states.observations))
         if n_targets is not None and n_targets < len(chosen):
             chosen = np.linspace(0, len(chosen) - 1, n_targets).round().astype(int)
@@ -186,6 +185,6 @@ def model_metrics(model: Any, env_id: str, hyperparams: Dict[str, Any], target_s
         kwargs = dict(target_goals=goals[chosen], target_observations=target_states.observations[chosen],
                       velocity_indices=target_states.velocity_obs_indices)
     policy = model if normalize_obs is None else NormalizedPolicy(model, normalize_obs)
-    return evaluate_metrics(policy, model.discriminator, model.prior, lambda: make_latent_env(env_id, hyperparams),
+    return evaluate_metrics(policy, model.discriminator, model.prior, lambda: make_latent_env(env_id, config),
                             n_episodes=n_episodes, max_steps=max_steps, seed=seed,
-                            position_keys=layout.position_keys if layout else (), **kwargs)
+                            position_keys=layouts.position_keys(env_id), **kwargs)

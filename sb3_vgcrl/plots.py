@@ -1,31 +1,29 @@
 """Plots (matplotlib, PNG): learning curves from run folders."""
 
 import pathlib
-from typing import Dict, Optional, Sequence, Union
+from typing import Mapping, Optional, Sequence, Union
 
+import matplotlib
 import numpy as np
+import yaml
+from stable_baselines3.common.monitor import LoadMonitorResultsError
+from stable_baselines3.common.results_plotter import load_results
+
+from sb3_vgcrl.atomic import atomic_open
+
+matplotlib.use("Agg")  # files only, no screen; before pyplot is imported
+import matplotlib.pyplot as plt  # noqa: E402
 
 PathLike = Union[str, pathlib.Path]
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(fig, out: PathLike) -> pathlib.Path:
     """Write ``fig`` as a PNG (atomically) and close it."""
-    from sb3_vgcrl.atomic import atomic_open
-
     fig.tight_layout()
     out = pathlib.Path(out)
     with atomic_open(out) as file:
         fig.savefig(file, format="png", dpi=100)
-    _pyplot().close(fig)
+    plt.close(fig)
     return out
 
 
@@ -35,10 +33,6 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
 
     :return: the PNG's path, or ``None`` when no run has a finished episode yet.
     """
-    from stable_baselines3.common.monitor import LoadMonitorResultsError
-    from stable_baselines3.common.results_plotter import load_results
-
-    plt = _pyplot()
     fig, (ax_return, ax_f) = plt.subplots(1, 2, figsize=(11, 4))
     drew = False
     for run in map(pathlib.Path, runs):
@@ -84,7 +78,7 @@ def _group_evaluations(runs: Sequence[pathlib.Path], metric: str):
     return series[0][0][:length], np.stack([s[1][:length] for s in series])
 
 
-def plot_metric_curves(groups: Dict[str, Sequence[PathLike]], out: PathLike, metrics: Sequence[str] = ("F",),
+def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, metrics: Sequence[str] = ("F",),
                        title: str = "") -> pathlib.Path:
     """One panel per metric; per group the mean over its runs (seeds) and, with several, a band of
     +- one standard deviation, against env steps. The F panel has a dashed ``log K`` line for
@@ -92,15 +86,12 @@ def plot_metric_curves(groups: Dict[str, Sequence[PathLike]], out: PathLike, met
 
     :raises ValueError: when no run has evaluations of any requested metric.
     """
-    import yaml
-
-    plt = _pyplot()
     fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
     drew = False
     for ax, metric in zip(axes[0], metrics):
         for label, runs in groups.items():
-            runs = [pathlib.Path(r) for r in runs]
-            steps, values = _group_evaluations(runs, metric)
+            folders = [pathlib.Path(r) for r in runs]
+            steps, values = _group_evaluations(folders, metric)
             if steps is None:
                 continue
             mean = np.nanmean(values, axis=0)
@@ -110,7 +101,7 @@ def plot_metric_curves(groups: Dict[str, Sequence[PathLike]], out: PathLike, met
                 ax.fill_between(steps, mean - spread, mean + spread, color=line.get_color(), alpha=0.2)
             drew = True
             if metric == "F":
-                configs = [r / c.name / "config.yml" for r in runs for c in r.iterdir() if (r / c.name / "config.yml").is_file()]
+                configs = [r / c.name / "config.yml" for r in folders for c in r.iterdir() if (r / c.name / "config.yml").is_file()]
                 config = yaml.safe_load(configs[0].read_text()) if configs else {}
                 if config.get("prior") == "categorical":
                     ax.axhline(np.log(config["latent_dim"]), color=line.get_color(), linestyle="--", linewidth=1,
@@ -129,7 +120,6 @@ def plot_metric_curves(groups: Dict[str, Sequence[PathLike]], out: PathLike, met
 def plot_skills(trajectories: Sequence[np.ndarray], latents: np.ndarray, out: PathLike, discrete: bool,
                 title: str = "", axis_labels: Sequence[str] = ("x", "y")) -> pathlib.Path:
     """x-y trajectories ``(T_i, 2)`` (or ``(T_i, 1)`` against time) coloured by their latent."""
-    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5))
     cmap = plt.get_cmap("tab10" if discrete else "hsv")
     for trajectory, z in zip(trajectories, latents):

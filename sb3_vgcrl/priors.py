@@ -1,4 +1,4 @@
-"""Priors p(z) over the latent goal (SPEC section 2).
+"""Priors p(z) over the latent goal: uniform on the box ``[-1, 1]^G`` or categorical over K skills.
 
 A prior is a small, picklable object: it is saved inside the model's zip and
 rebuilt without an env. ``sample`` and ``log_prob`` work on torch tensors;
@@ -51,7 +51,7 @@ class Prior:
         return f"{type(self).__name__}(dim={self.dim})"
 
     def __eq__(self, other: object) -> bool:
-        return type(self) is type(other) and self.dim == other.dim  # type: ignore[attr-defined]
+        return isinstance(other, Prior) and type(self) is type(other) and self.dim == other.dim
 
 
 class UniformBoxPrior(Prior):

@@ -2,14 +2,14 @@
 
 import dataclasses
 import pathlib
-from typing import Any, Callable, Dict, Optional, Tuple
+from typing import Any, Callable, Optional, Tuple
 
 import gymnasium as gym
 import yaml
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.hyperparams import split_hyperparams
+from sb3_vgcrl.hyperparams import RunConfig
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -30,11 +30,10 @@ class NormalizedPolicy:
         return self.policy.predict(self.normalize_obs(obs), deterministic=deterministic)
 
 
-def make_latent_env(env_id: str, hyperparams: Dict[str, Any], **make_kwargs: Any) -> LatentGoalWrapper:
-    """``gym.make(env_id, **env_kwargs)`` in a LatentGoalWrapper, both as the hyperparameters say."""
-    groups = split_hyperparams(hyperparams)
-    env = gym.make(env_id, **{**groups["run"].get("env_kwargs", {}), **make_kwargs})
-    return LatentGoalWrapper(env, **groups["wrapper"])
+def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> LatentGoalWrapper:
+    """``gym.make(env_id, **env_kwargs)`` in a LatentGoalWrapper, both as ``config`` says."""
+    env = gym.make(env_id, **{**config.env_kwargs, **make_kwargs})
+    return LatentGoalWrapper(env, **config.wrapper)
 
 
 def run_folder(log_folder: str, env_id: str, exp_id: int = 0) -> pathlib.Path:
@@ -66,12 +65,12 @@ def find_model(log_folder: str, env_id: str, exp_id: int = 0, load_best: bool = 
     return folder, model
 
 
-def load_run_config(folder: pathlib.Path, env_id: str) -> Dict[str, Any]:
+def load_run_config(folder: pathlib.Path, env_id: str) -> RunConfig:
     """The hyperparameters a run was trained with (``<run>/<Env>/config.yml``)."""
     path = folder / env_id / "config.yml"
     if not path.is_file():
         raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.train")
-    return yaml.safe_load(path.read_text())
+    return RunConfig.from_hyperparams(yaml.safe_load(path.read_text()), where=str(path))
 
 
 @dataclasses.dataclass
@@ -82,13 +81,13 @@ class TrainedRun:
     folder: pathlib.Path
     model_path: pathlib.Path
     #: the hyperparameters it was trained with
-    hyperparams: Dict[str, Any]
+    config: RunConfig
     #: the loaded :class:`~sb3_vgcrl.VGCRLSAC` (no env)
     model: Any
 
     def make_env(self, **make_kwargs: Any) -> LatentGoalWrapper:
         """One env built as the run's hyperparameters say."""
-        return make_latent_env(self.env_id, self.hyperparams, **make_kwargs)
+        return make_latent_env(self.env_id, self.config, **make_kwargs)
 
     def observation_normalizer(self, env: Optional[LatentGoalWrapper] = None):
         """The run's ``VecNormalize`` (not training) when it was trained with ``normalize``, else None.
@@ -117,5 +116,5 @@ def load_run(log_folder: str, env_id: str, exp_id: int = 0, load_best: bool = Fa
     :raises RunNotFound: no such run, model or config.
     """
     folder, model_path = find_model(log_folder, env_id, exp_id, load_best, load_checkpoint)
-    hyperparams = load_run_config(folder, env_id)
-    return TrainedRun(env_id, folder, model_path, hyperparams, VGCRLSAC.load(model_path, device=device))
+    config = load_run_config(folder, env_id)
+    return TrainedRun(env_id, folder, model_path, config, VGCRLSAC.load(model_path, device=device))

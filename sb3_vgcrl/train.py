@@ -27,6 +27,7 @@ import pathlib
 import shutil
 import sys
 import time
+import uuid
 from typing import Any, Dict, List, Optional
 
 import gymnasium as gym
@@ -44,15 +45,13 @@ from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.experts import target_states_for
 from sb3_vgcrl.hyperparams import (
-    HyperparamError,
+    RunConfig,
     check,
     check_ranges,
     close_matches,
     entry_for,
-    model_arguments,
     parse_key_values,
     read_file,
-    split_hyperparams,
 )
 from sb3_vgcrl.metrics import model_metrics
 from sb3_vgcrl.plots import plot_learning_curve
@@ -88,12 +87,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML in the same format")
     parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register more envs")
     parser.add_argument("--log-interval", type=int, default=-1, help="episodes between logs (-1: SB3's default)")
-    parser.add_argument("-uuid", "--uuid", action="store_true", help="unused, accepted for rl_zoo3 habits")
+    parser.add_argument("-uuid", "--uuid", action="store_true",
+                        help="append a UUID to the run folder (<Env>_<N>_<uuid>), as rl_zoo3 does, so that "
+                             "parallel runs sharing a log folder never collide")
     parser.add_argument("--verbose", type=int, default=1, help="0 quiet, 1 info")
     return parser
 
 
-def resolve_config(args: argparse.Namespace) -> Dict[str, Any]:
+def resolve_config(args: argparse.Namespace) -> RunConfig:
     """Everything checked before an env is built: env id, entry, keys, types, values."""
     for module in args.gym_packages:
         try:
@@ -104,30 +105,27 @@ def resolve_config(args: argparse.Namespace) -> Dict[str, Any]:
     if args.env not in gym.registry:
         raise UserError(f"--env: unknown environment id {args.env!r}{close_matches(args.env, gym.registry)}")
     source = args.conf_file or "the package's vgcrl_sac.yml"
-    try:
-        hyperparams = check(entry_for(args.env, read_file(args.conf_file), source), where=f"{source} [{args.env}]")
-        overrides = check(parse_key_values(args.hyperparams, "-params"), where="-params")
-        hyperparams.update(overrides)
-        env_kwargs = dict(hyperparams.get("env_kwargs", {}))
-        env_kwargs.update(parse_key_values(args.env_kwargs, "--env-kwargs"))
-        hyperparams["env_kwargs"] = env_kwargs
-    except HyperparamError as error:
-        raise UserError(str(error)) from None
+    hyperparams = check(entry_for(args.env, read_file(args.conf_file), source), where=f"{source} [{args.env}]")
+    overrides = check(parse_key_values(args.hyperparams, "-params"), where="-params")
+    hyperparams.update(overrides)
+    env_kwargs = dict(hyperparams.get("env_kwargs", {}))
+    env_kwargs.update(parse_key_values(args.env_kwargs, "--env-kwargs"))
+    hyperparams["env_kwargs"] = env_kwargs
     if args.n_timesteps > 0:
         hyperparams["n_timesteps"] = args.n_timesteps
-    for key in ("n_timesteps",):
-        if key not in hyperparams:
-            raise UserError(f"{source} [{args.env}]: missing required hyperparameter {key!r}")
-    check_values(hyperparams)
-    check_learning_starts(args.env, hyperparams)
-    return hyperparams
+    if "n_timesteps" not in hyperparams:
+        raise UserError(f"{source} [{args.env}]: missing required hyperparameter 'n_timesteps'")
+    config = RunConfig.from_hyperparams(hyperparams, where=f"{source} [{args.env}]")
+    check_values(config)
+    check_learning_starts(args.env, config)
+    return config
 
 
-def check_learning_starts(env_id: str, hyperparams: Dict[str, Any]) -> None:
+def check_learning_starts(env_id: str, config: RunConfig) -> None:
     """P-HER samples finished episodes only: SAC's first update needs one in every env."""
-    episode_steps = hyperparams.get("env_kwargs", {}).get("max_episode_steps") or gym.spec(env_id).max_episode_steps
-    n_envs = hyperparams.get("n_envs", 1)
-    learning_starts = hyperparams.get("learning_starts", 100)  # SAC's default
+    episode_steps = config.env_kwargs.get("max_episode_steps") or gym.spec(env_id).max_episode_steps
+    n_envs = config.n_envs
+    learning_starts = config.model.get("learning_starts", 100)  # SAC's default
     if episode_steps is not None and learning_starts < episode_steps * n_envs:
         raise UserError(
             f"learning_starts: must be at least {episode_steps * n_envs} (episodes of {episode_steps} steps in "
@@ -135,31 +133,33 @@ def check_learning_starts(env_id: str, hyperparams: Dict[str, Any]) -> None:
         )
 
 
-def check_values(hyperparams: Dict[str, Any]) -> None:
+def check_values(config: RunConfig) -> None:
     """Value checks that need no env (the prior, q's choices, counts). The rest (P-HER options,
     scales, dims) is checked by the wrapper and the model as they are built, before training."""
     try:
-        prior = make_prior(hyperparams.get("prior", "uniform"), hyperparams.get("latent_dim", 2))
-        PosteriorConfig.from_any(hyperparams.get("posterior")).check_choices(prior)
-        check_ranges(hyperparams)
+        prior = make_prior(config.wrapper.get("prior", "uniform"), config.wrapper.get("latent_dim", 2))
+        PosteriorConfig.from_any(config.model.get("posterior")).check_choices(prior)
+        check_ranges(config.hyperparams())
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
 
 
-def next_run_folder(log_folder: str, env_id: str) -> pathlib.Path:
-    """``<log_folder>/vgcrl_sac/<Env>_<N>`` with N one past the latest (rl_zoo3's numbering)."""
+def next_run_folder(log_folder: str, env_id: str, with_uuid: bool = False) -> pathlib.Path:
+    """``<log_folder>/vgcrl_sac/<Env>_<N>`` with N one past the latest (rl_zoo3's numbering), and
+    ``_<uuid4>`` after it with ``with_uuid`` (such folders, as in rl_zoo3, are not counted)."""
     try:
         latest = int(run_folder(log_folder, env_id).name[len(env_id) + 1:])
     except RunNotFound:
         latest = 0
-    return pathlib.Path(log_folder) / ALGO / f"{env_id}_{latest + 1}"
+    suffix = f"_{uuid.uuid4()}" if with_uuid else ""
+    return pathlib.Path(log_folder) / ALGO / f"{env_id}_{latest + 1}{suffix}"
 
 
-def make_envs(env_id: str, hyperparams: Dict[str, Any], n_envs: int, seed: Optional[int],
+def make_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[int],
               monitor_dir: Optional[str], vec_env: str):
     # A callable, so that SB3's Monitor goes outside the wrapper and records the intrinsic reward.
     return make_vec_env(
-        lambda: make_latent_env(env_id, hyperparams),
+        lambda: make_latent_env(env_id, config),
         n_envs=n_envs,
         seed=seed,
         monitor_dir=monitor_dir,
@@ -178,15 +178,14 @@ def atomic_text(path: pathlib.Path, text: str) -> None:
         file.write(text)
 
 
-def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], run: pathlib.Path, seed: int,
+def build_env_and_model(args: argparse.Namespace, config: RunConfig, run: pathlib.Path, seed: int,
                         trained_agent: Optional[pathlib.Path]):
     """The training VecEnv and a new (or, with ``-i``, a loaded) model. Bad values raise UserError."""
-    groups = split_hyperparams(hyperparams)
     try:
-        env = make_envs(args.env, hyperparams, groups["run"].get("n_envs", 1), seed, str(run), args.vec_env)
+        env = make_envs(args.env, config, config.n_envs, seed, str(run), args.vec_env)
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
-    if groups["run"].get("normalize", False):
+    if config.normalize:
         env = normalized(env, training=True)
     tensorboard_log = str(pathlib.Path(args.tensorboard_log) / args.env) if args.tensorboard_log else None
     if trained_agent is not None:
@@ -201,10 +200,8 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
             if args.verbose:
                 print(f"Loaded the replay buffer from {buffer_path}")
         return env, model
-    model_kwargs = model_arguments(groups["model"])
+    model_kwargs = config.model_arguments()
     policy = model_kwargs.pop("policy", "MultiInputPolicy")
-    if groups["buffer"]:
-        model_kwargs["replay_buffer_kwargs"] = groups["buffer"]
     try:
         model = VGCRLSAC(policy, env, seed=seed, device=args.device, tensorboard_log=tensorboard_log,
                          verbose=args.verbose, **model_kwargs)
@@ -213,7 +210,7 @@ def build_env_and_model(args: argparse.Namespace, hyperparams: Dict[str, Any], r
     return env, model
 
 
-def build_callbacks(args: argparse.Namespace, hyperparams: Dict[str, Any], run: pathlib.Path, seed: int, env: Any,
+def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Path, seed: int, env: Any,
                     target_states: Any, n_envs: int) -> List[Any]:
     """The run's checkpoint and evaluation callbacks, as the flags ask."""
     callbacks: List[Any] = []
@@ -224,11 +221,11 @@ def build_callbacks(args: argparse.Namespace, hyperparams: Dict[str, Any], run: 
     if args.eval_freq > 0:
         extra_metrics = None
         if target_states is not None:
-            extra_metrics = functools.partial(model_metrics, env_id=args.env, hyperparams=hyperparams,
+            extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config,
                                               target_states=target_states, n_episodes=args.eval_episodes,
                                               n_targets=args.eval_lgr_targets, seed=seed,
                                               normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
-        eval_env = make_envs(args.env, hyperparams, args.n_eval_envs, seed + 10_000, None, "dummy")
+        eval_env = make_envs(args.env, config, args.n_eval_envs, seed + 10_000, None, "dummy")
         if isinstance(env, VecNormalize):
             eval_env = normalized(eval_env, training=False)
         callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
@@ -239,8 +236,7 @@ def build_callbacks(args: argparse.Namespace, hyperparams: Dict[str, Any], run: 
 
 
 def train(args: argparse.Namespace) -> int:
-    hyperparams = resolve_config(args)
-    groups = split_hyperparams(hyperparams)
+    config = resolve_config(args)
 
     target_states, states_name = None, args.eval_target_states
     if states_name != "none" and args.eval_freq > 0:
@@ -254,17 +250,16 @@ def train(args: argparse.Namespace) -> int:
             raise UserError(f"-i: {args.trained_agent!r} is not an existing .zip file")
 
     seed = args.seed if args.seed >= 0 else int(np.random.randint(2**31 - 1))
-    run = next_run_folder(args.log_folder, args.env)
+    run = next_run_folder(args.log_folder, args.env, args.uuid)
     config_dir = run / args.env
     config_dir.mkdir(parents=True, exist_ok=False)
-    atomic_text(config_dir / "config.yml", yaml.safe_dump(dict(sorted(hyperparams.items())), sort_keys=False))
+    atomic_text(config_dir / "config.yml", yaml.safe_dump(config.hyperparams(), sort_keys=False))
     atomic_text(config_dir / "args.yml", yaml.safe_dump(dict(sorted(vars(args).items())), sort_keys=False))
     atomic_text(config_dir / "command.txt", " ".join(["python -m sb3_vgcrl.train", *sys.argv[1:]]) + "\n")
 
-    n_envs = groups["run"].get("n_envs", 1)
     try:
-        env, model = build_env_and_model(args, hyperparams, run, seed, trained_agent)
-        callbacks = build_callbacks(args, hyperparams, run, seed, env, target_states, n_envs)
+        env, model = build_env_and_model(args, config, run, seed, trained_agent)
+        callbacks = build_callbacks(args, config, run, seed, env, target_states, config.n_envs)
     except BaseException:
         shutil.rmtree(run, ignore_errors=True)  # nothing was trained: leave no half-made run behind
         raise
@@ -274,11 +269,11 @@ def train(args: argparse.Namespace) -> int:
     if args.log_interval > 0:
         learn_kwargs["log_interval"] = args.log_interval
     if args.verbose:
-        print(f"Training VGCRL-SAC on {args.env} for {hyperparams['n_timesteps']} steps, seed {seed}; logs in {run}")
+        print(f"Training VGCRL-SAC on {args.env} for {config.n_timesteps} steps, seed {seed}; logs in {run}")
     start = time.time()
     interrupted = False
     try:
-        model.learn(hyperparams["n_timesteps"], **learn_kwargs)
+        model.learn(config.n_timesteps, **learn_kwargs)
     except KeyboardInterrupt:
         interrupted = True
         print("Interrupted: saving the model.", file=sys.stderr)

@@ -44,6 +44,19 @@ from sb3_vgcrl.priors import Prior
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 
 
+def check_sac_options(n_steps: int = 1, optimize_memory_usage: bool = False) -> None:
+    """SAC options that P-HER's dict-observation buffer cannot honour (SB3 would ignore or assert).
+
+    :raises ValueError: naming the option, the value and what is allowed.
+    """
+    if n_steps != 1:
+        raise ValueError(f"n_steps: n-step returns are not supported with P-HER's buffer (SB3 ignores them for a "
+                         f"custom buffer); allowed: 1, got {n_steps!r}")
+    if optimize_memory_usage:
+        raise ValueError(f"optimize_memory_usage: SB3's dict-observation buffers do not support it; allowed: false, "
+                         f"got {optimize_memory_usage!r}")
+
+
 class VGCRLSAC(SAC):
     """Variational GCRL (Choi et al., 2021) with SAC.
 
@@ -96,6 +109,7 @@ class VGCRLSAC(SAC):
         self.disc_learning_rate = check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict_minimum=True)
         self.disc_batch_size = None if disc_batch_size is None else check_int("disc_batch_size", disc_batch_size, minimum=1)
         self.disc_gradient_steps = check_int("disc_gradient_steps", disc_gradient_steps, minimum=0)
+        check_sac_options(kwargs.get("n_steps", 1), kwargs.get("optimize_memory_usage", False))
         replay_buffer_class = PosteriorHerReplayBuffer if replay_buffer_class is None else replay_buffer_class
         if not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, PosteriorHerReplayBuffer)):
             raise ValueError(
@@ -129,12 +143,12 @@ class VGCRLSAC(SAC):
                 f"env: VGCRLSAC needs the dict observation of a LatentGoalWrapper (keys {GOAL_KEYS}), got {obs_space!r}"
             )
         assert self.prior is not None, "the prior comes from the env (or from the saved model)"
-        goal_dim = int(obs_space["achieved_goal"].shape[0])
+        goal_dim = int(obs_space["achieved_goal"].shape[0])  # type: ignore[index]
         # q's checks (dims, families) must fail before the buffer is allocated.
         self.posterior.validate(self.prior, goal_dim)
         if self.replay_buffer is None:
             # Our buffer needs no env, so (unlike SB3's HER) the model loads without one.
-            self.replay_buffer = self.replay_buffer_class(  # type: ignore[assignment]
+            self.replay_buffer = self.replay_buffer_class(  # type: ignore[misc,call-arg,assignment]
                 self.buffer_size,
                 obs_space,
                 self.action_space,
@@ -152,8 +166,8 @@ class VGCRLSAC(SAC):
         self.discriminator.eval()
         parameters = list(self.discriminator.parameters())
         # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
-        fused = {"fused": True} if self.device.type in ("cpu", "cuda") else {}
-        self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate, **fused) if parameters else None
+        fused = self.device.type in ("cpu", "cuda")
+        self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate, fused=fused or None) if parameters else None
         self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr]
         self.attach(self.env)
 
@@ -269,7 +283,7 @@ class VGCRLSAC(SAC):
 
     def load_replay_buffer(self, path: Union[str, pathlib.Path, io.BufferedIOBase], truncate_last_traj: bool = True) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
-        self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr]
+        self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr,arg-type]
         self._buffer_has_episode = False
 
     def _excluded_save_params(self) -> List[str]:

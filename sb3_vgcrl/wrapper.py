@@ -1,7 +1,7 @@
 """LatentGoalWrapper: turns any Box-observation env into a GoalEnv over latent goals z."""
 
 import warnings
-from typing import Any, Callable, Dict, List, Optional, Sequence, SupportsFloat, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, SupportsFloat, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -9,14 +9,8 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
+from sb3_vgcrl.envs.layouts import RESET_INFO_FALLBACKS
 from sb3_vgcrl.priors import Prior, make_prior
-
-# Reset infos of MuJoCo locomotion envs are empty; these read the same quantity from the sim.
-_RESET_INFO_FALLBACKS: Dict[str, Callable[[gym.Env], float]] = {
-    "x_position": lambda env: float(env.unwrapped.data.qpos[0]),
-    "y_position": lambda env: float(env.unwrapped.data.qpos[1]),
-}
-
 
 STEP_REWARDS = ("episode", "step", "off")
 
@@ -97,13 +91,14 @@ class LatentGoalWrapper(gym.Wrapper):
             z_space = spaces.Box(0.0, 1.0, (self.prior.dim,), dtype=np.float32)
         else:
             z_space = spaces.Box(-1.0, 1.0, (self.prior.dim,), dtype=np.float32)
-        self.observation_space = spaces.Dict(
+        self._dict_space = spaces.Dict(
             {
                 "observation": obs_space,
                 "achieved_goal": spaces.Box(goal_low.astype(np.float32), goal_high.astype(np.float32), dtype=np.float32),
                 "desired_goal": z_space,
             }
         )
+        self.observation_space = self._dict_space
         if step_reward not in STEP_REWARDS:
             raise ValueError(f"step_reward: unknown value {step_reward!r}; allowed: {', '.join(STEP_REWARDS)}")
         self.step_reward = step_reward
@@ -115,7 +110,7 @@ class LatentGoalWrapper(gym.Wrapper):
 
     @property
     def goal_dim(self) -> int:
-        return int(self.observation_space["achieved_goal"].shape[0])
+        return int(self._dict_space["achieved_goal"].shape[0])  # type: ignore[index]
 
     def attach_discriminator(self, discriminator: Optional[Discriminator]) -> None:
         """Use ``discriminator`` for rewards from now on (``None`` detaches)."""
@@ -130,8 +125,8 @@ class LatentGoalWrapper(gym.Wrapper):
         for key in self.goal_info_keys:
             if key in info:
                 values.append(float(info[key]))
-            elif at_reset and key in _RESET_INFO_FALLBACKS:
-                values.append(_RESET_INFO_FALLBACKS[key](self.env))
+            elif at_reset and key in RESET_INFO_FALLBACKS:
+                values.append(RESET_INFO_FALLBACKS[key](self.env))
             else:
                 raise KeyError(
                     f"goal_info_keys: {key!r} is not in the env's {'reset ' if at_reset else ''}info "
@@ -140,7 +135,7 @@ class LatentGoalWrapper(gym.Wrapper):
         return np.asarray(values, dtype=np.float32)
 
     def _observation(self, obs: np.ndarray, g: np.ndarray) -> Dict[str, np.ndarray]:
-        return {"observation": np.asarray(obs, dtype=self.observation_space["observation"].dtype),
+        return {"observation": np.asarray(obs, dtype=self._dict_space["observation"].dtype),
                 "achieved_goal": g, "desired_goal": self.latent.copy()}
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:

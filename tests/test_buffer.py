@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 import torch as th
-from conftest import TINY_SAC, pendulum
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.her import HerReplayBuffer
 
 from sb3_vgcrl import VGCRLSAC, PosteriorHerReplayBuffer
+from tests.helpers import TINY_SAC, pendulum
 
 GCRL = dict(family="gaussian", std="fixed", mapping="identity", tanh=False)
 

@@ -11,10 +11,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
-from conftest import pendulum
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 from sb3_vgcrl.runs import load_run
+from tests.helpers import pendulum
 
 ENV = "WindyPointMass2D-v0"
 # disc_batch_size:None (the default, spelled as rl-zoo users write it): q trains on SAC's batch.
@@ -314,7 +314,7 @@ def test_rl_zoo_schedules_train_freq_lists_and_numbers_as_strings(tmp_path):
         (["batch_size:0"], "batch_size: must be an integer >= 1, got 0"),
         (["ent_coef:autox"], "ent_coef: must be a number > 0, 'auto' or 'auto_<initial value > 0>', got 'autox'"),
         (["policy_kwargs:dict(net_arch=[0])"], "policy_kwargs.net_arch: layer sizes must be integers >= 1"),
-        (["train_freq:[1, epoch]"], "'train_freq' must be an integer or [n, step|episode], got [1, 'epoch']"),
+        (["train_freq:[1, epoch]"], "train_freq: must be an integer >= 1 or [n >= 1, step|episode], got [1, 'epoch']"),
         (["policy_kwargs:dict(net_arch=[8], foo=1)"], "foo"),
     ],
 )

@@ -2,9 +2,9 @@
 
 import gymnasium as gym
 import pytest
-from conftest import TINY_SAC, pendulum
 
 from sb3_vgcrl import VGCRLSAC, Discriminator, LatentGoalWrapper, PosteriorConfig, make_prior
+from tests.helpers import TINY_SAC, pendulum
 
 
 def build(posterior=None, env=None, **kwargs):

@@ -1,11 +1,22 @@
 """The package's shape: no import circles, module-level imports, one YAML, the console script."""
 
 import ast
+import json
 import pathlib
 import subprocess
 import sys
 
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+
 import sb3_vgcrl
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper, evaluate
+from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.hyperparams import _NOT_KEYS, KEYS, RunConfig, check_ranges, entry_for, init_parameters, read_file
+from sb3_vgcrl.runs import load_run
 
 PACKAGE = pathlib.Path(sb3_vgcrl.__file__).parent
 ROOT = PACKAGE.parent
@@ -48,10 +59,10 @@ def test_no_import_circles_between_modules():
         visit(module, [])
 
 
-def test_the_algorithm_and_the_commands_import_at_module_level():
-    for name in ("vgcrl_sac", "callbacks", "buffer", "train", "enjoy", "evaluate", "plot", "runs", "metrics", "cli"):
-        _, local = imports_of(PACKAGE / f"{name}.py")
-        assert not local, f"{name}.py imports inside functions at lines {local}"
+def test_every_module_imports_at_module_level():
+    for path in sorted(PACKAGE.rglob("*.py")):
+        _, local = imports_of(path)
+        assert not local, f"{path.name} imports inside functions at lines {local}"
 
 
 def test_one_copy_of_the_hyperparameter_file():
@@ -65,3 +76,53 @@ def test_console_script_runs_the_commands():
     assert result.returncode == 0 and "--env" in result.stdout
     result = subprocess.run([str(script), "fly"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "invalid choice: 'fly'" in result.stderr
+
+
+def test_model_keys_come_from_the_algorithm_signature():
+    sac = set(init_parameters(SAC)) - _NOT_KEYS["model"]
+    ours = set(init_parameters(VGCRLSAC)) - _NOT_KEYS["model"]
+    model_keys = {key for key, (_, consumer) in KEYS.items() if consumer == "model"}
+    assert sac < ours and model_keys == ours
+    assert {"optimize_memory_usage", "stats_window_size", "n_steps", "disc_learning_rate"} <= model_keys
+    assert KEYS["learning_rate"][0] == (int, float, str)  # float | Schedule: numbers and lin_<v>
+    assert KEYS["train_freq"][0] == (int, list)
+    assert KEYS["goal_indices"] == ((list, type(None)), "wrapper")
+    assert KEYS["n_sampled_goal"] == ((int,), "buffer")
+
+
+def test_sac_options_p_her_cannot_honour_are_refused_before_a_model_is_built():
+    for key, value, allowed in (("n_steps", 3, "allowed: 1"), ("optimize_memory_usage", True, "allowed: false")):
+        with pytest.raises(ValueError, match=f"{key}: .*{allowed}, got {value}"):
+            check_ranges({key: value})
+        with pytest.raises(ValueError, match=f"{key}: "):
+            VGCRLSAC("MultiInputPolicy", LatentGoalWrapper(gym.make("WindyPointMass2D-v0")), **{key: value})
+    check_ranges({"n_steps": 1, "optimize_memory_usage": False, "stats_window_size": 10})
+    with pytest.raises(ValueError, match="stats_window_size: "):
+        check_ranges({"stats_window_size": 0})
+
+
+def test_run_config_is_resolved_once_and_reads_back_equal():
+    config = RunConfig.from_hyperparams(entry_for("Ant-v4", read_file(), "file"), where="file")
+    assert config.n_timesteps == 1_000_000 and isinstance(config.n_timesteps, int)
+    assert config.wrapper["latent_dim"] == 2 and "n_sampled_goal" in config.buffer and "posterior" in config.model
+    assert RunConfig.from_hyperparams(config.hyperparams()) == config
+    arguments = RunConfig.from_hyperparams({"learning_rate": "lin_1e-3", "n_sampled_goal": 2}).model_arguments()
+    assert arguments["learning_rate"](1.0) == pytest.approx(1e-3) and arguments["replay_buffer_kwargs"] == {"n_sampled_goal": 2}
+    with pytest.raises(UserError, match="here: unknown hyperparameter 'gama' .*gamma"):
+        RunConfig.from_hyperparams({"gama": 0.9}, where="here")
+
+
+def test_a_run_saved_before_the_restructuring_loads_and_acts_as_it_did(capsys):
+    """tests/data/logs_2cad57b: a tiny WindyPointMass2D run (SN c=2, tanh MLP q) written by commit 2cad57b."""
+    logs = ROOT / "tests" / "data" / "logs_2cad57b"
+    expected = json.loads((logs / "expected.json").read_text())
+    trained = load_run(str(logs), "WindyPointMass2D-v0", device="cpu")
+    assert trained.model.num_timesteps == expected["num_timesteps"] == 1200
+    assert trained.config.model["spectral_norm"] == 2.0 and trained.config.n_timesteps == 1200
+    with th.no_grad():
+        log_q = trained.model.discriminator.log_prob(th.tensor(expected["latents"]), th.tensor(expected["goals"]))
+    np.testing.assert_allclose(log_q.numpy(), expected["log_q"], rtol=1e-5, atol=1e-6)
+    obs = {key: np.array(value, dtype=np.float32) for key, value in expected["observation"].items()}
+    np.testing.assert_allclose(trained.model.predict(obs, deterministic=True)[0], expected["action"], rtol=1e-5, atol=1e-6)
+    assert evaluate.main(["-f", str(logs), "--env", "WindyPointMass2D-v0", "--n-episodes", "2", "--device", "cpu"]) == 0
+    assert "WindyPointMass2D-v0" in capsys.readouterr().out

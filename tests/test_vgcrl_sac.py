@@ -6,13 +6,13 @@ import warnings
 import numpy as np
 import pytest
 import torch as th
-from conftest import TINY_SAC, cheetah
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
 from sb3_vgcrl import VGCRLSAC, Discriminator, PosteriorHerReplayBuffer
+from tests.helpers import TINY_SAC, cheetah
 
 # A few thousand env steps with few gradient steps: behaviour, not learning.
 FAST = dict(TINY_SAC, learning_starts=500, train_freq=10, gradient_steps=2)

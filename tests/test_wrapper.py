@@ -4,9 +4,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from conftest import TINY_SAC, pendulum
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
+from tests.helpers import TINY_SAC, pendulum
 
 
 def test_dict_observation_and_prior_samples():
