@@ -79,13 +79,44 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         self._share_batch = False
         #: mean reward of the last sampled batch (a 0-d tensor; read it when logging)
         self.last_reward_mean: Optional[th.Tensor] = None
+        #: the model's ``num_timesteps`` when this buffer was last saved (pairs a buffer with its checkpoint)
+        self.saved_at_timestep: Optional[int] = None
 
     def __getstate__(self) -> Dict[str, Any]:
         state = super().__getstate__()
         # The discriminator is saved with the model; the algorithm re-attaches it on load.
         state["discriminator"] = None
         state["_discriminator_step"] = None
+        if not self.full:
+            # Only the filled rows: a checkpoint early in a long run is not the buffer's whole capacity.
+            state["_stored_rows"] = self.pos
+            for key, value in state.items():
+                if self._is_storage(value):
+                    state[key] = value[: self.pos].copy()
+                elif isinstance(value, dict) and all(self._is_storage(v) for v in value.values()):
+                    state[key] = {name: array[: self.pos].copy() for name, array in value.items()}
         return state
+
+    def __setstate__(self, state: Dict[str, Any]) -> None:
+        stored_rows = state.pop("_stored_rows", None)
+        super().__setstate__(state)
+        if stored_rows is None:
+            return
+        for key, value in list(vars(self).items()):
+            if isinstance(value, np.ndarray) and value.ndim >= 2 and value.shape[:2] == (stored_rows, self.n_envs):
+                setattr(self, key, self._padded(value))
+            elif isinstance(value, dict) and value and all(isinstance(v, np.ndarray) and v.shape[:2] == (stored_rows, self.n_envs)
+                                                           for v in value.values()):
+                setattr(self, key, {name: self._padded(array) for name, array in value.items()})
+
+    def _is_storage(self, value: Any) -> bool:
+        """An array of one row per (transition, env): ``(buffer_size, n_envs, ...)``."""
+        return isinstance(value, np.ndarray) and value.ndim >= 2 and value.shape[:2] == (self.buffer_size, self.n_envs)
+
+    def _padded(self, rows: np.ndarray) -> np.ndarray:
+        full = np.zeros((self.buffer_size, *rows.shape[1:]), dtype=rows.dtype)  # lazily zeroed pages
+        full[: len(rows)] = rows
+        return full
 
     def attach(self, discriminator: Discriminator, prior: Prior) -> None:
         """Use ``discriminator`` and ``prior`` for relabelling and rewards."""

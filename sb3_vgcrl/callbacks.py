@@ -1,12 +1,17 @@
-"""SB3 callbacks of the method: q's training (its steps and logs) and intrinsic evaluation."""
+"""SB3 callbacks of the method: q's training (its steps and logs), intrinsic evaluation, and
+checkpoints that survive a kill."""
 
+import os
+import pathlib
+import re
 from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
-from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.atomic import atomic_open, atomic_path
+from sb3_vgcrl.checks import check_int
 from sb3_vgcrl.discriminator import intrinsic_reward
 
 
@@ -115,6 +120,27 @@ class IntrinsicEvalCallback(EvalCallback):
         self.extra_metrics = extra_metrics
         self.evaluations_f: List[float] = []
         self.evaluations_extra: Dict[str, List[float]] = {}
+        #: where evaluations.npz goes (atomically); SB3's own in-place write goes to a hidden scratch file
+        self.evaluations_path: Optional[pathlib.Path] = None
+        if self.log_path is not None:
+            self.evaluations_path = pathlib.Path(f"{self.log_path}.npz")
+            self.log_path = str(self.evaluations_path.with_name(f".{self.evaluations_path.stem}.tmp-{os.getpid()}"))
+
+    def restore(self, until_step: int) -> None:
+        """Continue the evaluations in ``evaluations.npz`` (a resumed run): those at or before
+        ``until_step`` are kept, and the best mean return among them is the one to beat."""
+        if self.evaluations_path is None or not self.evaluations_path.is_file():
+            return
+        with np.load(self.evaluations_path) as data:
+            keep = np.asarray(data["timesteps"]) <= until_step
+            self.evaluations_timesteps = [int(t) for t in data["timesteps"][keep]]
+            self.evaluations_results = [list(r) for r in data["results"][keep]]
+            self.evaluations_length = [list(n) for n in data["ep_lengths"][keep]]
+            self.evaluations_f = [float(f) for f in data["F"][keep]]
+            base = {"timesteps", "results", "ep_lengths", "F"}
+            self.evaluations_extra = {key: [float(v) for v in data[key][keep]] for key in data.files if key not in base}
+        if self.evaluations_results:
+            self.best_mean_reward = float(max(np.mean(r) for r in self.evaluations_results))
 
     def _on_step(self) -> bool:
         if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
@@ -135,8 +161,9 @@ class IntrinsicEvalCallback(EvalCallback):
             keep_going = super()._on_step()
         finally:
             del logger.dump
-        if self.log_path is not None:
-            with atomic_open(f"{self.log_path}.npz") as file:
+        if self.evaluations_path is not None and self.log_path is not None:
+            pathlib.Path(f"{self.log_path}.npz").unlink(missing_ok=True)
+            with atomic_open(self.evaluations_path) as file:
                 arrays: Dict[str, Any] = dict(timesteps=self.evaluations_timesteps, results=self.evaluations_results,
                                               ep_lengths=self.evaluations_length, F=self.evaluations_f,
                                               **self.evaluations_extra)
@@ -155,3 +182,50 @@ class IntrinsicEvalCallback(EvalCallback):
                 value = np.nan if value is None else float(value)
                 self.evaluations_extra.setdefault(key, []).append(value)
                 self.logger.record(f"eval/{key}", value)
+
+
+class SafeCheckpointCallback(CheckpointCallback):
+    """SB3's CheckpointCallback, safe to kill at any moment: every file is written atomically and the
+    model's zip last, so a checkpoint whose zip exists is complete (its replay buffer and VecNormalize
+    beside it); only the newest ``keep_replay_buffers`` buffers are kept (0: all), since each is as
+    large as the filled part of the buffer.
+
+    Files: ``<prefix>_<T>_steps.zip``, ``<prefix>_replay_buffer_<T>_steps.pkl``,
+    ``<prefix>_vecnormalize_<T>_steps.pkl`` (T = env steps), as SB3 names them.
+    """
+
+    def __init__(self, *args: Any, keep_replay_buffers: int = 1, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.keep_replay_buffers = check_int("keep_replay_buffers", keep_replay_buffers, minimum=0)
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            self.save_checkpoint()
+        return True
+
+    def save_checkpoint(self) -> pathlib.Path:
+        """Write the checkpoint of the current step. :return: the model's zip."""
+        vec_normalize = self.model.get_vec_normalize_env()
+        if self.save_vecnormalize and vec_normalize is not None:
+            with atomic_path(self._checkpoint_path("vecnormalize_", extension="pkl")) as tmp:
+                vec_normalize.save(str(tmp))
+        if self.save_replay_buffer and getattr(self.model, "replay_buffer", None) is not None:
+            self.model.save_replay_buffer(self._checkpoint_path("replay_buffer_", extension="pkl"))  # type: ignore[attr-defined]
+        model_path = pathlib.Path(self._checkpoint_path(extension="zip"))
+        self.model.save(model_path)
+        self._prune_replay_buffers()
+        if self.verbose >= 2:
+            print(f"Saving model checkpoint to {model_path}")
+        return model_path
+
+    def _prune_replay_buffers(self) -> None:
+        if self.keep_replay_buffers == 0:
+            return
+        pattern = re.compile(rf"{re.escape(self.name_prefix)}_replay_buffer_(\d+)_steps\.pkl")
+        found = []
+        for path in pathlib.Path(self.save_path).glob(f"{self.name_prefix}_replay_buffer_*_steps.pkl"):
+            match = pattern.fullmatch(path.name)
+            if match:
+                found.append((int(match.group(1)), path))
+        for _, path in sorted(found)[:-self.keep_replay_buffers]:
+            path.unlink(missing_ok=True)

@@ -7,8 +7,9 @@
 
 import argparse
 import importlib
+import signal
 import sys
-from typing import Callable, List, Optional
+from typing import Any, Callable, List, Optional
 
 from sb3_vgcrl.runs import TrainedRun, load_run
 
@@ -36,14 +37,32 @@ def load_run_from_flags(args: argparse.Namespace) -> TrainedRun:
     return load_run(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint, args.device)
 
 
+class Interrupted(BaseException):
+    """A stop signal (SIGINT, SIGTERM) arrived before there was anything to save."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def raise_interrupted(signum: int, frame: Any) -> None:
+    """A signal handler: stop where we are (nothing to save yet)."""
+    raise Interrupted(signum)
+
+
 def exit_on_user_error(run: Callable[[Optional[List[str]]], int], argv: Optional[List[str]] = None) -> int:
     """``run(argv)``; a user error (any ``ValueError``: :class:`~sb3_vgcrl.checks.UserError` and the
-    checks' errors) is printed as one line and gives exit code 2."""
+    checks' errors) is printed as one line and gives exit code 2; a stop signal that ``run`` did not
+    handle itself gives 128 + its number (130 for SIGINT, 143 for SIGTERM), as a shell reports it."""
     try:
         return run(argv)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, Interrupted) as stop:
+        signum = stop.signum if isinstance(stop, Interrupted) else signal.SIGINT
+        print(f"{signal.Signals(signum).name}: stopped", file=sys.stderr)
+        return 128 + int(signum)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

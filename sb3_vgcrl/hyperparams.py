@@ -7,6 +7,7 @@ Values given as rl-zoo's ``"dict(a=1, b='x')"`` strings are parsed as Python lit
 
 import ast
 import collections.abc
+import copy
 import dataclasses
 import difflib
 import importlib.resources
@@ -284,7 +285,7 @@ def parse_schedule(text: str) -> Optional[float]:
 def model_arguments(model_hyperparams: Dict[str, Any]) -> Dict[str, Any]:
     """The model group of checked hyperparameters as VGCRLSAC's keyword arguments, converted as
     rl-zoo converts them: ``lin_<v>`` -> a linear schedule from v to 0, ``train_freq`` lists -> tuples."""
-    arguments = dict(model_hyperparams)
+    arguments = copy.deepcopy(model_hyperparams)  # SB3 writes into policy_kwargs: keep the config as read
     for key in _SCHEDULE_KEYS:
         if isinstance(arguments.get(key), str):
             initial = parse_schedule(arguments[key])

@@ -1,8 +1,11 @@
 """Finding and rebuilding trained runs from an rl-zoo-style log folder (train, enjoy, evaluate)."""
 
 import dataclasses
+import json
 import pathlib
-from typing import Any, Callable, Optional, Tuple
+import re
+import zipfile
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import gymnasium as gym
 import yaml
@@ -34,6 +37,64 @@ def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> Laten
     """``gym.make(env_id, **env_kwargs)`` in a LatentGoalWrapper, both as ``config`` says."""
     env = gym.make(env_id, **{**config.env_kwargs, **make_kwargs})
     return LatentGoalWrapper(env, **config.wrapper)
+
+
+CHECKPOINT_PREFIX = "rl_model"
+_CHECKPOINT = re.compile(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip")
+
+
+def checkpoint_step(model_path: pathlib.Path) -> Optional[int]:
+    """T of a checkpoint ``rl_model_<T>_steps.zip``, else None."""
+    match = _CHECKPOINT.fullmatch(model_path.name)
+    return int(match.group(1)) if match else None
+
+
+def saved_with(model_path: pathlib.Path, env_id: str) -> Tuple[pathlib.Path, pathlib.Path]:
+    """The replay buffer and VecNormalize statistics written together with a model: a checkpoint's
+    ``rl_model_replay_buffer_<T>_steps.pkl`` / ``rl_model_vecnormalize_<T>_steps.pkl``, or, for a run's
+    final model (or any other zip), ``replay_buffer.pkl`` / ``<Env>/vecnormalize.pkl`` beside it."""
+    folder, step = model_path.parent, checkpoint_step(model_path)
+    if step is not None:
+        return (folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl",
+                folder / f"{CHECKPOINT_PREFIX}_vecnormalize_{step}_steps.pkl")
+    return folder / "replay_buffer.pkl", folder / env_id / "vecnormalize.pkl"
+
+
+def model_data(model_path: pathlib.Path) -> Dict[str, Any]:
+    """The ``data`` entry of a VGCRL-SAC zip (SB3's JSON of the model's attributes).
+
+    :raises UserError: one line naming the file: not a complete zip (damaged, cut short), or an SB3
+        model without q (a plain SAC, say).
+    """
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            names = set(archive.namelist())
+            if archive.testzip() is not None or "data" not in names:
+                raise zipfile.BadZipFile("a damaged entry")
+            if "discriminator.pth" not in names:
+                raise UserError(f"{model_path} is not a VGCRL-SAC model: a Stable-Baselines3 model without q "
+                                f"(no discriminator.pth)")
+            return json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, OSError, ValueError) as error:
+        if isinstance(error, UserError):
+            raise
+        raise UserError(f"{model_path} is not a VGCRL-SAC model: not a complete zip (damaged or cut short: {error})") from None
+
+
+def newest_checkpoint(folder: pathlib.Path, env_id: str) -> Optional[pathlib.Path]:
+    """The intact model of a run with the most env steps: its final ``<Env>.zip`` (written at the end,
+    on a signal and on a crash) or a checkpoint ``rl_model_<T>_steps.zip``; None when it has none."""
+    best: Optional[Tuple[int, pathlib.Path]] = None
+    for path in [folder / f"{env_id}.zip", *folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.zip")]:
+        if not path.is_file() or (path.name != f"{env_id}.zip" and checkpoint_step(path) is None):
+            continue
+        try:
+            steps = int(model_data(path)["num_timesteps"])
+        except (UserError, KeyError, TypeError, ValueError):
+            continue  # damaged: an older one takes its place
+        if best is None or steps > best[0]:
+            best = (steps, path)
+    return None if best is None else best[1]
 
 
 def run_folder(log_folder: str, env_id: str, exp_id: int = 0) -> pathlib.Path:
@@ -114,7 +175,9 @@ def load_run(log_folder: str, env_id: str, exp_id: int = 0, load_best: bool = Fa
     """Find a run (see :func:`find_model`), read its hyperparameters and load its model.
 
     :raises RunNotFound: no such run, model or config.
+    :raises UserError: the model's zip is damaged or not VGCRL-SAC's.
     """
     folder, model_path = find_model(log_folder, env_id, exp_id, load_best, load_checkpoint)
+    model_data(model_path)  # a damaged or foreign zip: one line naming it
     config = load_run_config(folder, env_id)
     return TrainedRun(env_id, folder, model_path, config, VGCRLSAC.load(model_path, device=device))

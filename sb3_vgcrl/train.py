@@ -2,68 +2,94 @@
 
     python -m sb3_vgcrl.train --env WindyPointMass2D-v0
     python -m sb3_vgcrl.train --env Ant-v4 -n 200000 --eval-freq 20000 -params spectral_norm:0.95
+    python -m sb3_vgcrl.train --resume logs/vgcrl_sac/Ant-v4_3      (after a crash, a kill or a signal)
 
 Flags follow rl_zoo3's ``train.py``; runs are laid out as rl_zoo3 lays them::
 
-    logs/vgcrl_sac/<Env>_<N>/<Env>.zip            final model (also written on Ctrl-C or a crash)
+    logs/vgcrl_sac/<Env>_<N>/<Env>.zip            final model (also written on SIGINT, SIGTERM or a crash)
                             best_model.zip        best by the intrinsic objective (--eval-freq)
                             evaluations.npz       timesteps, results (intrinsic returns), ep_lengths, F
                             0.monitor.csv ...     one per env: r = intrinsic return, env_return beside it
-                            rl_model_<T>_steps.zip  checkpoints (--save-freq)
+                            rl_model_<T>_steps.zip  checkpoints (--save-freq), with their
+                            rl_model_replay_buffer_<T>_steps.pkl  (--save-replay-buffer; the newest
+                                                  --keep-replay-buffers of them) and VecNormalize
                             replay_buffer.pkl     with --save-replay-buffer
                             learning_curve.png    intrinsic return (and eval F) against env steps
                             <Env>/config.yml, args.yml, command.txt, vecnormalize.pkl
 
+Stopping: SIGINT (Ctrl-C) or SIGTERM (schedulers, ``timeout``, Ray) finishes the current step,
+writes the model (and the buffer, if asked) atomically, prints where, and exits 130 or 143; a
+second signal does not interrupt that save. Every file is written to a temporary name and
+renamed, so SIGKILL leaves the last checkpoint intact; ``--resume`` removes the temporary files
+a killed process left. A non-finite reward, q loss or SAC loss stops training with exit 1, one
+line naming it, the run's other files untouched, and the failing state in ``<Env>_nonfinite.zip``.
+
+Continuing: ``-i MODEL.zip`` starts a new run from a model or checkpoint, with the replay buffer
+saved together with it (none: it collects ``learning_starts`` fresh transitions first) and the
+hyperparameters of its run; ``--resume RUN_FOLDER`` continues a run in its own folder, from its
+newest intact model, with the command it was started with, up to its original budget.
+
 Decision: this is our own command, not rl_zoo3's ExperimentManager. rl_zoo3 would judge
 evaluations and the best model by the env's reward, treat our keys as unknown and pull in
 optuna and more; the flags and the layout are kept so that its users feel at home.
-User errors (unknown env or key, wrong type, bad value) exit with code 2 and one line.
+User errors (unknown env or key, wrong type, bad value) exit with code 2 and one line, before
+any folder is made.
 """
 
 import argparse
 import functools
 import importlib
+import os
 import pathlib
 import shutil
+import signal
 import sys
+import threading
 import time
 import uuid
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 import yaml
-from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
 import sb3_vgcrl  # noqa: F401  (registers our envs)
-from sb3_vgcrl.atomic import atomic_open, atomic_path
-from sb3_vgcrl.callbacks import IntrinsicEvalCallback
-from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.cli import exit_on_user_error
+from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
+from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
+from sb3_vgcrl.checks import UserError, check_int
+from sb3_vgcrl.cli import exit_on_user_error, raise_interrupted
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.experts import target_states_for
-from sb3_vgcrl.hyperparams import (
-    RunConfig,
-    check,
-    check_ranges,
-    close_matches,
-    entry_for,
-    parse_key_values,
-    read_file,
-)
+from sb3_vgcrl.hyperparams import RunConfig, check, check_ranges, close_matches, entry_for, parse_key_values, read_file
 from sb3_vgcrl.metrics import model_metrics
 from sb3_vgcrl.plots import plot_learning_curve
 from sb3_vgcrl.priors import make_prior
-from sb3_vgcrl.runs import ALGO, RunNotFound, make_latent_env, run_folder
-from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+from sb3_vgcrl.runs import (
+    ALGO,
+    CHECKPOINT_PREFIX,
+    RunNotFound,
+    load_run_config,
+    make_latent_env,
+    model_data,
+    newest_checkpoint,
+    run_folder,
+    saved_with,
+)
+from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
+
+#: flags that may be given beside --resume (the rest comes from the run's args.yml)
+RESUME_FLAGS = ("resume", "device", "verbose", "progress")
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", required=True, help="environment id (needs an entry in the hyperparameter file)")
+    parser.add_argument("--env", default=None, help="environment id (needs an entry in the hyperparameter file)")
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="overwrite the number of timesteps")
     parser.add_argument("--seed", type=int, default=-1, help="random seed (-1: drawn at random)")
     parser.add_argument("-f", "--log-folder", default="logs", help="log folder")
@@ -78,10 +104,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-lgr-targets", type=int, default=16, help="targets per LGR evaluation (a subset)")
     parser.add_argument("--save-freq", type=int, default=-1, help="checkpoint every n env steps (-1: never)")
     parser.add_argument("--save-replay-buffer", action="store_true", help="save the replay buffer too")
+    parser.add_argument("--keep-replay-buffers", type=int, default=1,
+                        help="checkpoint buffers to keep, newest first (0: all); each is the buffer's filled part")
     parser.add_argument("-params", "--hyperparams", nargs="+", metavar="KEY:VALUE", help="overwrite hyperparameters")
     parser.add_argument("--env-kwargs", nargs="+", metavar="KEY:VALUE", help="extra keyword arguments for gym.make")
-    parser.add_argument("-i", "--trained-agent", default="", help="continue training from this .zip")
-    parser.add_argument("--device", default="auto", help="PyTorch device: auto, cpu, cuda, ...")
+    parser.add_argument("-i", "--trained-agent", default="", help="continue training from this .zip (a new run)")
+    parser.add_argument("--resume", default=None, metavar="RUN_FOLDER",
+                        help="continue this run in its folder from its newest intact model, with its own command")
+    parser.add_argument("--device", default="auto", help="PyTorch device: auto, cpu, cuda, cuda:1, mps, ...")
     parser.add_argument("--vec-env", default="dummy", choices=["dummy", "subproc"], help="VecEnv type")
     parser.add_argument("--progress", action="store_true", help="show a progress bar (tqdm, rich)")
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML in the same format")
@@ -92,6 +122,45 @@ def build_parser() -> argparse.ArgumentParser:
                              "parallel runs sharing a log folder never collide")
     parser.add_argument("--verbose", type=int, default=1, help="0 quiet, 1 info")
     return parser
+
+
+def check_flags(args: argparse.Namespace) -> None:
+    """Counts, the device and the log folder, before anything is read or made."""
+    if args.env is None:
+        raise UserError("--env: required (or --resume RUN_FOLDER)")
+    if args.n_timesteps != -1:
+        check_int("-n", args.n_timesteps, minimum=1, message="must be an integer >= 1 (or -1: the file's budget)")
+    for flag, value in (("--eval-freq", args.eval_freq), ("--save-freq", args.save_freq),
+                        ("--log-interval", args.log_interval)):
+        if value != -1:
+            check_int(flag, value, minimum=1, message="must be an integer >= 1 (or -1: off)")
+    for flag, value in (("--eval-episodes", args.eval_episodes), ("--n-eval-envs", args.n_eval_envs),
+                        ("--eval-lgr-targets", args.eval_lgr_targets)):
+        check_int(flag, value, minimum=1)
+    check_int("--keep-replay-buffers", args.keep_replay_buffers, minimum=0)
+    check_device(args.device)
+    check_writable_folder("-f", pathlib.Path(args.log_folder))
+
+
+def check_device(device: str) -> None:
+    """A device string torch can parse (SB3 falls back to the CPU where CUDA is missing)."""
+    if device == "auto":
+        return
+    try:
+        th.device(device)
+    except (RuntimeError, ValueError):
+        raise UserError(f"--device: unknown device {device!r}; allowed: auto, cpu, cuda, cuda:<index>, mps") from None
+
+
+def check_writable_folder(flag: str, folder: pathlib.Path) -> None:
+    """``folder`` is (or can be made as) a folder this process can write in."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UserError(f"{flag}: {existing} is a file, not a folder (cannot make {folder})")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"{flag}: cannot write in {existing} (permission denied)")
 
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
@@ -121,8 +190,29 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     return config
 
 
+def continued_config(args: argparse.Namespace, trained_agent: pathlib.Path) -> RunConfig:
+    """With ``-i``: the hyperparameters of the model's own run (its config.yml, else the file's entry),
+    ``-n`` as the budget to add and ``--env-kwargs`` applied. ``-params`` are refused: the model's
+    hyperparameters are in its zip, and SB3 cannot change most of them on a loaded model."""
+    if args.hyperparams:
+        raise UserError("-params: not applied with -i (a loaded model keeps the hyperparameters saved in its zip); "
+                        "drop -params, or start a new run without -i")
+    try:
+        model_data(trained_agent)  # a damaged or foreign zip: one line, before any folder
+    except UserError as error:
+        raise UserError(f"-i: {error}") from None
+    source_config = trained_agent.parent / args.env / "config.yml"
+    if not source_config.is_file():
+        return resolve_config(args)
+    config = load_run_config(trained_agent.parent, args.env)
+    env_kwargs = {**config.env_kwargs, **parse_key_values(args.env_kwargs, "--env-kwargs")}
+    n_timesteps = args.n_timesteps if args.n_timesteps > 0 else config.n_timesteps
+    return RunConfig.from_hyperparams({**config.hyperparams(), "env_kwargs": env_kwargs, "n_timesteps": n_timesteps})
+
+
 def check_learning_starts(env_id: str, config: RunConfig) -> None:
-    """P-HER samples finished episodes only: SAC's first update needs one in every env."""
+    """P-HER samples finished episodes only: SAC's first update needs one in every env. A budget at or
+    below ``learning_starts`` runs no gradient step: a warning names both."""
     episode_steps = config.env_kwargs.get("max_episode_steps") or gym.spec(env_id).max_episode_steps
     n_envs = config.n_envs
     learning_starts = config.model.get("learning_starts", 100)  # SAC's default
@@ -131,6 +221,9 @@ def check_learning_starts(env_id: str, config: RunConfig) -> None:
             f"learning_starts: must be at least {episode_steps * n_envs} (episodes of {episode_steps} steps in "
             f"{n_envs} env(s); P-HER samples finished episodes only), got {learning_starts}"
         )
+    if config.n_timesteps is not None and config.n_timesteps <= learning_starts:
+        print(f"warning: n_timesteps {config.n_timesteps} <= learning_starts {learning_starts}: the run collects "
+              f"transitions only, with no gradient step", file=sys.stderr)
 
 
 def check_values(config: RunConfig) -> None:
@@ -155,17 +248,46 @@ def next_run_folder(log_folder: str, env_id: str, with_uuid: bool = False) -> pa
     return pathlib.Path(log_folder) / ALGO / f"{env_id}_{latest + 1}{suffix}"
 
 
-def make_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[int],
-              monitor_dir: Optional[str], vec_env: str):
+def resumed_args(args: argparse.Namespace, argv: List[str]) -> argparse.Namespace:
+    """The recorded flags of the run in ``args.resume`` (its ``<Env>/args.yml``), with the few that
+    may change (``RESUME_FLAGS``) taken from this command line."""
+    folder = pathlib.Path(args.resume)
+    recorded_files = sorted(folder.glob("*/args.yml")) if folder.is_dir() else []
+    if len(recorded_files) != 1:
+        raise UserError(f"--resume: {folder} is not a run folder written by sb3_vgcrl.train (no <Env>/args.yml)")
+    defaults = vars(build_parser().parse_args([]))
+    given = [key for key, value in vars(args).items() if key not in RESUME_FLAGS and value != defaults[key]]
+    if given:
+        flags = ", ".join("--" + key.replace("_", "-") for key in given)
+        raise UserError(f"--resume: runs the command the run was started with; drop {flags} "
+                        f"(only --device, --verbose and --progress may change)")
+    recorded = yaml.safe_load(recorded_files[0].read_text())
+    resumed = argparse.Namespace(**{**defaults, **recorded})
+    for key in RESUME_FLAGS:
+        if key == "resume" or f"--{key}" in argv:
+            setattr(resumed, key, getattr(args, key))
+    resumed.resume = str(folder)
+    return resumed
+
+
+def make_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[int], monitor_dir: Optional[str],
+              vec_env: str, append_monitor: bool = False):
     # A callable, so that SB3's Monitor goes outside the wrapper and records the intrinsic reward.
-    return make_vec_env(
-        lambda: make_latent_env(env_id, config),
-        n_envs=n_envs,
-        seed=seed,
-        monitor_dir=monitor_dir,
-        vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
-        monitor_kwargs=dict(info_keywords=("env_return",)),
-    )
+    if vec_env == "subproc":
+        # Workers ignore Ctrl-C (inherited when they start): the main process stops them after its save.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return make_vec_env(
+            lambda: make_latent_env(env_id, config),
+            n_envs=n_envs,
+            seed=seed,
+            monitor_dir=monitor_dir,
+            vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
+            monitor_kwargs=dict(info_keywords=("env_return",), override_existing=not append_monitor),
+        )
+    finally:
+        if vec_env == "subproc":
+            signal.signal(signal.SIGINT, previous)
 
 
 def normalized(venv, training: bool):
@@ -179,27 +301,17 @@ def atomic_text(path: pathlib.Path, text: str) -> None:
 
 
 def build_env_and_model(args: argparse.Namespace, config: RunConfig, run: pathlib.Path, seed: int,
-                        trained_agent: Optional[pathlib.Path]):
-    """The training VecEnv and a new (or, with ``-i``, a loaded) model. Bad values raise UserError."""
+                        trained_agent: Optional[pathlib.Path], append_monitor: bool = False):
+    """The training VecEnv and a new (or, with ``trained_agent``, a loaded) model. Bad values raise UserError."""
     try:
-        env = make_envs(args.env, config, config.n_envs, seed, str(run), args.vec_env)
+        env = make_envs(args.env, config, config.n_envs, seed, str(run), args.vec_env, append_monitor)
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
-    if config.normalize:
-        env = normalized(env, training=True)
     tensorboard_log = str(pathlib.Path(args.tensorboard_log) / args.env) if args.tensorboard_log else None
     if trained_agent is not None:
-        try:
-            model = VGCRLSAC.load(trained_agent, env=env, device=args.device, tensorboard_log=tensorboard_log,
-                                  verbose=args.verbose)
-        except (ValueError, KeyError, AttributeError, OSError, RuntimeError) as error:
-            raise UserError(f"-i: {trained_agent} is not a VGCRL-SAC model ({type(error).__name__}: {error})") from None
-        buffer_path = trained_agent.parent / "replay_buffer.pkl"
-        if buffer_path.is_file():
-            model.load_replay_buffer(buffer_path)
-            if args.verbose:
-                print(f"Loaded the replay buffer from {buffer_path}")
-        return env, model
+        return load_to_continue(args, config, env, trained_agent, tensorboard_log)
+    if config.normalize:
+        env = normalized(env, training=True)
     model_kwargs = config.model_arguments()
     policy = model_kwargs.pop("policy", "MultiInputPolicy")
     try:
@@ -210,14 +322,43 @@ def build_env_and_model(args: argparse.Namespace, config: RunConfig, run: pathli
     return env, model
 
 
+def load_to_continue(args: argparse.Namespace, config: RunConfig, env: Any, trained_agent: pathlib.Path,
+                     tensorboard_log: Optional[str]):
+    """A saved model with the replay buffer and VecNormalize statistics saved together with it."""
+    buffer_path, vecnormalize_path = saved_with(trained_agent, args.env)
+    if config.normalize:
+        if vecnormalize_path.is_file():
+            env = VecNormalize.load(str(vecnormalize_path), env)
+            env.training = True
+        else:
+            env = normalized(env, training=True)
+    try:
+        model = VGCRLSAC.load(trained_agent, env=env, device=args.device, tensorboard_log=tensorboard_log,
+                              verbose=args.verbose)
+    except ValueError as error:  # SB3: the env's spaces differ from the model's
+        raise UserError(f"-i: {trained_agent} does not fit --env {args.env}: {error}") from None
+    if buffer_path.is_file():
+        model.load_replay_buffer(buffer_path)
+        assert model.replay_buffer is not None
+        saved_at = model.replay_buffer.saved_at_timestep
+        if saved_at is not None and saved_at != model.num_timesteps:
+            model.empty_replay_buffer()  # training collects fresh transitions first
+            print(f"Not using {buffer_path}: saved at step {saved_at}, the model at step {model.num_timesteps}",
+                  file=sys.stderr)
+        elif args.verbose:
+            print(f"Loaded the replay buffer from {buffer_path}")
+    return env, model
+
+
 def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Path, seed: int, env: Any,
                     target_states: Any, n_envs: int) -> List[Any]:
     """The run's checkpoint and evaluation callbacks, as the flags ask."""
     callbacks: List[Any] = []
     if args.save_freq > 0:
-        callbacks.append(CheckpointCallback(save_freq=max(args.save_freq // n_envs, 1), save_path=str(run),
-                                            name_prefix="rl_model", save_replay_buffer=args.save_replay_buffer,
-                                            save_vecnormalize=True, verbose=args.verbose))
+        callbacks.append(SafeCheckpointCallback(save_freq=max(args.save_freq // n_envs, 1), save_path=str(run),
+                                                name_prefix=CHECKPOINT_PREFIX, save_replay_buffer=args.save_replay_buffer,
+                                                save_vecnormalize=True, verbose=args.verbose,
+                                                keep_replay_buffers=args.keep_replay_buffers))
     if args.eval_freq > 0:
         extra_metrics = None
         if target_states is not None:
@@ -235,60 +376,178 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
     return callbacks
 
 
-def train(args: argparse.Namespace) -> int:
-    config = resolve_config(args)
+class StopOnSignal(BaseCallback):
+    """Stops ``learn()`` at the next env step after SIGINT or SIGTERM, and keeps later signals from
+    interrupting the save that follows (:attr:`signum`: the first one's number, else None).
 
+    SB3 stops before it stores the transition of that step: the buffer holds ``num_timesteps - n_envs``
+    transitions, and its unfinished episodes are cut when it is loaded (HER's ``truncate_last_traj``)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signum: Optional[int] = None
+
+    def handle(self, signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if self.signum is None:
+            self.signum = signum
+            print(f"\n{name}: finishing this step, then saving; wait for it (another signal does not "
+                  f"interrupt the save)", file=sys.stderr)
+        else:
+            print(f"{name}: still saving; wait", file=sys.stderr)
+
+    def _on_step(self) -> bool:
+        return self.signum is None
+
+
+def write_run_files(run: pathlib.Path, args: argparse.Namespace, config: RunConfig, argv: List[str]) -> None:
+    config_dir = run / args.env
+    config_dir.mkdir(parents=True, exist_ok=True)
+    atomic_text(config_dir / "config.yml", yaml.safe_dump(config.hyperparams(), sort_keys=False))
+    atomic_text(config_dir / "args.yml", yaml.safe_dump(dict(sorted(vars(args).items())), sort_keys=False))
+    if not args.resume:
+        atomic_text(config_dir / "command.txt", " ".join(["python -m sb3_vgcrl.train", *argv]) + "\n")
+
+
+def save_run(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.Namespace) -> pathlib.Path:
+    """The run's final files, each atomically, the model last (its zip marks them complete)."""
+    if isinstance(env, VecNormalize):
+        with atomic_path(run / args.env / "vecnormalize.pkl") as tmp:
+            env.save(str(tmp))
+    if args.save_replay_buffer:
+        model.save_replay_buffer(run / "replay_buffer.pkl")
+    model.save(run / f"{args.env}.zip")
+    return run / f"{args.env}.zip"
+
+
+def prepare(args: argparse.Namespace, argv: List[str]) -> Tuple[argparse.Namespace, RunConfig, pathlib.Path,
+                                                                 Optional[pathlib.Path], bool]:
+    """Check everything, then find or make the run folder.
+
+    :return: the flags, the config, the run folder, the model to continue (or None) and whether
+        the run folder is an existing one (``--resume``).
+    """
+    if args.resume:
+        args = resumed_args(args, argv)
+        run = pathlib.Path(args.resume)
+        check_flags(args)
+        config = load_run_config(run, args.env)
+        trained_agent = newest_checkpoint(run, args.env)
+        if trained_agent is None and args.trained_agent:
+            trained_agent = pathlib.Path(args.trained_agent)  # killed before its first save: from -i's model again
+        return args, config, run, trained_agent, True
+    check_flags(args)
+    trained_agent = pathlib.Path(args.trained_agent) if args.trained_agent else None
+    if trained_agent is not None:
+        if trained_agent.suffix != ".zip" or not trained_agent.is_file():
+            raise UserError(f"-i: {args.trained_agent!r} is not an existing .zip file")
+        config = continued_config(args, trained_agent)
+    else:
+        config = resolve_config(args)
+    if args.seed < 0:
+        args.seed = int(np.random.randint(2**31 - 1))  # recorded in args.yml: a resumed run reuses it
+    return args, config, next_run_folder(args.log_folder, args.env, args.uuid), trained_agent, False
+
+
+def train(args: argparse.Namespace, argv: Optional[List[str]] = None) -> int:
+    """Run the train command. Signal handlers are installed in the main thread only (in another,
+    as under a Ray Tune function trainable, the caller owns the signals) and restored at the end,
+    unless a stop signal came: everything is saved by then, and later ones are ignored so that
+    the exit code stays 128 + the first one's number."""
+    argv = sys.argv[1:] if argv is None else argv
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    stop = StopOnSignal()
+    try:
+        if in_main_thread:
+            for signum in STOP_SIGNALS:  # until learn() starts there is nothing to save: stop at once
+                signal.signal(signum, raise_interrupted)
+        return _train(args, argv, stop if in_main_thread else None)
+    finally:
+        if in_main_thread:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler if stop.signum is None else signal.SIG_IGN)
+
+
+def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSignal"]) -> int:
+    args, config, run, trained_agent, resuming = prepare(args, argv)
     target_states, states_name = None, args.eval_target_states
     if states_name != "none" and args.eval_freq > 0:
         try:
             target_states = target_states_for(args.env, None if states_name == "auto" else states_name)
         except ValueError as error:
             raise UserError(f"--eval-target-states: {error}") from None
-    trained_agent = pathlib.Path(args.trained_agent) if args.trained_agent else None
-    if trained_agent is not None:
-        if trained_agent.suffix != ".zip" or not trained_agent.is_file():
-            raise UserError(f"-i: {args.trained_agent!r} is not an existing .zip file")
 
-    seed = args.seed if args.seed >= 0 else int(np.random.randint(2**31 - 1))
-    run = next_run_folder(args.log_folder, args.env, args.uuid)
-    config_dir = run / args.env
-    config_dir.mkdir(parents=True, exist_ok=False)
-    atomic_text(config_dir / "config.yml", yaml.safe_dump(config.hyperparams(), sort_keys=False))
-    atomic_text(config_dir / "args.yml", yaml.safe_dump(dict(sorted(vars(args).items())), sort_keys=False))
-    atomic_text(config_dir / "command.txt", " ".join(["python -m sb3_vgcrl.train", *sys.argv[1:]]) + "\n")
-
+    if resuming:
+        for folder in (run, run / args.env):
+            for path in remove_stale_temp_files(folder):
+                print(f"Removed {path.name}, left by a process that was killed", file=sys.stderr)
+    else:
+        (run / args.env).mkdir(parents=True, exist_ok=False)
     try:
-        env, model = build_env_and_model(args, config, run, seed, trained_agent)
-        callbacks = build_callbacks(args, config, run, seed, env, target_states, config.n_envs)
+        env, model = build_env_and_model(args, config, run, args.seed, trained_agent,
+                                         append_monitor=resuming and trained_agent is not None)
+        callbacks = build_callbacks(args, config, run, args.seed, env, target_states, config.n_envs)
+        if resuming:
+            for callback in callbacks:
+                callback.n_calls = model.num_timesteps // config.n_envs  # evaluations and checkpoints keep their steps
+                if isinstance(callback, IntrinsicEvalCallback):
+                    callback.restore(until_step=model.num_timesteps)
+            args.target_timesteps = getattr(args, "target_timesteps", config.n_timesteps)
+            n_steps = args.target_timesteps - model.num_timesteps
+        else:
+            args.target_timesteps = model.num_timesteps + config.n_timesteps
+            n_steps = config.n_timesteps
+        write_run_files(run, args, config, argv)
     except BaseException:
-        shutil.rmtree(run, ignore_errors=True)  # nothing was trained: leave no half-made run behind
+        if not resuming:
+            shutil.rmtree(run, ignore_errors=True)  # nothing was trained: leave no half-made run behind
         raise
+    if n_steps <= 0:
+        print(f"{run}: already trained for {model.num_timesteps} of {args.target_timesteps} steps; nothing to do")
+        return 0
+    return learn_and_save(model, env, run, args, callbacks, n_steps, resuming or trained_agent is not None, stop)
 
-    learn_kwargs: Dict[str, Any] = dict(callback=callbacks, progress_bar=args.progress,
-                                        reset_num_timesteps=trained_agent is None, tb_log_name="VGCRLSAC")
+
+def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.Namespace, callbacks: List[Any],
+                   n_steps: int, continuing: bool, stop: Optional["StopOnSignal"] = None) -> int:
+    """Train, then save, whatever stopped the training. :return: the exit code: 0 done, 1 non-finite,
+    128 + the signal's number when a signal stopped it.
+
+    :param stop: installed as the handler of the stop signals (None: the caller owns the signals).
+    """
+    if stop is None:
+        stop = StopOnSignal()
+    else:
+        for signum in STOP_SIGNALS:
+            signal.signal(signum, stop.handle)
+    learn_kwargs: Dict[str, Any] = dict(callback=[*callbacks, stop], progress_bar=args.progress,
+                                        reset_num_timesteps=not continuing, tb_log_name="VGCRLSAC")
     if args.log_interval > 0:
         learn_kwargs["log_interval"] = args.log_interval
     if args.verbose:
-        print(f"Training VGCRL-SAC on {args.env} for {config.n_timesteps} steps, seed {seed}; logs in {run}")
+        verb = f"Resuming at step {model.num_timesteps}" if args.resume else "Training"
+        print(f"{verb} VGCRL-SAC on {args.env} for {n_steps} steps, seed {args.seed}; logs in {run}")
     start = time.time()
-    interrupted = False
     try:
-        model.learn(config.n_timesteps, **learn_kwargs)
-    except KeyboardInterrupt:
-        interrupted = True
-        print("Interrupted: saving the model.", file=sys.stderr)
-    finally:
-        # Reached on Ctrl-C and on a crash too: the run always leaves a loadable model.
-        model.save(run / f"{args.env}.zip")
-        if args.save_replay_buffer:
-            model.save_replay_buffer(run / "replay_buffer.pkl")
-        if isinstance(env, VecNormalize):
-            with atomic_path(config_dir / "vecnormalize.pkl") as tmp:
-                env.save(str(tmp))
+        model.learn(n_steps, **learn_kwargs)
+    except NonFiniteError as error:
+        failed = run / f"{args.env}_nonfinite.zip"
+        model.save(failed)
+        print(f"error: training stopped at step {model.num_timesteps}: {error}. The run's checkpoints and best "
+              f"model are untouched; the failing state is in {failed}", file=sys.stderr)
+        return 1
+    except BaseException:
+        save_run(model, env, run, args)  # a crash still leaves a loadable model
+        raise
+    model_path = save_run(model, env, run, args)
     plot = plot_learning_curve([run], run / "learning_curve.png", title=args.env)
     if args.verbose:
-        print(f"{'Stopped' if interrupted else 'Done'} after {model.num_timesteps} steps in {time.time() - start:.0f} s")
-        print(f"  model:          {run / (args.env + '.zip')}")
+        stopped = f"Stopped by {signal.Signals(stop.signum).name}" if stop.signum else "Done"
+        print(f"{stopped} at step {model.num_timesteps} after {time.time() - start:.0f} s")
+        print(f"  model:          {model_path}")
+        if args.save_replay_buffer:
+            print(f"  replay buffer:  {run / 'replay_buffer.pkl'}")
         if (run / "best_model.zip").is_file():
             print(f"  best model:     {run / 'best_model.zip'} (by the intrinsic objective)")
         elif args.eval_freq > 0:
@@ -296,11 +555,17 @@ def train(args: argparse.Namespace) -> int:
         print(f"  logs:           {run} (monitor files, evaluations.npz, {args.env}/config.yml)")
         if plot is not None:
             print(f"  learning curve: {plot}")
-    return 0
+        if stop.signum:
+            print(f"  continue with:  python -m sb3_vgcrl.train --resume {run}")
+    elif stop.signum:
+        print(f"{signal.Signals(stop.signum).name}: stopped at step {model.num_timesteps}; model saved to {model_path}",
+              file=sys.stderr)
+    return 128 + int(stop.signum) if stop.signum else 0
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    return exit_on_user_error(lambda args: train(build_parser().parse_args(args)), argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    return exit_on_user_error(lambda a: train(build_parser().parse_args(a), a), argv)
 
 
 if __name__ == "__main__":

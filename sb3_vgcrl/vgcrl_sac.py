@@ -44,6 +44,26 @@ from sb3_vgcrl.priors import Prior
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 
 
+class NonFiniteError(RuntimeError):
+    """Training produced a non-finite value; the message names the quantity and the likely setting."""
+
+    def __init__(self, quantity: str, value: float, hint: str):
+        super().__init__(f"non-finite {quantity} ({value}); {hint}")
+        self.quantity, self.value = quantity, value
+
+
+#: (what, log key, likely setting) checked after every call of VGCRLSAC.train
+_FINITE_CHECKS = (
+    ("intrinsic reward", "train/F_batch",
+     "q gives (almost) zero density to goals the agent reaches: raise the posterior's fixed_log_std or "
+     "log_std_min, or lower disc_learning_rate"),
+    ("q loss", "train/disc_loss", "lower disc_learning_rate, or bound q with spectral_norm (e.g. 2.0)"),
+    ("critic loss", "train/critic_loss", "lower learning_rate; rewards this large in magnitude also do it (see train/F_batch)"),
+    ("actor loss", "train/actor_loss", "lower learning_rate, or set ent_coef to a fixed value"),
+    ("entropy coefficient", "train/ent_coef", "set ent_coef to a fixed value, or lower learning_rate"),
+)
+
+
 def check_sac_options(n_steps: int = 1, optimize_memory_usage: bool = False) -> None:
     """SAC options that P-HER's dict-observation buffer cannot honour (SB3 would ignore or assert).
 
@@ -147,17 +167,7 @@ class VGCRLSAC(SAC):
         # q's checks (dims, families) must fail before the buffer is allocated.
         self.posterior.validate(self.prior, goal_dim)
         if self.replay_buffer is None:
-            # Our buffer needs no env, so (unlike SB3's HER) the model loads without one.
-            self.replay_buffer = self.replay_buffer_class(  # type: ignore[misc,call-arg,assignment]
-                self.buffer_size,
-                obs_space,
-                self.action_space,
-                env=self.env,
-                device=self.device,
-                n_envs=self.n_envs,
-                optimize_memory_usage=self.optimize_memory_usage,
-                **self.replay_buffer_kwargs,
-            )
+            self.replay_buffer = self._new_replay_buffer()
         super()._setup_model()
         # Built after SAC's setup, which seeds torch: q's weights follow ``seed`` and the
         # policy's are those plain SAC builds with the same seed.
@@ -168,7 +178,7 @@ class VGCRLSAC(SAC):
         # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
         fused = self.device.type in ("cpu", "cuda")
         self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate, fused=fused or None) if parameters else None
-        self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr]
+        self.replay_buffer.attach(self.discriminator, self.prior)
         self.attach(self.env)
 
     def attach(self, env: Optional[GymEnv]) -> None:
@@ -199,6 +209,25 @@ class VGCRLSAC(SAC):
             )
         env.env_method("attach_discriminator", self.discriminator)
 
+    def _new_replay_buffer(self) -> PosteriorHerReplayBuffer:
+        # Our buffer needs no env, so (unlike SB3's HER) the model loads without one.
+        return self.replay_buffer_class(  # type: ignore[misc,call-arg,return-value]
+            self.buffer_size,
+            self.observation_space,
+            self.action_space,
+            env=self.env,
+            device=self.device,
+            n_envs=self.n_envs,
+            optimize_memory_usage=self.optimize_memory_usage,
+            **self.replay_buffer_kwargs,
+        )
+
+    def empty_replay_buffer(self) -> None:
+        """Replace the replay buffer by an empty one (a loaded buffer that does not belong to this model):
+        a continued ``learn()`` then collects ``learning_starts`` transitions before training."""
+        self.replay_buffer = self._new_replay_buffer()
+        self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[arg-type]
+
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         super().set_env(env, force_reset)
         self.attach(self.env)
@@ -217,6 +246,21 @@ class VGCRLSAC(SAC):
             trainer.init_callback(self)  # train() called outside learn()
         with self.replay_buffer.training_discriminator(trainer.on_sac_batch, share_batch=self.shares_sac_batch):  # type: ignore[union-attr]
             super().train(gradient_steps, batch_size)
+        self._check_finite()
+
+    def _check_finite(self) -> None:
+        """:raises NonFiniteError: the last q step's reward mean or loss, or SAC's losses, are NaN or infinite."""
+        values: Dict[str, Any] = dict(self.logger.name_to_value)
+        if self.disc_trainer.last_step is not None:
+            loss, f_batch = self.disc_trainer.last_step
+            values["train/disc_loss"], values["train/F_batch"] = loss, f_batch
+        if self.replay_buffer is not None and self.replay_buffer.last_reward_mean is not None:
+            values.setdefault("train/F_batch", self.replay_buffer.last_reward_mean)
+        checked = [(what, key, hint, values[key]) for what, key, hint in _FINITE_CHECKS if key in values]
+        finite = th.isfinite(th.as_tensor([float(value) for *_, value in checked], dtype=th.float64))
+        for (what, key, hint, value), ok in zip(checked, finite.tolist()):
+            if not ok:
+                raise NonFiniteError(f"{what} ({key})", float(value), hint)
 
     def _ready_to_train(self) -> bool:
         """SB3 calls train() once ``num_timesteps > learning_starts``; P-HER also needs a finished episode,
@@ -275,7 +319,10 @@ class VGCRLSAC(SAC):
             super().save(file, exclude, include)  # type: ignore[arg-type]
 
     def save_replay_buffer(self, path: Union[str, pathlib.Path, io.BufferedIOBase]) -> None:
-        """SB3's save_replay_buffer, written atomically when ``path`` is a path."""
+        """SB3's save_replay_buffer, written atomically when ``path`` is a path; the buffer records
+        ``num_timesteps`` (``saved_at_timestep``) so that a continued run can tell it belongs to its model."""
+        if self.replay_buffer is not None:
+            self.replay_buffer.saved_at_timestep = self.num_timesteps
         if isinstance(path, io.BufferedIOBase):
             return super().save_replay_buffer(path)
         with atomic_open(with_suffix(path, "pkl")) as file:

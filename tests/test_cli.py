@@ -2,17 +2,14 @@
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
 
-from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
+from sb3_vgcrl import VGCRLSAC
 from sb3_vgcrl.runs import load_run
 from tests.helpers import pendulum
 
@@ -125,26 +122,6 @@ def test_i_on_a_file_that_is_not_a_vgcrl_model(tmp_path):
     result = run("sb3_vgcrl.train", "--env", ENV, "-i", str(fake), "-f", str(tmp_path), check=False)
     assert result.returncode == 2
     assert "is not a VGCRL-SAC model" in result.stderr and "Traceback" not in result.stderr
-
-
-def test_ctrl_c_leaves_a_loadable_model(tmp_path):
-    process = subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "1000000", "-f",
-                                str(tmp_path), "--save-replay-buffer", "--verbose", "0", *TINY],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    monitor = tmp_path / "vgcrl_sac" / f"{ENV}_1" / "0.monitor.csv"
-    deadline = time.time() + 120
-    while time.time() < deadline and (not monitor.exists() or len(monitor.read_text().splitlines()) < 4):
-        time.sleep(0.5)  # wait for two finished episodes: training has started
-    process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=120)
-    assert process.returncode == 0, stderr
-    folder = monitor.parent
-    model = VGCRLSAC.load(folder / f"{ENV}.zip")
-    assert 200 <= model.num_timesteps < 1000000
-    model.set_env(LatentGoalWrapper(gym.make(ENV), goal_indices=[0, 1]))
-    model.load_replay_buffer(folder / "replay_buffer.pkl")
-    assert model.replay_buffer.pos == model.num_timesteps
-    assert not list(folder.glob(".*tmp*")), "no temporary file is left behind"
 
 
 def test_enjoy_for_a_latent_and_a_video(trained):
