@@ -9,8 +9,10 @@ buffers every ``--save-freq`` steps), sends one signal at one moment, then check
 - all: ``train --resume RUN`` then finishes the run's budget (exit 0, ``num_timesteps`` = budget) and
   leaves no temporary file of the killed process.
 
-Moments: ``early`` (before ``learning_starts``), ``training`` (a random time while it trains),
-``saving`` (the first time a temporary file of a checkpoint is seen: a kill during a save).
+Moments: ``setup`` (as soon as the run folder exists, before training starts: SIGINT and SIGTERM
+must then leave no folder, exit 130 / 143), ``early`` (the first finished episode, before
+``learning_starts``), ``training`` (a random time while it trains), ``saving`` (the first time a
+temporary file of a checkpoint is seen: a signal during a save).
 
     python benchmarks/faults.py --trials 4 --out benchmarks/results/faults.json
 """
@@ -37,7 +39,7 @@ from sb3_vgcrl.runs import newest_checkpoint  # noqa: E402
 
 ENV = "WindyPointMass2D-v0"
 SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM, "SIGKILL": signal.SIGKILL}
-MOMENTS = ("early", "training", "saving")
+MOMENTS = ("setup", "early", "training", "saving")
 
 
 def train_command(log_folder: pathlib.Path, args: argparse.Namespace) -> List[str]:
@@ -50,10 +52,13 @@ def train_command(log_folder: pathlib.Path, args: argparse.Namespace) -> List[st
 def wait_for(moment: str, folder: pathlib.Path, process: subprocess.Popen, rng: random.Random, args) -> float:
     """Sleep until the moment comes. :return: seconds since the start."""
     start = time.time()
-    if moment == "early":
-        while not (folder / "0.monitor.csv").exists() and process.poll() is None:
-            time.sleep(0.01)
-        time.sleep(rng.uniform(0.0, 0.5))
+    if moment == "setup":
+        while not folder.is_dir() and process.poll() is None:
+            time.sleep(0.001)
+    elif moment == "early":
+        monitor = folder / "0.monitor.csv"
+        while process.poll() is None and not (monitor.exists() and len(monitor.read_text().splitlines()) > 2):
+            time.sleep(0.005)
     elif moment == "training":
         time.sleep(rng.uniform(args.min_delay, args.max_delay))
     else:
@@ -134,11 +139,14 @@ def trial(signame: str, moment: str, index: int, args, root: pathlib.Path) -> Di
         problems = [] if process.returncode == 0 else [f"exit {process.returncode} before the signal"]
     elif signame == "SIGKILL":
         problems = check_killed(folder)
+    elif moment == "setup" and not folder.exists():
+        expected = 128 + int(SIGNALS[signame])
+        problems = [] if process.returncode == expected else [f"exit {process.returncode}, expected {expected}"]
     else:
         problems = check_stopped(folder, signame, process.returncode)
     if folder.is_dir():
         problems += check_resume(folder, args.budget)
-    else:
+    elif signame == "SIGKILL" or moment != "setup":
         problems.append("no run folder")
     result = {"signal": signame, "moment": moment, "trial": index, "sent_after_s": round(at, 3),
               "finished_first": finished_first, "returncode": process.returncode,

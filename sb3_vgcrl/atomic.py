@@ -4,6 +4,7 @@ import contextlib
 import os
 import pathlib
 import re
+import shutil
 from typing import IO, Iterator, List, Optional, Union
 
 
@@ -54,12 +55,16 @@ def _alive(pid: int) -> bool:
 
 
 def remove_stale_temp_files(folder: Union[str, pathlib.Path]) -> List[pathlib.Path]:
-    """Remove the temporary files that a killed process (SIGKILL, power loss) left in ``folder``;
-    those of live processes stay. :return: the removed paths."""
+    """Remove the temporary files (and staging folders) that a killed process (SIGKILL, power loss)
+    left in ``folder``; those of live processes stay. :return: the removed paths."""
     removed = []
     for path in pathlib.Path(folder).glob(".*.tmp-*"):
         pid = _temp_owner(path)
-        if pid is not None and pid != os.getpid() and not _alive(pid) and path.is_file():
+        if pid is None or pid == os.getpid() or _alive(pid):
+            continue
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
             path.unlink(missing_ok=True)
-            removed.append(path)
+        removed.append(path)
     return removed

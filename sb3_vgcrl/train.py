@@ -61,7 +61,7 @@ import sb3_vgcrl  # noqa: F401  (registers our envs)
 from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
 from sb3_vgcrl.checks import UserError, check_int
-from sb3_vgcrl.cli import exit_on_user_error, raise_interrupted
+from sb3_vgcrl.cli import Interrupted, exit_on_user_error, raise_interrupted
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.experts import target_states_for
 from sb3_vgcrl.hyperparams import RunConfig, check, check_ranges, close_matches, entry_for, parse_key_values, read_file
@@ -409,6 +409,21 @@ def write_run_files(run: pathlib.Path, args: argparse.Namespace, config: RunConf
         atomic_text(config_dir / "command.txt", " ".join(["python -m sb3_vgcrl.train", *argv]) + "\n")
 
 
+def make_run_folder(run: pathlib.Path, args: argparse.Namespace, config: RunConfig, argv: List[str]) -> None:
+    """The run folder with its config.yml, args.yml and command.txt, made under a temporary name and
+    renamed: it never exists without them, so a run killed from then on can be resumed."""
+    if run.parent.is_dir():
+        remove_stale_temp_files(run.parent)  # staging folders of killed processes
+    staging = run.with_name(f".{run.name}.tmp-{os.getpid()}")
+    try:
+        write_run_files(staging, args, config, argv)
+        os.rename(staging, run)
+    except OSError as error:
+        raise UserError(f"-f: cannot make the run folder {run}: {error.strerror}") from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
 def save_run(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.Namespace) -> pathlib.Path:
     """The run's final files, each atomically, the model last (its zip marks them complete)."""
     if isinstance(env, VecNormalize):
@@ -482,8 +497,12 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
         for folder in (run, run / args.env):
             for path in remove_stale_temp_files(folder):
                 print(f"Removed {path.name}, left by a process that was killed", file=sys.stderr)
+        args.target_timesteps = getattr(args, "target_timesteps", config.n_timesteps)
     else:
-        (run / args.env).mkdir(parents=True, exist_ok=False)
+        start = int(model_data(trained_agent)["num_timesteps"]) if trained_agent is not None else 0
+        assert config.n_timesteps is not None, "resolve_config and continued_config set it"
+        args.target_timesteps = start + config.n_timesteps
+        make_run_folder(run, args, config, argv)
     try:
         env, model = build_env_and_model(args, config, run, args.seed, trained_agent,
                                          append_monitor=resuming and trained_agent is not None)
@@ -493,15 +512,12 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
                 callback.n_calls = model.num_timesteps // config.n_envs  # evaluations and checkpoints keep their steps
                 if isinstance(callback, IntrinsicEvalCallback):
                     callback.restore(until_step=model.num_timesteps)
-            args.target_timesteps = getattr(args, "target_timesteps", config.n_timesteps)
-            n_steps = args.target_timesteps - model.num_timesteps
-        else:
-            args.target_timesteps = model.num_timesteps + config.n_timesteps
-            n_steps = config.n_timesteps
-        write_run_files(run, args, config, argv)
-    except BaseException:
+        n_steps = args.target_timesteps - model.num_timesteps
+    except BaseException as error:
         if not resuming:
             shutil.rmtree(run, ignore_errors=True)  # nothing was trained: leave no half-made run behind
+            if isinstance(error, (Interrupted, KeyboardInterrupt)):
+                print(f"Stopped before training started; removed {run}", file=sys.stderr)
         raise
     if n_steps <= 0:
         print(f"{run}: already trained for {model.num_timesteps} of {args.target_timesteps} steps; nothing to do")
