@@ -19,6 +19,8 @@ COMMANDS = {
     "evaluate": "F, LGR_v(s), LGR(z) and coverage of a trained agent",
     "plot": "learning curves and skill trajectories (PNG)",
     "experts": "target states for LGR from a velocity-conditioned expert",
+    "sweep": "a grid of train runs on Ray Tune (Table 5 and smaller)",
+    "table": "the Table 5 layout from finished runs, the paper's values beside",
 }
 
 

@@ -81,6 +81,11 @@ from sb3_vgcrl.runs import (
 )
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
 
+try:
+    import fcntl
+except ImportError:  # Windows: no run-folder lock
+    fcntl = None  # type: ignore[assignment]
+
 #: flags that may be given beside --resume (the rest comes from the run's args.yml)
 RESUME_FLAGS = ("resume", "device", "verbose", "progress")
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -409,6 +414,23 @@ def write_run_files(run: pathlib.Path, args: argparse.Namespace, config: RunConf
         atomic_text(config_dir / "command.txt", " ".join(["python -m sb3_vgcrl.train", *argv]) + "\n")
 
 
+_held_locks: List[Any] = []
+
+
+def lock_run_folder(run: pathlib.Path) -> None:
+    """Hold ``<run>/.lock`` (flock) until this process exits: a second train in the same folder (two
+    ``--resume``, an orphaned sweep trial) is refused instead of writing over the first."""
+    if fcntl is None:
+        return
+    lock = open(run / ".lock", "a")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        raise UserError(f"--resume: {run} is in use by another train process; wait for it or stop it") from None
+    _held_locks.append(lock)
+
+
 def make_run_folder(run: pathlib.Path, args: argparse.Namespace, config: RunConfig, argv: List[str]) -> None:
     """The run folder with its config.yml, args.yml and command.txt, made under a temporary name and
     renamed: it never exists without them, so a run killed from then on can be resumed."""
@@ -494,6 +516,7 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
             raise UserError(f"--eval-target-states: {error}") from None
 
     if resuming:
+        lock_run_folder(run)
         for folder in (run, run / args.env):
             for path in remove_stale_temp_files(folder):
                 print(f"Removed {path.name}, left by a process that was killed", file=sys.stderr)
@@ -503,6 +526,7 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
         assert config.n_timesteps is not None, "resolve_config and continued_config set it"
         args.target_timesteps = start + config.n_timesteps
         make_run_folder(run, args, config, argv)
+        lock_run_folder(run)
     try:
         env, model = build_env_and_model(args, config, run, args.seed, trained_agent,
                                          append_monitor=resuming and trained_agent is not None)

@@ -116,6 +116,18 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     assert "already trained for 2500 of 2500 steps; nothing to do" in again.stdout
 
 
+def test_resume_refuses_a_run_folder_in_use(tmp_path):
+    process = start_training(tmp_path)
+    folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
+    try:
+        wait_for_episodes(folder, 1)
+        result = run("sb3_vgcrl.train", "--resume", str(folder), check=False, timeout=120)
+        assert result.returncode == 2 and f"--resume: {folder} is in use by another train process" in result.stderr
+    finally:
+        process.kill()
+        process.communicate(timeout=60)
+
+
 def test_resume_refuses_other_flags_and_other_folders(tmp_path):
     result = run("sb3_vgcrl.train", "--resume", str(tmp_path), check=False)
     assert result.returncode == 2 and "is not a run folder written by sb3_vgcrl.train" in result.stderr

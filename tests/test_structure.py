@@ -23,15 +23,16 @@ ROOT = PACKAGE.parent
 
 
 def imports_of(path: pathlib.Path):
-    """The sb3_vgcrl modules a module imports, and whether any import sits inside a function."""
+    """The sb3_vgcrl modules a module imports, and the lines of imports inside functions (a module-level
+    ``try: import ...`` for an optional dependency is at module level)."""
     tree = ast.parse(path.read_text())
     names, local = set(), []
     for node in ast.walk(tree):
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             modules = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
             names |= {m for m in modules if m.startswith("sb3_vgcrl.") or m == "sb3_vgcrl"}
-            if node.col_offset > 0:
-                local.append(node.lineno)
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            local += [n.lineno for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
     return names, local
 
 

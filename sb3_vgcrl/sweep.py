@@ -1,0 +1,301 @@
+"""Grids of train runs on Ray Tune: the paper's Table 5 and smaller ones.
+
+    python -m sb3_vgcrl.sweep GRID.yml                       # local Ray: one trial per core
+    python -m sb3_vgcrl.sweep GRID.yml --address auto        # an existing Ray cluster
+    python -m sb3_vgcrl.sweep GRID.yml --list                # the trials, nothing run
+
+A grid file, in the hyperparameter file's YAML style (``sb3_vgcrl/data/grids/`` has ``table5.yml``, the
+paper's full grid, and ``halfcheetah_small.yml``, which fits 2 CPU cores)::
+
+    name: halfcheetah_small        # the grid's log folder: <-f>/<name>
+    envs: [HalfCheetah-v4]
+    latent_dims: [2]               # |G|
+    variants: [learned+pher, learned+pher+sn, fixed+pher]   # names of VARIANTS, or a mapping name -> hyperparameters
+    seeds: [0, 1]
+    n_timesteps: 100000
+    hyperparams: {learning_starts: 5000}   # over each env's entry, for every trial
+    eval_freq: 10000
+    eval_episodes: 10
+    save_freq: 10000               # checkpoints with their replay buffers: what a stopped grid continues from
+
+Each trial is an ordinary ``train`` run in its own rl-zoo log folder, ``<-f>/<grid>/<trial>/vgcrl_sac/<Env>_1``,
+named by its settings (``HalfCheetah-v4_G2_learned+pher+sn_s0``), run as a subprocess (it dies with its
+Ray worker). Tune receives ``timesteps``, ``F``, ``F_sem`` (standard error of the mean of F over the
+evaluation episodes), ``LGR_z``, ``LGR_v`` and ``coverage`` at every evaluation, read from the run's
+``evaluations.npz``. Stopping the grid (Ctrl-C, a crash, a machine going away) and running the same command
+again continues every unfinished trial from its newest intact checkpoint and replay buffer
+(``train --resume``), counting steps on; finished trials only report their evaluations again.
+
+Decision: the grid's state lives in the trials' run folders, not in Tune's experiment state, so that
+the same command (not ``Tuner.restore``) continues it, on this machine or a cluster sharing the folder.
+"""
+
+import argparse
+import ctypes
+import itertools
+import json
+import os
+import pathlib
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from typing import Any, Dict, List, Optional, Tuple, Union
+
+import numpy as np
+import yaml
+
+try:  # the [sweep] extra
+    import ray
+    from ray import tune
+except ImportError as error:
+    ray = tune = None  # type: ignore[assignment]
+    _RAY_MISSING: Optional[ImportError] = error
+else:
+    _RAY_MISSING = None
+
+from sb3_vgcrl import train
+from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.checks import UserError, check_int
+from sb3_vgcrl.cli import exit_on_user_error
+from sb3_vgcrl.hyperparams import close_matches
+from sb3_vgcrl.runs import ALGO
+
+#: Table 5's variants of q: family and std, P-HER on (n_sampled_goal 4) or off (0), spectral norm c = 2 or off
+VARIANTS: Dict[str, Dict[str, Any]] = {
+    "fixed": {"posterior": {"family": "gaussian", "std": "fixed", "fixed_log_std": 0.0, "mapping": "mlp"},
+              "n_sampled_goal": 0, "spectral_norm": 0.0},
+    "fixed+pher": {"posterior": {"family": "gaussian", "std": "fixed", "fixed_log_std": 0.0, "mapping": "mlp"},
+                   "n_sampled_goal": 4, "spectral_norm": 0.0},
+    "learned": {"posterior": {"family": "gaussian", "std": "learned", "mapping": "mlp"}, "n_sampled_goal": 0,
+                "spectral_norm": 0.0},
+    "learned+pher": {"posterior": {"family": "gaussian", "std": "learned", "mapping": "mlp"}, "n_sampled_goal": 4,
+                     "spectral_norm": 0.0},
+    "learned+sn": {"posterior": {"family": "gaussian", "std": "learned", "mapping": "mlp"}, "n_sampled_goal": 0,
+                   "spectral_norm": 2.0},
+    "learned+pher+sn": {"posterior": {"family": "gaussian", "std": "learned", "mapping": "mlp"}, "n_sampled_goal": 4,
+                        "spectral_norm": 2.0},
+    "gmm": {"posterior": {"family": "gmm", "n_components": 8, "mapping": "mlp"}, "n_sampled_goal": 0,
+            "spectral_norm": 0.0},
+    "gmm+pher": {"posterior": {"family": "gmm", "n_components": 8, "mapping": "mlp"}, "n_sampled_goal": 4,
+                 "spectral_norm": 0.0},
+}
+
+GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
+    "name": str, "envs": list, "latent_dims": list, "variants": (list, dict), "seeds": list, "n_timesteps": (int, float),
+    "hyperparams": dict, "eval_freq": int, "eval_episodes": int, "save_freq": int, "eval_target_states": str,
+    "eval_lgr_targets": int,
+}
+METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage")
+
+
+def load_grid(path: pathlib.Path) -> Dict[str, Any]:
+    """The grid file, checked: known keys, types, variants, counts.
+
+    :raises UserError: naming the file, the key, the value and what is allowed.
+    """
+    try:
+        grid = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise UserError(f"grid: cannot read {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise UserError(f"grid: {path} is not valid YAML: {error}") from None
+    if not isinstance(grid, dict):
+        raise UserError(f"grid: {path} must be a mapping of {', '.join(GRID_KEYS)}")
+    for key, value in grid.items():
+        if key not in GRID_KEYS:
+            raise UserError(f"{path}: unknown key {key!r}{close_matches(key, GRID_KEYS)}; allowed: {', '.join(GRID_KEYS)}")
+        if isinstance(value, bool) or not isinstance(value, GRID_KEYS[key]):
+            allowed = GRID_KEYS[key]
+            names = " or ".join(t.__name__ for t in (allowed if isinstance(allowed, tuple) else (allowed,)))
+            raise UserError(f"{path}: {key!r} must be {names}, got {type(value).__name__} {value!r}")
+    for key in ("envs", "seeds", "n_timesteps"):
+        if key not in grid:
+            raise UserError(f"{path}: missing required key {key!r}")
+    grid.setdefault("name", path.stem)
+    grid.setdefault("latent_dims", [None])
+    grid.setdefault("variants", {"preset": {}})
+    grid["n_timesteps"] = int(grid["n_timesteps"])
+    check_int(f"{path}: n_timesteps", grid["n_timesteps"], minimum=1)
+    if isinstance(grid["variants"], list):
+        unknown = [name for name in grid["variants"] if name not in VARIANTS]
+        if unknown:
+            raise UserError(f"{path}: unknown variant(s) {unknown}; allowed: {', '.join(VARIANTS)}, or a mapping "
+                            f"name -> hyperparameters")
+        grid["variants"] = {name: VARIANTS[name] for name in grid["variants"]}
+    for seed in grid["seeds"]:
+        check_int(f"{path}: seeds", seed, minimum=0)
+    return grid
+
+
+def trials_of(grid: Dict[str, Any]) -> List[Dict[str, Any]]:
+    """One trial per env x goal size x variant x seed: its name and the train command's arguments."""
+    trials = []
+    for env_id, latent_dim, (variant, overrides), seed in itertools.product(
+            grid["envs"], grid["latent_dims"], grid["variants"].items(), grid["seeds"]):
+        hyperparams = {**grid.get("hyperparams", {}), **overrides}
+        if latent_dim is not None:
+            hyperparams["latent_dim"] = latent_dim
+        size = f"_G{latent_dim}" if latent_dim is not None else ""
+        name = f"{env_id}{size}_{variant}_s{seed}"
+        argv = ["--env", env_id, "-n", str(grid["n_timesteps"]), "--seed", str(seed), "--verbose", "0",
+                "--save-replay-buffer"]
+        for key, flag in (("eval_freq", "--eval-freq"), ("eval_episodes", "--eval-episodes"),
+                          ("save_freq", "--save-freq"), ("eval_target_states", "--eval-target-states"),
+                          ("eval_lgr_targets", "--eval-lgr-targets")):
+            if key in grid:
+                argv += [flag, str(grid[key])]
+        if "save_freq" not in grid:
+            argv += ["--save-freq", str(grid.get("eval_freq", 25_000))]
+        if hyperparams:
+            argv += ["-params", *(f"{key}:{json.dumps(value)}" for key, value in hyperparams.items())]
+        trials.append({"name": name, "env": env_id, "latent_dim": latent_dim, "variant": variant, "seed": seed,
+                       "argv": argv})
+    return trials
+
+
+def check_trials(trials: List[Dict[str, Any]]) -> None:
+    """Every trial's flags and hyperparameters, checked as ``train`` checks them, before Ray starts."""
+    for trial in trials:
+        args = train.build_parser().parse_args(trial["argv"] + ["-f", "."])
+        try:
+            train.check_flags(args)
+            train.resolve_config(args)
+        except ValueError as error:
+            raise UserError(f"trial {trial['name']}: {error}") from None
+
+
+def run_folder_of(log_root: pathlib.Path, trial: Dict[str, Any]) -> pathlib.Path:
+    return log_root / trial["name"] / ALGO / f"{trial['env']}_1"
+
+
+def evaluation_rows(run: pathlib.Path) -> List[Dict[str, float]]:
+    """``evaluations.npz`` as one dict per evaluation: timesteps and :data:`METRICS` (missing: NaN)."""
+    path = run / "evaluations.npz"
+    if not path.is_file():
+        return []
+    with np.load(path) as data:
+        results = np.asarray(data["results"], dtype=float)
+        lengths = np.asarray(data["ep_lengths"], dtype=float)
+        rows = []
+        for i, step in enumerate(data["timesteps"]):
+            per_step = results[i] / np.maximum(lengths[i], 1)
+            row = {"timesteps": int(step), "F": float(data["F"][i]),
+                   "F_sem": float(per_step.std(ddof=1) / np.sqrt(len(per_step))) if len(per_step) > 1 else float("nan")}
+            for key in ("LGR_z", "LGR_v", "coverage"):
+                row[key] = float(data[key][i]) if key in data.files else float("nan")
+            rows.append(row)
+    return rows
+
+
+def _die_with_parent() -> None:
+    """In the trial's child: receive SIGTERM when the Ray worker that started it dies (Linux)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def run_trial(config: Dict[str, Any]) -> None:
+    """Tune's function trainable: run (or resume) one trial's train command and report its evaluations."""
+    trial, log_root = config["trial"], pathlib.Path(config["log_root"])
+    run = run_folder_of(log_root, trial)
+    if (run / trial["env"] / "args.yml").is_file():
+        argv = ["--resume", str(run), "--verbose", "0"]
+    else:
+        argv = [*trial["argv"], "-f", str(log_root / trial["name"])]
+    log = log_root / trial["name"] / "train.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    env = {**os.environ, "OMP_NUM_THREADS": str(config["cpus_per_trial"]), "PYTHONWARNINGS": "ignore"}
+    reported = 0
+    with open(log, "a") as output:
+        output.write(f"\n$ python -m sb3_vgcrl.train {' '.join(argv)}\n")
+        output.flush()
+        process = subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.train", *argv], stdout=output, stderr=output,
+                                   env=env, preexec_fn=_die_with_parent)
+        try:
+            while True:
+                finished = process.poll() is not None
+                rows = evaluation_rows(run)
+                for row in rows[reported:]:
+                    tune.report({**row, "trial": trial["name"]})
+                reported = len(rows)
+                if finished:
+                    break
+                time.sleep(config["poll_s"])
+        finally:
+            if process.poll() is None:
+                process.terminate()  # Tune stopped this trial: the run saves and can be resumed
+                process.wait()
+    if process.returncode != 0:
+        raise RuntimeError(f"trial {trial['name']}: train exited {process.returncode}; see {log}")
+    if reported == 0:
+        tune.report({"timesteps": 0, "trial": trial["name"]})
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.sweep", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("grid", type=pathlib.Path, help="grid YAML (see above)")
+    parser.add_argument("-f", "--log-folder", default="logs", help="the grid's runs go to <log folder>/<grid name>")
+    parser.add_argument("--address", default=None, help="an existing Ray cluster (auto, or host:port); default: local Ray")
+    parser.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs per trial (torch threads too)")
+    parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all cores)")
+    parser.add_argument("--max-concurrent", type=int, default=None, help="trials at once (default: as CPUs allow)")
+    parser.add_argument("--poll", type=float, default=5.0, help="seconds between reads of a trial's evaluations")
+    parser.add_argument("--list", action="store_true", help="print the trials and exit")
+    return parser
+
+
+def sweep(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    check_int("--cpus-per-trial", args.cpus_per_trial, minimum=1)
+    grid = load_grid(args.grid)
+    trials = trials_of(grid)
+    log_root = (pathlib.Path(args.log_folder) / grid["name"]).resolve()
+    if args.list:
+        for trial in trials:
+            print(f"{trial['name']:48} {shlex.join(['python', '-m', 'sb3_vgcrl.train', *trial['argv']])}")
+        print(f"{len(trials)} trials; logs in {log_root}")
+        return 0
+    if _RAY_MISSING is not None:
+        raise UserError(f"sweep: needs Ray Tune ({_RAY_MISSING}); install it with pip install -e \".[sweep]\"")
+    check_trials(trials)
+    log_root.mkdir(parents=True, exist_ok=True)
+    with atomic_open(log_root / "grid.yml", "w") as file:
+        yaml.safe_dump({**grid, "trials": [t["name"] for t in trials]}, file, sort_keys=False)
+
+    ray.init(address=args.address, num_cpus=args.num_cpus if args.address is None else None,
+             include_dashboard=False, log_to_driver=False, configure_logging=False)
+    print(f"Grid {grid['name']}: {len(trials)} trials on Ray ({ray.cluster_resources().get('CPU', 0):.0f} CPUs, "
+          f"{args.cpus_per_trial} per trial); runs in {log_root}", flush=True)
+    tuner = tune.Tuner(
+        tune.with_resources(run_trial, {"cpu": args.cpus_per_trial}),
+        param_space={"trial": tune.grid_search(trials), "log_root": str(log_root), "poll_s": args.poll,
+                     "cpus_per_trial": args.cpus_per_trial},
+        tune_config=tune.TuneConfig(max_concurrent_trials=args.max_concurrent,
+                                    trial_name_creator=lambda t: t.config["trial"]["name"],
+                                    trial_dirname_creator=lambda t: t.config["trial"]["name"]),
+        run_config=tune.RunConfig(name=grid["name"], storage_path=str(log_root / "_tune"), verbose=1,
+                                  failure_config=tune.FailureConfig(max_failures=0)),
+    )
+    results = tuner.fit()
+    summary = []
+    for trial in trials:
+        rows = evaluation_rows(run_folder_of(log_root, trial))
+        summary.append({"trial": trial["name"], **(rows[-1] if rows else {"timesteps": 0})})
+    with atomic_open(log_root / "summary.json", "w") as file:
+        json.dump(summary, file, indent=1)
+    n_errors = results.num_errors
+    print(f"Grid {grid['name']}: {len(trials) - n_errors}/{len(trials)} trials finished; summary in "
+          f"{log_root / 'summary.json'}; table: python -m sb3_vgcrl.table {log_root}")
+    return 0 if n_errors == 0 else 1
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return exit_on_user_error(sweep, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

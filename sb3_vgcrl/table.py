@@ -1,0 +1,168 @@
+"""The paper's Table 5 layout from finished runs, with the paper's value beside each cell.
+
+    python -m sb3_vgcrl.table logs/halfcheetah_small -o benchmarks/results/table_halfcheetah_small
+    python -m sb3_vgcrl.table "logs/*/vgcrl_sac/HalfCheetah-v4_*" --curves
+
+Each argument is a run folder, a folder holding runs (a sweep's grid folder, a log folder), or a quoted
+glob. A run's cell is read off its ``<Env>/config.yml``: the goal size |G| (``latent_dim``), the variant
+(q's family and std, P-HER on when ``n_sampled_goal > 0``, SN on when ``spectral_norm > 0``, named as in
+:data:`sb3_vgcrl.sweep.VARIANTS`) and the env; its values are those of its last evaluation
+(``evaluations.npz``: F in nats per step, LGR_v(s), LGR(z)). A cell shows the mean +- std over its runs
+(seeds) and, in brackets, the paper's value (``sb3_vgcrl/data/table5.csv``, the appendix's Table 5).
+Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``).
+"""
+
+import argparse
+import csv
+import dataclasses
+import glob
+import importlib.resources
+import io
+import pathlib
+import sys
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import yaml
+
+from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.cli import exit_on_user_error
+from sb3_vgcrl.plots import plot_metric_curves
+from sb3_vgcrl.sweep import evaluation_rows
+
+TABLE_METRICS = ("F", "LGR_v", "LGR_z")
+PAPER_FILE = "table5.csv"
+
+
+def paper_table() -> Dict[Tuple[int, str, str], Dict[str, float]]:
+    """(|G|, variant, env name without version) -> the paper's F, LGR_v, LGR_z."""
+    text = importlib.resources.files("sb3_vgcrl.data").joinpath(PAPER_FILE).read_text()
+    rows = csv.DictReader(line for line in io.StringIO(text) if not line.startswith("#"))
+    return {(int(r["G"]), r["variant"], r["env"]): {m: float(r[m]) for m in TABLE_METRICS} for r in rows}
+
+
+def variant_of(config: Dict) -> str:
+    """The Table 5 name of a run's q: ``fixed``, ``learned``, ``full`` or ``gmm``, then ``+pher``, ``+sn``."""
+    posterior = config.get("posterior") or {}
+    family = posterior.get("family", "gaussian")
+    name = "gmm" if family == "gmm" else family if family != "gaussian" else posterior.get("std", "learned")
+    if config.get("n_sampled_goal", 4) > 0 and config.get("relabel", True):
+        name += "+pher"
+    if config.get("spectral_norm", 0.0) > 0:
+        name += "+sn"
+    return name
+
+
+@dataclasses.dataclass
+class Run:
+    folder: pathlib.Path
+    env_id: str
+    latent_dim: int
+    variant: str
+    timesteps: int
+    values: Dict[str, float]
+
+
+def find_runs(specs: List[str]) -> List[Run]:
+    """Every run folder (one holding ``<Env>/config.yml`` and ``evaluations.npz``) under the arguments."""
+    folders = set()
+    for spec in specs:
+        matches = [pathlib.Path(p) for p in glob.glob(spec)] or [pathlib.Path(spec)]
+        for path in matches:
+            candidates = [path, *path.rglob("*")] if path.is_dir() else []
+            folders |= {c for c in candidates if c.is_dir() and (c / "evaluations.npz").is_file()}
+    runs = []
+    for folder in sorted(folders):
+        configs = sorted(folder.glob("*/config.yml"))
+        rows = evaluation_rows(folder)
+        if not configs or not rows:
+            continue
+        config = yaml.safe_load(configs[0].read_text())
+        runs.append(Run(folder, configs[0].parent.name, int(config.get("latent_dim", 2)), variant_of(config),
+                        int(rows[-1]["timesteps"]), {m: rows[-1][m] for m in TABLE_METRICS}))
+    if not runs:
+        raise UserError(f"table: no run with evaluations under {', '.join(specs)}")
+    return runs
+
+
+def cells(runs: List[Run]) -> Dict[Tuple[int, str, str], List[Run]]:
+    grouped: Dict[Tuple[int, str, str], List[Run]] = {}
+    for run in runs:
+        grouped.setdefault((run.latent_dim, run.variant, run.env_id), []).append(run)
+    return dict(sorted(grouped.items()))
+
+
+def summary_rows(runs: List[Run]) -> List[Dict[str, object]]:
+    """One row per cell: mean and std over seeds of each metric, and the paper's value."""
+    paper = paper_table()
+    rows = []
+    for (latent_dim, variant, env_id), members in cells(runs).items():
+        row: Dict[str, object] = {"G": latent_dim, "variant": variant, "env": env_id, "n_runs": len(members),
+                                  "timesteps": min(r.timesteps for r in members)}
+        reference = paper.get((latent_dim, variant, env_id.split("-v")[0]))
+        for metric in TABLE_METRICS:
+            values = np.array([r.values[metric] for r in members], dtype=float)
+            finite = values[np.isfinite(values)]
+            row[f"{metric}_mean"] = float(finite.mean()) if len(finite) else float("nan")
+            row[f"{metric}_std"] = float(finite.std()) if len(finite) > 1 else float("nan")
+            row[f"paper_{metric}"] = reference[metric] if reference else float("nan")
+        rows.append(row)
+    return rows
+
+
+def _cell(row: Dict[str, object], metric: str) -> str:
+    mean, std, paper = (float(row[f"{metric}_mean"]), float(row[f"{metric}_std"]),  # type: ignore[arg-type]
+                        float(row[f"paper_{metric}"]))  # type: ignore[arg-type]
+    text = "-" if np.isnan(mean) else f"{mean:.3f}" + ("" if np.isnan(std) else f" ± {std:.3f}")
+    return text + ("" if np.isnan(paper) else f" ({paper:.3f})")
+
+
+def markdown(rows: List[Dict[str, object]]) -> str:
+    lines = ["| G | variant | env | runs | steps | F (paper) | LGR_v(s) (paper) | LGR(z) (paper) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for row in rows:
+        lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['n_runs']} | {row['timesteps']} | "
+                     + " | ".join(_cell(row, m) for m in TABLE_METRICS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.table", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", help="run folders, folders of runs, or quoted globs")
+    parser.add_argument("-o", "--out", default=None, help="write OUT.md and OUT.csv (and OUT_<cell>.png with --curves)")
+    parser.add_argument("--curves", action="store_true", help="a learning-curve PNG per cell (F, LGR_z)")
+    return parser
+
+
+def table(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    runs = find_runs(args.runs)
+    rows = summary_rows(runs)
+    text = markdown(rows)
+    print(text, end="")
+    if args.out:
+        out = pathlib.Path(args.out)
+        with atomic_open(out.with_name(out.name + ".md"), "w") as file:
+            file.write(text)
+        with atomic_open(out.with_name(out.name + ".csv"), "w") as file:
+            writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+        print(f"table: {out}.md, {out}.csv")
+        if args.curves:
+            for (latent_dim, variant, env_id), members in cells(runs).items():
+                png = out.with_name(f"{out.name}_{env_id}_G{latent_dim}_{variant}.png")
+                plot_metric_curves({variant: [r.folder for r in members]}, png, ("F", "LGR_z"),
+                                   title=f"{env_id} |G|={latent_dim} {variant}")
+                print(f"curves: {png}")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return exit_on_user_error(table, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

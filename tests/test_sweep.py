@@ -1,0 +1,98 @@
+"""Sweeps on local Ray Tune through the CLI, stopped and continued, and the Table 5 layout (issue 11)."""
+
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+import sb3_vgcrl
+from sb3_vgcrl import VGCRLSAC
+from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.sweep import VARIANTS, load_grid, trials_of
+from sb3_vgcrl.table import paper_table, variant_of
+from tests.test_cli import ENV, run
+
+BUDGET = 1500
+
+
+def write_grid(folder, **changes):
+    grid = {"name": "tiny", "envs": [ENV], "variants": ["learned+pher", "learned+pher+sn"], "seeds": [0],
+            "n_timesteps": BUDGET, "eval_freq": 300, "eval_episodes": 2, "save_freq": 300,
+            "hyperparams": {"learning_starts": 150, "batch_size": 32, "policy_kwargs": "dict(net_arch=[32, 32])"}}
+    grid.update(changes)
+    path = folder / "tiny.yml"
+    path.write_text(yaml.safe_dump(grid))
+    return path
+
+
+def sweep_command(grid, logs):
+    return [sys.executable, "-m", "sb3_vgcrl.sweep", str(grid), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5"]
+
+
+def run_folders(logs):
+    return sorted((logs / "tiny").glob(f"*/vgcrl_sac/{ENV}_1"))
+
+
+def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(tmp_path):
+    grid, logs = write_grid(tmp_path), tmp_path / "logs"
+    driver = subprocess.Popen(sweep_command(grid, logs), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              env={**os.environ, "PYTHONWARNINGS": "ignore"}, start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not (len(run_folders(logs)) == 2
+                                          and all(list(f.glob("rl_model_*_steps.zip")) for f in run_folders(logs))):
+        time.sleep(0.5)
+    assert len(run_folders(logs)) == 2, "both trials started"
+    driver.send_signal(signal.SIGINT)
+    time.sleep(1.0)
+    os.killpg(driver.pid, signal.SIGKILL)  # the driver and the local Ray it started
+    driver.communicate(timeout=60)
+    steps_at_stop = {f.parent.parent.name: max(int(p.name.split("_")[2]) for p in f.glob("rl_model_*_steps.zip"))
+                     for f in run_folders(logs)}
+    assert all(0 < step < BUDGET for step in steps_at_stop.values()), steps_at_stop
+
+    result = subprocess.run(sweep_command(grid, logs), capture_output=True, text=True, timeout=600,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "Grid tiny: 2/2 trials finished" in result.stdout
+    for folder in run_folders(logs):
+        assert VGCRLSAC.load(folder / f"{ENV}.zip").num_timesteps == BUDGET
+        timesteps = np.load(folder / "evaluations.npz")["timesteps"]
+        np.testing.assert_array_equal(timesteps, np.arange(300, BUDGET + 1, 300)), "evaluations continue"
+        log = (folder.parent.parent / "train.log").read_text()
+        assert "--resume" in log, "the second command continued the run, not a new one"
+
+    table = run("sb3_vgcrl.table", str(logs / "tiny"), "-o", str(tmp_path / "t5"))
+    lines = [line for line in table.stdout.splitlines() if line.startswith("| 2 | learned+pher")]
+    assert len(lines) == 2 and all(f"| {ENV} | 1 | {BUDGET} |" in line for line in lines)
+    assert (tmp_path / "t5.md").is_file() and (tmp_path / "t5.csv").read_text().startswith("G,variant,env,n_runs")
+
+
+def test_grid_files_are_checked_before_ray_starts(tmp_path):
+    with pytest.raises(UserError, match="unknown key 'seed' .*did you mean seeds"):
+        load_grid(write_grid(tmp_path, seed=[1]))
+    with pytest.raises(UserError, match=r"unknown variant\(s\) \['learned\+shn'\]"):
+        load_grid(write_grid(tmp_path, variants=["learned+shn"]))
+    with pytest.raises(UserError, match="'n_timesteps' must be int or float"):
+        load_grid(write_grid(tmp_path, n_timesteps="many"))
+    result = run("sb3_vgcrl.sweep", str(write_grid(tmp_path, hyperparams={"gamma": 2})), "-f", str(tmp_path / "l"),
+                 check=False)
+    assert result.returncode == 2 and "trial WindyPointMass2D-v0_learned+pher_s0: gamma: must be" in result.stderr
+    assert not (tmp_path / "l").exists()
+
+
+def test_the_shipped_grids_name_their_trials_by_their_settings():
+    table5 = load_grid(pathlib.Path(sb3_vgcrl.__file__).parent / "data" / "grids" / "table5.yml")
+    trials = trials_of(table5)
+    assert len(trials) == 3 * 4 * 8 * 3
+    names = {t["name"] for t in trials}
+    assert "Ant-v4_G10_learned+pher+sn_s2" in names and len(names) == len(trials)
+    assert len(paper_table()) == 4 * 8 * 3
+    for name, hyperparams in VARIANTS.items():
+        assert variant_of(hyperparams) == name, "table reads back the variant a sweep ran"
+    assert paper_table()[(2, "learned+pher+sn", "HalfCheetah")] == {"F": 2.724, "LGR_v": 1.074, "LGR_z": 0.009}
