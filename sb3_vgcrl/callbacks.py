@@ -4,7 +4,7 @@ checkpoints that survive a kill."""
 import os
 import pathlib
 import re
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch as th
@@ -13,6 +13,19 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import check_int
 from sb3_vgcrl.discriminator import intrinsic_reward
+
+
+def intrinsic_objective_of(returns: Sequence[float], lengths: Sequence[int]) -> Tuple[float, float]:
+    """F of evaluation episodes and its standard error, nats per step.
+
+    F = sum of intrinsic returns / sum of lengths (the mean return over the mean length); the standard
+    error is that of the mean of the per-episode F_i = return_i / length_i (NaN for one episode).
+    """
+    returns_, lengths_ = np.asarray(returns, dtype=float), np.asarray(lengths, dtype=float)
+    per_episode = returns_ / np.maximum(lengths_, 1)
+    sem = float(per_episode.std(ddof=1) / np.sqrt(len(per_episode))) if len(per_episode) > 1 else float("nan")
+    return float(returns_.sum() / lengths_.sum()), sem
+
 
 
 class DiscriminatorTrainer(BaseCallback):
@@ -103,22 +116,27 @@ class IntrinsicEvalCallback(EvalCallback):
     The eval env is a LatentGoalWrapper env (z from the prior at each reset); the model
     attaches its q to it (VGCRLSAC does so for the eval env of every EvalCallback given to
     ``learn``), so episode returns are intrinsic returns ``sum_t log q(z|s_t) - log p(z)``.
-    It also logs ``eval/F`` (the per-step mean, nats) and stores it as ``F`` in
-    ``evaluations.npz``; the best model is the one with the highest mean intrinsic return
+    It also logs ``eval/F`` (the per-step mean, nats) and ``eval/F_sem`` (its standard error over the
+    episodes) and stores them as ``F`` and ``F_sem`` in ``evaluations.npz``; the best model is the one with the highest mean intrinsic return
     (the same ranking as F for fixed-length episodes). Every ``eval/*`` value is in the
     logger's dump of its own evaluation, at that evaluation's step.
 
     :param extra_metrics: called with the model at each evaluation; its values (e.g. LGR_z,
         LGR_v, coverage from :func:`sb3_vgcrl.metrics.model_metrics`) are logged as
         ``eval/<key>`` and stored under ``<key>`` in ``evaluations.npz`` (NaN for None).
+    :param eval_seed: reseed the eval env with it before every evaluation, so that each one runs the
+        same latents and initial states (differences between evaluations are the policy's, which
+        makes picking the best model less noisy) and ``evaluate`` on a saved model reproduces its F.
     Other parameters are SB3's ``EvalCallback``'s.
     """
 
     def __init__(self, *args: Any, extra_metrics: Optional[Callable[[Any], Dict[str, Optional[float]]]] = None,
-                 **kwargs: Any):
+                 eval_seed: Optional[int] = None, **kwargs: Any):
         super().__init__(*args, **kwargs)
         self.extra_metrics = extra_metrics
+        self.eval_seed = eval_seed
         self.evaluations_f: List[float] = []
+        self.evaluations_f_sem: List[float] = []
         self.evaluations_extra: Dict[str, List[float]] = {}
         #: where evaluations.npz goes (atomically); SB3's own in-place write goes to a hidden scratch file
         self.evaluations_path: Optional[pathlib.Path] = None
@@ -137,7 +155,9 @@ class IntrinsicEvalCallback(EvalCallback):
             self.evaluations_results = [list(r) for r in data["results"][keep]]
             self.evaluations_length = [list(n) for n in data["ep_lengths"][keep]]
             self.evaluations_f = [float(f) for f in data["F"][keep]]
-            base = {"timesteps", "results", "ep_lengths", "F"}
+            self.evaluations_f_sem = [float(f) for f in data["F_sem"][keep]] if "F_sem" in data.files else \
+                [float("nan")] * len(self.evaluations_f)
+            base = {"timesteps", "results", "ep_lengths", "F", "F_sem"}
             self.evaluations_extra = {key: [float(v) for v in data[key][keep]] for key in data.files if key not in base}
         if self.evaluations_results:
             self.best_mean_reward = float(max(np.mean(r) for r in self.evaluations_results))
@@ -157,6 +177,8 @@ class IntrinsicEvalCallback(EvalCallback):
         # SB3 dumps the logger inside its _on_step, right after the evaluation: our values
         # must be recorded before that dump to appear at this evaluation's step.
         logger.dump = record_then_dump  # type: ignore[method-assign]
+        if self.eval_seed is not None:
+            self.eval_env.seed(self.eval_seed)  # the same latents and starts at every evaluation
         try:
             keep_going = super()._on_step()
         finally:
@@ -166,15 +188,20 @@ class IntrinsicEvalCallback(EvalCallback):
             with atomic_open(self.evaluations_path) as file:
                 arrays: Dict[str, Any] = dict(timesteps=self.evaluations_timesteps, results=self.evaluations_results,
                                               ep_lengths=self.evaluations_length, F=self.evaluations_f,
-                                              **self.evaluations_extra)
+                                              F_sem=self.evaluations_f_sem, **self.evaluations_extra)
                 np.savez(file, **arrays)
         return keep_going
 
     def _record_intrinsic_metrics(self) -> None:
         values = self.logger.name_to_value
-        # sum of returns / sum of lengths = mean return / mean length
-        self.evaluations_f.append(float(values["eval/mean_reward"] / values["eval/mean_ep_length"]))
-        self.logger.record("eval/F", self.evaluations_f[-1])
+        if self.evaluations_results and len(self.evaluations_results) > len(self.evaluations_f):
+            f, f_sem = intrinsic_objective_of(self.evaluations_results[-1], self.evaluations_length[-1])
+        else:  # no log_path: SB3 keeps no episodes; sum of returns / sum of lengths = mean return / mean length
+            f, f_sem = float(values["eval/mean_reward"] / values["eval/mean_ep_length"]), float("nan")
+        self.evaluations_f.append(f)
+        self.evaluations_f_sem.append(f_sem)
+        self.logger.record("eval/F", f)
+        self.logger.record("eval/F_sem", f_sem)
         if self.extra_metrics is not None:
             for key, value in self.extra_metrics(self.model).items():
                 if key == "F":

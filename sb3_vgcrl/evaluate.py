@@ -4,7 +4,10 @@
     python -m sb3_vgcrl.evaluate --env HalfCheetah-v4 --exp-id 2 --target-states path/to/set.npz
 
 Finds the run like ``sb3_vgcrl.enjoy`` (``--env``, ``-f``, ``--exp-id``, ``--load-best``,
-``--load-checkpoint``). LGR uses ``--target-states`` (a shipped set's name or a ``.npz``);
+``--load-checkpoint``). F (and its standard error) comes from the same episodes as the run's own
+evaluations: SB3's ``evaluate_policy`` on the run's eval env, seeded as in training, for as many episodes
+(``--eval-seed``, ``--n-episodes`` change them), so a run's last evaluation and ``evaluate`` on its final
+model agree. Coverage and LGR come from rollouts seeded with ``--seed``. LGR uses ``--target-states`` (a shipped set's name or a ``.npz``);
 by default the set shipped for ``--env`` when there is one, else LGR is not computed.
 """
 
@@ -14,9 +17,10 @@ import sys
 from typing import List, Optional
 
 from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.checks import check_int
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.experts import target_states_for
-from sb3_vgcrl.metrics import model_metrics
+from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,7 +29,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_flags(parser)
     parser.add_argument("--target-states", default=None, help="target-state set: a name (e.g. Ant-v4) or a .npz path")
     parser.add_argument("--n-targets", type=int, default=None, help="use this many targets (evenly spaced; all by default)")
-    parser.add_argument("--n-episodes", type=int, default=10, help="episodes with z ~ p(z) for F and coverage")
+    parser.add_argument("--n-episodes", type=int, default=None,
+                        help="episodes with z ~ p(z) for F and coverage (default: the run's --eval-episodes, else 10)")
+    parser.add_argument("--eval-seed", type=int, default=None,
+                        help="seed of F's eval env (default: the one the run's evaluations used)")
     parser.add_argument("--episode-steps", type=int, default=None, help="cap on steps per episode")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the metrics and settings here")
@@ -43,19 +50,25 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
     name = args.target_states or (args.env if target_states is not None else None)
     model, model_path = trained.model, trained.model_path
     normalizer = trained.observation_normalizer()
-    metrics = model_metrics(model, args.env, trained.config, target_states, n_episodes=args.n_episodes,
+    eval_seed, n_episodes, n_envs = trained.training_eval()
+    eval_seed = eval_seed if args.eval_seed is None else args.eval_seed
+    n_episodes = n_episodes if args.n_episodes is None else check_int("--n-episodes", args.n_episodes, minimum=1)
+    f, f_sem = evaluate_intrinsic(model, trained.eval_env(n_envs, eval_seed), n_episodes, eval_seed)
+    metrics = model_metrics(model, args.env, trained.config, target_states, n_episodes=n_episodes,
                             n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed,
                             normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
+    metrics.update(F=f, F_sem=f_sem)
 
     def show(value, digits=3):
         return "-" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
-    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage")
+    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage   (F: +- {show(f_sem)} s.e., "
+          f"{n_episodes} episodes, seed {eval_seed})")
     print(f"{args.env:<24} {show(metrics['F']):>8} / {show(metrics['LGR_v']):>8} / {show(metrics['LGR_z']):>8}   "
           f"{show(metrics['coverage'])}")
     if args.json:
         settings = {"env": args.env, "model": str(model_path), "target_states": name, "n_targets": args.n_targets,
-                    "n_episodes": args.n_episodes, "episode_steps": args.episode_steps, "seed": args.seed,
+                    "n_episodes": n_episodes, "eval_seed": eval_seed, "episode_steps": args.episode_steps, "seed": args.seed,
                     "num_timesteps": model.num_timesteps}
         with atomic_open(args.json, "w") as file:
             json.dump({**metrics, "settings": settings}, file, indent=2)

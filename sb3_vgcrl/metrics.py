@@ -15,12 +15,14 @@ stops being read after its first episode. Results are deterministic given ``seed
 """
 
 import dataclasses
-from typing import Any, Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch as th
+from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_vgcrl.callbacks import intrinsic_objective_of
 from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.hyperparams import RunConfig
@@ -29,6 +31,18 @@ from sb3_vgcrl.runs import NormalizedPolicy, make_latent_env
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 LAST_FRACTION = 0.1
+
+
+def evaluate_intrinsic(model: Any, eval_env: Any, n_episodes: int, seed: Optional[int]) -> Tuple[float, float]:
+    """F and its standard error on ``n_episodes`` of SB3's ``evaluate_policy`` (deterministic), the
+    eval env seeded with ``seed`` first: what :class:`~sb3_vgcrl.IntrinsicEvalCallback` computes at each
+    evaluation, so that the same model, seed and count give the same F."""
+    if seed is not None:
+        eval_env.seed(seed)
+    model.attach(eval_env)
+    returns, lengths = evaluate_policy(model, eval_env, n_eval_episodes=n_episodes, deterministic=True,
+                                       return_episode_rewards=True)
+    return intrinsic_objective_of(returns, lengths)  # type: ignore[arg-type]  # lists with return_episode_rewards
 
 
 @dataclasses.dataclass

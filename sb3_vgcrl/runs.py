@@ -4,12 +4,14 @@ import dataclasses
 import json
 import pathlib
 import re
+import signal
 import zipfile
 from typing import Any, Callable, Dict, Optional, Tuple
 
 import gymnasium as gym
 import yaml
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.hyperparams import RunConfig
@@ -17,6 +19,8 @@ from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 ALGO = "vgcrl_sac"
+#: the eval envs of a run are seeded ``seed + EVAL_SEED_OFFSET`` (its training envs ``seed``)
+EVAL_SEED_OFFSET = 10_000
 
 
 class RunNotFound(UserError):
@@ -41,6 +45,32 @@ def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> Laten
 
 CHECKPOINT_PREFIX = "rl_model"
 _CHECKPOINT = re.compile(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip")
+
+
+def make_vec_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[int], monitor_dir: Optional[str],
+              vec_env: str, append_monitor: bool = False):
+    """``n_envs`` copies of the run's env in a VecEnv, each in SB3's Monitor (outside the wrapper, so it
+    records the intrinsic return; ``env_return`` beside it), seeded ``seed, seed + 1, ...``."""
+    if vec_env == "subproc":
+        # Workers ignore Ctrl-C (inherited when they start): the main process stops them after its save.
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return make_vec_env(
+            lambda: make_latent_env(env_id, config),
+            n_envs=n_envs,
+            seed=seed,
+            monitor_dir=monitor_dir,
+            vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
+            monitor_kwargs=dict(info_keywords=("env_return",), override_existing=not append_monitor),
+        )
+    finally:
+        if vec_env == "subproc":
+            signal.signal(signal.SIGINT, previous)
+
+
+def normalized(venv, training: bool):
+    """VecNormalize of the policy's observation only: q and the rewards read the raw goal features."""
+    return VecNormalize(venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=["observation"])
 
 
 def checkpoint_step(model_path: pathlib.Path) -> Optional[int]:
@@ -162,6 +192,28 @@ class TrainedRun:
         normalizer = VecNormalize.load(str(path), DummyVecEnv([lambda: env]))
         normalizer.training = False
         return normalizer
+
+    def recorded_flags(self) -> Dict[str, Any]:
+        """The train command's flags as the run recorded them (``<Env>/args.yml``; empty if absent)."""
+        path = self.folder / self.env_id / "args.yml"
+        return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+
+    def training_eval(self) -> Tuple[int, int, int]:
+        """The seed, episode count and env count of the run's own evaluations (``--eval-episodes``,
+        ``--n-eval-envs``; seed ``--seed + EVAL_SEED_OFFSET``); 10 episodes, 1 env, seed 0 if unrecorded."""
+        flags = self.recorded_flags()
+        seed = flags["seed"] + EVAL_SEED_OFFSET if isinstance(flags.get("seed"), int) and flags["seed"] >= 0 else 0
+        return seed, int(flags.get("eval_episodes", 10)), int(flags.get("n_eval_envs", 1))
+
+    def eval_env(self, n_envs: int = 1, seed: Optional[int] = None) -> Any:
+        """The run's eval VecEnv as ``train`` builds it (Monitor, seeds; the saved VecNormalize statistics,
+        not training, when it was trained with ``normalize``)."""
+        venv = make_vec_envs(self.env_id, self.config, n_envs, seed, None, "dummy")
+        path = self.folder / self.env_id / "vecnormalize.pkl"
+        if path.is_file():
+            venv = VecNormalize.load(str(path), venv)
+            venv.training = False
+        return venv
 
     def policy(self) -> Any:
         """The model as a policy of raw observations: it normalises them first when the run was

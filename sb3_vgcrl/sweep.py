@@ -57,6 +57,7 @@ else:
 
 from sb3_vgcrl import train
 from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.callbacks import intrinsic_objective_of
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.hyperparams import close_matches
@@ -180,9 +181,8 @@ def evaluation_rows(run: pathlib.Path) -> List[Dict[str, float]]:
         lengths = np.asarray(data["ep_lengths"], dtype=float)
         rows = []
         for i, step in enumerate(data["timesteps"]):
-            per_step = results[i] / np.maximum(lengths[i], 1)
-            row = {"timesteps": int(step), "F": float(data["F"][i]),
-                   "F_sem": float(per_step.std(ddof=1) / np.sqrt(len(per_step))) if len(per_step) > 1 else float("nan")}
+            f, f_sem = intrinsic_objective_of(results[i], lengths[i])
+            row = {"timesteps": int(step), "F": f, "F_sem": f_sem}
             for key in ("LGR_z", "LGR_v", "coverage"):
                 row[key] = float(data[key][i]) if key in data.files else float("nan")
             rows.append(row)

@@ -54,8 +54,7 @@ import numpy as np
 import torch as th
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 
 import sb3_vgcrl  # noqa: F401  (registers our envs)
 from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
@@ -71,11 +70,13 @@ from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.runs import (
     ALGO,
     CHECKPOINT_PREFIX,
+    EVAL_SEED_OFFSET,
     RunNotFound,
     load_run_config,
-    make_latent_env,
+    make_vec_envs,
     model_data,
     newest_checkpoint,
+    normalized,
     run_folder,
     saved_with,
 )
@@ -100,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-f", "--log-folder", default="logs", help="log folder")
     parser.add_argument("-tb", "--tensorboard-log", default="", help="tensorboard log dir")
     parser.add_argument("--eval-freq", type=int, default=25000, help="evaluate every n env steps (-1: never)")
-    parser.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation")
+    parser.add_argument("--eval-episodes", type=int, default=10,
+                        help="episodes per evaluation (10: rl_zoo3 has 5; the standard error of F is logged as eval/F_sem)")
     parser.add_argument("--n-eval-envs", type=int, default=1, help="envs for evaluation")
     parser.add_argument("--eval-target-states", default="auto",
                         help="also log LGR(z), LGR_v(s) and coverage at each evaluation, on this target-state "
@@ -275,31 +277,6 @@ def resumed_args(args: argparse.Namespace, argv: List[str]) -> argparse.Namespac
     return resumed
 
 
-def make_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[int], monitor_dir: Optional[str],
-              vec_env: str, append_monitor: bool = False):
-    # A callable, so that SB3's Monitor goes outside the wrapper and records the intrinsic reward.
-    if vec_env == "subproc":
-        # Workers ignore Ctrl-C (inherited when they start): the main process stops them after its save.
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        return make_vec_env(
-            lambda: make_latent_env(env_id, config),
-            n_envs=n_envs,
-            seed=seed,
-            monitor_dir=monitor_dir,
-            vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
-            monitor_kwargs=dict(info_keywords=("env_return",), override_existing=not append_monitor),
-        )
-    finally:
-        if vec_env == "subproc":
-            signal.signal(signal.SIGINT, previous)
-
-
-def normalized(venv, training: bool):
-    """VecNormalize of the policy's observation only: q and the rewards read the raw goal features."""
-    return VecNormalize(venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=["observation"])
-
-
 def atomic_text(path: pathlib.Path, text: str) -> None:
     with atomic_open(path, "w") as file:
         file.write(text)
@@ -309,7 +286,7 @@ def build_env_and_model(args: argparse.Namespace, config: RunConfig, run: pathli
                         trained_agent: Optional[pathlib.Path], append_monitor: bool = False):
     """The training VecEnv and a new (or, with ``trained_agent``, a loaded) model. Bad values raise UserError."""
     try:
-        env = make_envs(args.env, config, config.n_envs, seed, str(run), args.vec_env, append_monitor)
+        env = make_vec_envs(args.env, config, config.n_envs, seed, str(run), args.vec_env, append_monitor)
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
     tensorboard_log = str(pathlib.Path(args.tensorboard_log) / args.env) if args.tensorboard_log else None
@@ -371,13 +348,14 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                               target_states=target_states, n_episodes=args.eval_episodes,
                                               n_targets=args.eval_lgr_targets, seed=seed,
                                               normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
-        eval_env = make_envs(args.env, config, args.n_eval_envs, seed + 10_000, None, "dummy")
+        eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
         if isinstance(env, VecNormalize):
             eval_env = normalized(eval_env, training=False)
         callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
                                                eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
                                                best_model_save_path=str(run), deterministic=True,
-                                               verbose=args.verbose, extra_metrics=extra_metrics))
+                                               verbose=args.verbose, extra_metrics=extra_metrics,
+                                               eval_seed=seed + EVAL_SEED_OFFSET))
     return callbacks
 
 

@@ -150,7 +150,7 @@ def test_evaluate_writes_json(trained, tmp_path):
                  "--json", str(out))
     assert "F / LGR_v(s) /   LGR(z)" in result.stdout
     metrics = json.loads(out.read_text())
-    assert set(metrics) == {"F", "LGR_z", "LGR_v", "coverage", "settings"}
+    assert set(metrics) == {"F", "F_sem", "LGR_z", "LGR_v", "coverage", "settings"}
     assert np.isfinite(metrics["F"]) and metrics["LGR_z"] is None and metrics["coverage"] is None
     assert metrics["settings"]["n_episodes"] == 3
 
@@ -165,6 +165,20 @@ def cheetah_states(tmp_path_factory):
     states = folder / "states.npz"
     save_target_states(states, "HalfCheetah-v4", collect_target_states("HalfCheetah-v4", expert, episode_steps=10), {})
     return states
+
+
+def test_evaluate_reproduces_the_runs_last_evaluation(trained, tmp_path):
+    """The same model, the same episodes: the same F. The evaluation at step 400 sees the model before
+    SB3's gradient step of that step, which is what the checkpoint of step 400 holds."""
+    out = tmp_path / "m.json"
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--load-checkpoint", "400",
+        "--json", str(out))
+    metrics = json.loads(out.read_text())
+    evaluations = np.load(trained / "vgcrl_sac" / f"{ENV}_1" / "evaluations.npz")
+    assert evaluations["timesteps"][-1] == 400
+    assert metrics["settings"]["n_episodes"] == 2 and metrics["settings"]["eval_seed"] == 3 + 10_000
+    assert metrics["F"] == pytest.approx(float(evaluations["F"][-1]), rel=1e-6)
+    assert metrics["F_sem"] == pytest.approx(float(evaluations["F_sem"][-1]), rel=1e-6) and metrics["F_sem"] > 0
 
 
 def test_evaluate_bad_target_states(trained, cheetah_states):
