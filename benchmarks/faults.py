@@ -11,7 +11,7 @@ buffers every ``--save-freq`` steps), sends one signal at one moment, then check
 
 Moments: ``setup`` (as soon as the run folder exists, before training starts: SIGINT and SIGTERM
 must then leave no folder, exit 130 / 143), ``early`` (the first finished episode, before
-``learning_starts``), ``training`` (a random time while it trains), ``saving`` (the first time a
+``learning_starts``), ``training`` (a random delay after the third episode, while it trains), ``saving`` (the first time a
 temporary file of a checkpoint is seen: a signal during a save).
 
     python benchmarks/faults.py --trials 4 --out benchmarks/results/faults.json
@@ -59,7 +59,10 @@ def wait_for(moment: str, folder: pathlib.Path, process: subprocess.Popen, rng: 
         monitor = folder / "0.monitor.csv"
         while process.poll() is None and not (monitor.exists() and len(monitor.read_text().splitlines()) > 2):
             time.sleep(0.005)
-    elif moment == "training":
+    elif moment == "training":  # past learning_starts (3 episodes of 100 steps), then a random delay
+        monitor = folder / "0.monitor.csv"
+        while process.poll() is None and not (monitor.exists() and len(monitor.read_text().splitlines()) > 4):
+            time.sleep(0.01)
         time.sleep(rng.uniform(args.min_delay, args.max_delay))
     else:
         while process.poll() is None and time.time() - start < 300:
@@ -161,8 +164,8 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=2, help="trials per signal and moment")
     parser.add_argument("--budget", type=int, default=1500, help="env steps of each run")
     parser.add_argument("--save-freq", type=int, default=200)
-    parser.add_argument("--min-delay", type=float, default=3.0, help="'training' moment: seconds after the start")
-    parser.add_argument("--max-delay", type=float, default=8.0)
+    parser.add_argument("--min-delay", type=float, default=0.0, help="'training' moment: seconds after the 3rd episode")
+    parser.add_argument("--max-delay", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=pathlib.Path, default=None)
     args = parser.parse_args()
