@@ -166,10 +166,21 @@ def close_matches(word: str, choices) -> str:
     return f" (did you mean {', '.join(matches)}?)" if matches else ""
 
 
+#: the entry for env ids the file has no entry of (rl-zoo's habit of a catch-all)
+DEFAULT_ENTRY = "default"
+
+
 def entry_for(env_id: str, data: Dict[str, Dict[str, Any]], source: str) -> Dict[str, Any]:
-    if env_id not in data:
-        raise HyperparamError(f"--env: no entry for {env_id!r} in {source}{close_matches(env_id, data)}")
-    return dict(data[env_id])
+    """The env's entry, else the file's ``default`` entry (see :func:`uses_default_entry`)."""
+    if env_id in data:
+        return dict(data[env_id])
+    if DEFAULT_ENTRY in data:
+        return dict(data[DEFAULT_ENTRY])
+    raise HyperparamError(f"--env: no entry for {env_id!r} in {source}{close_matches(env_id, data)}")
+
+
+def uses_default_entry(env_id: str, data: Dict[str, Dict[str, Any]]) -> bool:
+    return env_id not in data and DEFAULT_ENTRY in data
 
 
 def _as_number(key: str, value: Any, types: Tuple[type, ...]) -> Any:

@@ -66,6 +66,7 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
     for start in range(0, len(latents), batch_envs):
         chunk = latents[start: start + batch_envs]
         vec_env = DummyVecEnv([make_env for _ in chunk])
+        maze = layouts.maze_of(vec_env.envs[0])
         vec_env.set_attr("step_reward", "off")  # q is evaluated in batch below, not per step
         vec_env.seed(seed + start)
         vec_env.set_options([{"latent": z} for z in chunk])
@@ -83,7 +84,10 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
                 reached = infos[i]["terminal_observation"] if dones[i] else {k: v[i] for k, v in obs.items()}  # type: ignore[union-attr]
                 trace_g[i].append(reached["achieved_goal"])
                 trace_o[i].append(reached["observation"])
-                trace_p[i].append([infos[i][k] for k in position_keys if k in infos[i]])
+                if maze is not None:  # a maze's position is its achieved goal, counted in maze cells
+                    trace_p[i].append(list(layouts.maze_cells(maze, reached["achieved_goal"])[0]))
+                else:
+                    trace_p[i].append([infos[i][k] for k in position_keys if k in infos[i]])
                 if dones[i]:
                     live[i] = False
         vec_env.close()
@@ -142,7 +146,7 @@ def velocity_goal_reaching(rollouts: Rollouts, target_observations: np.ndarray, 
 
 
 def coverage(rollouts: Rollouts) -> Optional[int]:
-    """Distinct unit cells of the torso position over all episodes; None without positions."""
+    """Distinct unit cells of the torso position over all episodes (maze cells in a maze); None without positions."""
     cells = [np.floor(p).astype(np.int64) for p in rollouts.positions if p.size]
     if not cells:
         return None

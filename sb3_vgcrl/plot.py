@@ -19,7 +19,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
-from sb3_vgcrl.envs.layouts import position_keys
+from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import rollout
 from sb3_vgcrl.plots import plot_metric_curves, plot_skills
 from sb3_vgcrl.priors import sweep_latents
@@ -60,15 +60,19 @@ def skills(args: argparse.Namespace) -> pathlib.Path:
     trained = load_run_from_flags(args)
     model, folder = trained.model, trained.folder
     latents = np.stack(sweep_latents(model.prior, args.sweep))
-    keys = position_keys(args.env)
+    keys = layouts.position_keys(args.env)
     result = rollout(trained.policy(), trained.make_env, latents, seed=args.seed,
                      max_steps=args.episode_steps, position_keys=keys)
     if keys:
         trajectories, labels = result.positions, ("torso x", "torso y")
     else:  # point masses and other envs: the first two goal features
         trajectories, labels = [g[:, :2] for g in result.goals], ("g[0]", "g[1]")
+    maze = layouts.maze_of(trained.make_env())
+    if maze is not None:
+        labels = ("x", "y")
     return plot_skills(trajectories, latents, args.out, model.prior.discrete,
-                       title=f"{args.env}: {folder.name}", axis_labels=labels)
+                       title=f"{args.env}: {folder.name}", axis_labels=labels,
+                       walls=layouts.maze_walls(maze) if maze is not None else ())
 
 
 def main(argv: Optional[List[str]] = None) -> int:

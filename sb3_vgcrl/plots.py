@@ -1,7 +1,7 @@
 """Plots (matplotlib, PNG): learning curves from run folders."""
 
 import pathlib
-from typing import Mapping, Optional, Sequence, Union
+from typing import Mapping, Optional, Sequence, Tuple, Union
 
 import matplotlib
 import numpy as np
@@ -118,9 +118,13 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
 
 
 def plot_skills(trajectories: Sequence[np.ndarray], latents: np.ndarray, out: PathLike, discrete: bool,
-                title: str = "", axis_labels: Sequence[str] = ("x", "y")) -> pathlib.Path:
-    """x-y trajectories ``(T_i, 2)`` (or ``(T_i, 1)`` against time) coloured by their latent."""
+                title: str = "", axis_labels: Sequence[str] = ("x", "y"),
+                walls: Sequence[Tuple[float, float, float]] = ()) -> pathlib.Path:
+    """x-y trajectories ``(T_i, 2)`` (or ``(T_i, 1)`` against time) coloured by their latent, over a
+    maze's ``walls`` (squares: centre x, centre y, side) when given."""
     fig, ax = plt.subplots(figsize=(5.5, 5))
+    for x, y, side in walls:
+        ax.add_patch(plt.Rectangle((x - side / 2, y - side / 2), side, side, color="0.75", zorder=0))
     cmap = plt.get_cmap("tab10" if discrete else "hsv")
     for trajectory, z in zip(trajectories, latents):
         if discrete:

@@ -62,8 +62,18 @@ from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import Interrupted, exit_on_user_error, raise_interrupted
 from sb3_vgcrl.discriminator import PosteriorConfig
+from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.experts import target_states_for
-from sb3_vgcrl.hyperparams import RunConfig, check, check_ranges, close_matches, entry_for, parse_key_values, read_file
+from sb3_vgcrl.hyperparams import (
+    RunConfig,
+    check,
+    check_ranges,
+    close_matches,
+    entry_for,
+    parse_key_values,
+    read_file,
+    uses_default_entry,
+)
 from sb3_vgcrl.metrics import model_metrics
 from sb3_vgcrl.plots import plot_learning_curve
 from sb3_vgcrl.priors import make_prior
@@ -73,6 +83,7 @@ from sb3_vgcrl.runs import (
     EVAL_SEED_OFFSET,
     RunNotFound,
     load_run_config,
+    make_latent_env,
     make_vec_envs,
     model_data,
     newest_checkpoint,
@@ -181,7 +192,11 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
     if args.env not in gym.registry:
         raise UserError(f"--env: unknown environment id {args.env!r}{close_matches(args.env, gym.registry)}")
     source = args.conf_file or "the package's vgcrl_sac.yml"
-    hyperparams = check(entry_for(args.env, read_file(args.conf_file), source), where=f"{source} [{args.env}]")
+    data = read_file(args.conf_file)
+    hyperparams = check(entry_for(args.env, data, source), where=f"{source} [{args.env}]")
+    if uses_default_entry(args.env, data):
+        print(f"--env {args.env}: no entry in {source}; using its 'default' entry (g = the whole observation, "
+              f"or a GoalEnv's achieved_goal)", file=sys.stderr)
     overrides = check(parse_key_values(args.hyperparams, "-params"), where="-params")
     hyperparams.update(overrides)
     env_kwargs = dict(hyperparams.get("env_kwargs", {}))
@@ -292,6 +307,9 @@ def build_env_and_model(args: argparse.Namespace, config: RunConfig, run: pathli
     tensorboard_log = str(pathlib.Path(args.tensorboard_log) / args.env) if args.tensorboard_log else None
     if trained_agent is not None:
         return load_to_continue(args, config, env, trained_agent, tensorboard_log)
+    if not isinstance(env.action_space, gym.spaces.Box):
+        raise UserError(f"--env: {args.env} has a {type(env.action_space).__name__} action space; SAC needs a "
+                        f"continuous (Box) one")
     if config.normalize:
         env = normalized(env, training=True)
     model_kwargs = config.model_arguments()
@@ -343,7 +361,11 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                 keep_replay_buffers=args.keep_replay_buffers))
     if args.eval_freq > 0:
         extra_metrics = None
-        if target_states is not None:
+        # LGR needs target states; coverage needs positions (a maze, or an env with torso-position keys).
+        probe = make_latent_env(args.env, config)
+        has_positions = bool(layouts.position_keys(args.env)) or layouts.maze_of(probe) is not None
+        probe.close()
+        if target_states is not None or has_positions:
             extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config,
                                               target_states=target_states, n_episodes=args.eval_episodes,
                                               n_targets=args.eval_lgr_targets, seed=seed,

@@ -13,9 +13,17 @@ from sb3_vgcrl.envs.layouts import RESET_INFO_FALLBACKS
 from sb3_vgcrl.priors import Prior, make_prior
 
 STEP_REWARDS = ("episode", "step", "off")
+GOAL_ENV_KEYS = ("observation", "achieved_goal", "desired_goal")
 
 
-class LatentGoalWrapper(gym.Wrapper):
+def is_goal_env_space(space: gym.Space) -> bool:
+    """A GoalEnv's observation space: a Dict of exactly ``observation``, ``achieved_goal``, ``desired_goal``
+    (1-D Boxes)."""
+    return (isinstance(space, spaces.Dict) and set(space.spaces) == set(GOAL_ENV_KEYS)
+            and all(isinstance(s, spaces.Box) and len(s.shape) == 1 for s in space.spaces.values()))
+
+
+class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Samples a latent goal z from the prior at every reset; rewards ``log q(z|g') - log p(z)``.
 
     Observations are dicts: ``observation`` (the env's own, shape ``(n_obs,)``),
@@ -28,10 +36,14 @@ class LatentGoalWrapper(gym.Wrapper):
     reports reward 0 and :meth:`compute_reward` raises. The reward ``step`` returns is for
     the monitor and the logs only: SAC's rewards are recomputed in the replay buffer.
 
-    :param env: an env with a 1-D ``Box`` observation space.
+    :param env: an env with a 1-D ``Box`` observation space, or a GoalEnv (Gymnasium-Robotics' mazes,
+        Fetch, ...: a ``Dict`` of ``observation``, ``achieved_goal``, ``desired_goal``). Of a GoalEnv the
+        policy sees ``observation`` only (the env's own goal is dropped unless ``keep_env_goal``), and
+        g is its ``achieved_goal`` (the maze's x-y) unless ``goal_indices`` or ``goal_info_keys`` say otherwise.
     :param prior: ``"uniform"`` (box ``[-1,1]^G``), ``"categorical"``, or a :class:`Prior`.
     :param latent_dim: G for the box prior, K for the categorical one.
-    :param goal_indices: indices of the observation that form g; default: all of it.
+    :param goal_indices: indices of the (policy's) observation that form g; default: all of it (a GoalEnv's
+        ``achieved_goal``).
     :param goal_info_keys: names of scalar ``info`` entries that form g instead (e.g.
         ``["x_position", "y_position"]`` for Ant-v4's torso). Exclusive with ``goal_indices``.
     :param step_reward: what ``step`` returns as reward (decision; default ``"episode"``):
@@ -46,6 +58,10 @@ class LatentGoalWrapper(gym.Wrapper):
 
         The episode's end must be seen here (a TimeLimit inside this wrapper, as
         ``gym.make`` builds it).
+    :param keep_env_goal: a GoalEnv's own ``desired_goal`` is appended to the policy's observation.
+
+    Like a GoalEnv, it offers vectorised :meth:`compute_reward`, :meth:`compute_terminated` and
+    :meth:`compute_truncated` (latent goals never end an episode: both are False).
     """
 
     def __init__(
@@ -56,12 +72,31 @@ class LatentGoalWrapper(gym.Wrapper):
         goal_indices: Optional[Sequence[int]] = None,
         goal_info_keys: Optional[Sequence[str]] = None,
         step_reward: str = "episode",
+        keep_env_goal: bool = False,
     ):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, prior=prior, latent_dim=latent_dim, goal_indices=goal_indices,
+                                                 goal_info_keys=goal_info_keys, step_reward=step_reward,
+                                                 keep_env_goal=keep_env_goal)
+        gym.Wrapper.__init__(self, env)
         obs_space = env.observation_space
+        #: the env is a GoalEnv: its dict is read by key (None: a Box env)
+        self.env_goal_space: Optional[spaces.Box] = None
+        self.keep_env_goal = bool(keep_env_goal)
+        if is_goal_env_space(obs_space):
+            assert isinstance(obs_space, spaces.Dict)
+            self.env_goal_space = obs_space["achieved_goal"]  # type: ignore[assignment]
+            obs_space = obs_space["observation"]
+            if self.keep_env_goal:
+                desired = env.observation_space["desired_goal"]  # type: ignore[index]
+                obs_space = spaces.Box(np.concatenate([obs_space.low, desired.low]),  # type: ignore[attr-defined]
+                                       np.concatenate([obs_space.high, desired.high]),  # type: ignore[attr-defined]
+                                       dtype=obs_space.dtype)  # type: ignore[arg-type]
+        elif keep_env_goal:
+            raise ValueError(f"keep_env_goal: only for a GoalEnv (a Dict observation with {', '.join(GOAL_ENV_KEYS)})")
         if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
             raise ValueError(
-                f"env: LatentGoalWrapper needs a 1-D Box observation space, got {obs_space!r} for {env!r}"
+                f"env: LatentGoalWrapper needs a 1-D Box observation space or a GoalEnv's Dict of "
+                f"{', '.join(GOAL_ENV_KEYS)}, got {env.observation_space!r} for {env!r}"
             )
         self.prior = prior if isinstance(prior, Prior) else make_prior(prior, latent_dim)
         if goal_indices is not None and goal_info_keys is not None:
@@ -74,8 +109,8 @@ class LatentGoalWrapper(gym.Wrapper):
             if not keys or not all(isinstance(k, str) for k in keys):
                 raise ValueError(f"goal_info_keys: need a non-empty list of info key names, got {goal_info_keys!r}")
             self.goal_info_keys = keys
-            goal_low = np.full(len(keys), -np.inf, dtype=np.float32)
-            goal_high = -goal_low
+            goal_low: np.ndarray = np.full(len(keys), -np.inf, dtype=np.float32)
+            goal_high: np.ndarray = -goal_low
         else:
             if goal_indices is not None:
                 indices = np.asarray(goal_indices)
@@ -85,8 +120,9 @@ class LatentGoalWrapper(gym.Wrapper):
                 if bad:
                     raise ValueError(f"goal_indices: {bad} out of range for an observation of size {n_obs}")
                 self.goal_indices = indices % n_obs
-            goal_low = obs_space.low if self.goal_indices is None else obs_space.low[self.goal_indices]
-            goal_high = obs_space.high if self.goal_indices is None else obs_space.high[self.goal_indices]
+            source = self.env_goal_space if self.env_goal_space is not None and self.goal_indices is None else obs_space
+            goal_low = source.low if self.goal_indices is None else source.low[self.goal_indices]
+            goal_high = source.high if self.goal_indices is None else source.high[self.goal_indices]
         if self.prior.discrete:
             z_space = spaces.Box(0.0, 1.0, (self.prior.dim,), dtype=np.float32)
         else:
@@ -116,10 +152,13 @@ class LatentGoalWrapper(gym.Wrapper):
         """Use ``discriminator`` for rewards from now on (``None`` detaches)."""
         self.discriminator = discriminator
 
-    def goal_features(self, obs: np.ndarray, info: Dict[str, Any], at_reset: bool = False) -> np.ndarray:
-        """g = phi(s), shape ``(dim_g,)``, float32."""
+    def goal_features(self, obs: Any, info: Dict[str, Any], at_reset: bool = False) -> np.ndarray:
+        """g = phi(s), shape ``(dim_g,)``, float32. :param obs: the env's observation (a GoalEnv's dict)."""
         if self.goal_info_keys is None:
-            g = obs if self.goal_indices is None else obs[self.goal_indices]
+            if self.env_goal_space is not None and self.goal_indices is None:
+                return np.asarray(obs["achieved_goal"], dtype=np.float32)
+            own = self._policy_observation(obs)
+            g = own if self.goal_indices is None else own[self.goal_indices]
             return np.asarray(g, dtype=np.float32)
         values = []
         for key in self.goal_info_keys:
@@ -134,8 +173,17 @@ class LatentGoalWrapper(gym.Wrapper):
                 )
         return np.asarray(values, dtype=np.float32)
 
-    def _observation(self, obs: np.ndarray, g: np.ndarray) -> Dict[str, np.ndarray]:
-        return {"observation": np.asarray(obs, dtype=self._dict_space["observation"].dtype),
+    def _policy_observation(self, obs: Any) -> np.ndarray:
+        """What the policy sees of the env's observation: all of a Box env's; a GoalEnv's ``observation``
+        (with its ``desired_goal`` appended when ``keep_env_goal``)."""
+        if self.env_goal_space is None:
+            return obs
+        if self.keep_env_goal:
+            return np.concatenate([obs["observation"], obs["desired_goal"]])
+        return obs["observation"]
+
+    def _observation(self, obs: Any, g: np.ndarray) -> Dict[str, np.ndarray]:
+        return {"observation": np.asarray(self._policy_observation(obs), dtype=self._dict_space["observation"].dtype),
                 "achieved_goal": g, "desired_goal": self.latent.copy()}
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
@@ -180,6 +228,14 @@ class LatentGoalWrapper(gym.Wrapper):
                 reward = float(rewards.sum(dtype=np.float64))
                 self._episode_goals = []
         return self._observation(obs, g), reward, terminated, truncated, info
+
+    def compute_terminated(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+        """GoalEnv's API, vectorised: a latent goal never ends an episode (False, shape of the batch)."""
+        return np.zeros(np.broadcast_shapes(np.shape(achieved_goal)[:-1], np.shape(desired_goal)[:-1]), dtype=bool)
+
+    def compute_truncated(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+        """GoalEnv's API, vectorised: the time limit, not the latent goal, truncates (False)."""
+        return self.compute_terminated(achieved_goal, desired_goal, info)
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
         """Vectorised ``log q(z | g) - log p(z)``, nats.

@@ -90,7 +90,7 @@ def test_continue_training_with_i(trained):
     "args, message",
     [
         (["--env", "Antt-v4"], "--env: unknown environment id 'Antt-v4' (did you mean Ant-v4"),
-        (["--env", "CartPole-v1"], "--env: no entry for 'CartPole-v1'"),
+        (["--env", "CartPole-v1"], "--env: CartPole-v1 has a Discrete action space; SAC needs a continuous (Box) one"),
         (["--env", ENV, "-params", "lerning_rate:0.1"], "unknown hyperparameter 'lerning_rate' (did you mean learning_rate"),
         (["--env", ENV, "-params", "learning_starts:abc"], "'learning_starts' must be int, got str 'abc'"),
         (["--env", ENV, "-params", "posterior:{family: flow}"], "posterior.family: unknown value 'flow'"),

@@ -84,3 +84,133 @@ Humanoid-v4:
   goal_selection_strategy: future
   relabel_latent: sample
   env_kwargs: {terminate_when_unhealthy: false}
+
+# MuJoCo v5 (Gymnasium's current versions): the same settings as v4. v5 observations keep the
+# velocity indices of v4 (LGR_v); Ant-v5 and Humanoid-v5 also append contact forces by default.
+HalfCheetah-v5:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+
+Ant-v5:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  goal_info_keys: [x_position, y_position]
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+  env_kwargs: {terminate_when_unhealthy: false}
+
+Humanoid-v5:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  goal_info_keys: [x_position, y_position]
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+  env_kwargs: {terminate_when_unhealthy: false}
+
+# Planar hoppers: g = the whole observation (as HalfCheetah); no early termination on a fall.
+Hopper-v5:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+  env_kwargs: {terminate_when_unhealthy: false}
+
+Walker2d-v5:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+  env_kwargs: {terminate_when_unhealthy: false}
+
+# Gymnasium-Robotics mazes (GoalEnvs): g = the env's achieved_goal (the x-y position); the policy
+# sees the env's observation without the maze's own goal. Coverage counts maze cells.
+PointMaze_UMaze-v3:
+  n_timesteps: 300000
+  policy: MultiInputPolicy
+  learning_starts: 3000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+
+PointMaze_Medium-v3:
+  n_timesteps: 500000
+  policy: MultiInputPolicy
+  learning_starts: 6000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+
+AntMaze_UMaze-v5:
+  n_timesteps: !!float 1e6
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample
+
+# Any other env id: a Box-observation env (g = the whole observation) or a GoalEnv (g = achieved_goal),
+# with the package's VGCRL settings. The run says that it used this entry.
+default:
+  n_timesteps: 100000
+  policy: MultiInputPolicy
+  learning_starts: 10000
+  batch_size: 256
+  prior: uniform
+  latent_dim: 2
+  posterior: {family: gaussian, std: learned, mapping: mlp}
+  spectral_norm: 2.0
+  n_sampled_goal: 4
+  goal_selection_strategy: future
+  relabel_latent: sample

@@ -1,8 +1,14 @@
-"""Environments of the package, registered with Gymnasium on ``import sb3_vgcrl``."""
+"""Environments of the package, registered with Gymnasium on ``import sb3_vgcrl`` (Gymnasium-Robotics' too)."""
+
+import contextlib
+import io
 
 import gymnasium as gym
 
 from sb3_vgcrl.envs.windy_point_mass import WindyPointMassEnv
+
+with contextlib.redirect_stderr(io.StringIO()):  # its import prints a notice about Adroit envs we do not use
+    import gymnasium_robotics  # noqa: E402, F401  (registers the mazes and the other GoalEnvs with Gymnasium)
 
 #: id -> constructor kwargs. Episodes last 100 steps (decision).
 WINDY_POINT_MASS_IDS = {
