@@ -1,0 +1,90 @@
+"""Maze-cell coverage of VGCRL against a uniformly random policy (Gymnasium-Robotics PointMaze).
+
+For each maze: train VGCRL-SAC from the shipped entry (uniform box prior, learned std, P-HER, SN c=2)
+for ``--steps`` env steps with ``python -m sb3_vgcrl.train`` (resumable: run the same command again),
+then count the distinct maze cells that ``--episodes`` episodes visit, for the trained policy with
+z ~ p(z) (deterministic actions) and for uniformly random actions, and draw the skills over the maze.
+
+    python benchmarks/maze_coverage.py --mazes PointMaze_UMaze-v3 PointMaze_Medium-v3 --steps 100000 \\
+        --out benchmarks/results/maze_coverage
+"""
+
+import argparse
+import json
+import pathlib
+import subprocess
+import sys
+import time
+from typing import Any, Dict
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _meta import run_metadata  # noqa: E402
+
+from sb3_vgcrl.envs import layouts  # noqa: E402
+from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
+from sb3_vgcrl.runs import load_run  # noqa: E402
+
+
+class RandomPolicy:
+    """Uniformly random actions, ``predict`` as SB3's."""
+
+    def __init__(self, action_space: Any, seed: int):
+        self.action_space = action_space
+        self.action_space.seed(seed)
+
+    def predict(self, obs: Dict[str, np.ndarray], deterministic: bool = True):
+        n = len(next(iter(obs.values())))
+        return np.stack([self.action_space.sample() for _ in range(n)]), None
+
+
+def train_maze(maze: str, steps: int, logs: pathlib.Path, seed: int) -> float:
+    """Train (or resume) the maze's run. :return: wall seconds of this call."""
+    run = logs / "vgcrl_sac" / f"{maze}_1"
+    if (run / maze / "args.yml").is_file():
+        command = ["--resume", str(run), "--verbose", "0"]
+    else:
+        command = ["--env", maze, "-n", str(steps), "-f", str(logs), "--seed", str(seed), "--eval-freq",
+                   str(max(steps // 10, 1000)), "--save-freq", str(max(steps // 10, 1000)), "--save-replay-buffer",
+                   "--verbose", "0"]
+    start = time.time()
+    subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", *command], check=True)
+    return time.time() - start
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--mazes", nargs="+", default=["PointMaze_UMaze-v3", "PointMaze_Medium-v3"])
+    parser.add_argument("--steps", type=int, default=100_000, help="VGCRL training steps per maze")
+    parser.add_argument("--episodes", type=int, default=32, help="episodes per policy for coverage")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--logs", type=pathlib.Path, default=pathlib.Path("benchmarks/runs/maze_coverage"))
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("benchmarks/results/maze_coverage"))
+    args = parser.parse_args()
+    results = []
+    for maze in args.mazes:
+        seconds = train_maze(maze, args.steps, args.logs, args.seed)
+        trained = load_run(str(args.logs), maze, device="cpu")
+        env = trained.make_env()
+        free_cells = sum(cell != 1 for row in layouts.maze_of(env).maze_map for cell in row)
+        latents = np.stack([trained.model.prior.sample_numpy(np.random.default_rng(args.seed + i))
+                            for i in range(args.episodes)])
+        vgcrl = rollout(trained.policy(), trained.make_env, latents, seed=args.seed)
+        random = rollout(RandomPolicy(env.action_space, args.seed), trained.make_env, latents, seed=args.seed)
+        result = {"maze": maze, "steps": trained.model.num_timesteps, "train_seconds_this_call": round(seconds, 1),
+                  "free_cells": int(free_cells), "episodes": args.episodes,
+                  "coverage_vgcrl": coverage(vgcrl), "coverage_random": coverage(random)}
+        print(json.dumps(result), flush=True)
+        results.append(result)
+        args.out.mkdir(parents=True, exist_ok=True)
+        subprocess.run([sys.executable, "-m", "sb3_vgcrl.plot", "skills", "--env", maze, "-f", str(args.logs),
+                        "--sweep", "8", "-o", str(args.out / f"skills_{maze}.png")], check=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "maze_coverage.json").write_text(json.dumps({"meta": run_metadata(), "settings": {
+        k: str(v) for k, v in vars(args).items()}, "results": results}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
