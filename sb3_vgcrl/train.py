@@ -566,8 +566,9 @@ def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.
     if args.log_interval > 0:
         learn_kwargs["log_interval"] = args.log_interval
     if args.verbose:
-        verb = f"Resuming at step {model.num_timesteps}" if args.resume else "Training"
-        print(f"{verb} VGCRL-SAC on {args.env} for {n_steps} steps, seed {args.seed}; logs in {run}")
+        at = f" at step {model.num_timesteps}" if continuing else ""
+        print(f"{'Resuming' if args.resume else 'Training'} VGCRL-SAC on {args.env}{at} for {n_steps} steps, "
+              f"seed {args.seed}; logs in {run}")
     start = time.time()
     try:
         model.learn(n_steps, **learn_kwargs)
