@@ -74,7 +74,8 @@ def test_goal_indices_out_of_range():
 
 
 def test_env_whose_observation_is_not_a_box():
-    with pytest.raises(ValueError, match=r"env: LatentGoalWrapper needs a 1-D Box observation space, got Discrete"):
+    with pytest.raises(ValueError, match=r"env: LatentGoalWrapper needs a 1-D Box observation space or a GoalEnv's Dict of observation, "
+                                         r"achieved_goal, desired_goal, got Discrete"):
         LatentGoalWrapper(gym.make("FrozenLake-v1"))
 
 
