@@ -61,7 +61,7 @@ from sb3_vgcrl.callbacks import intrinsic_objective_of
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.hyperparams import close_matches
-from sb3_vgcrl.runs import ALGO
+from sb3_vgcrl.runs import ALGO, model_data
 
 #: Table 5's variants of q: family and std, P-HER on (n_sampled_goal 4) or off (0), spectral norm c = 2 or off
 VARIANTS: Dict[str, Dict[str, Any]] = {
@@ -213,7 +213,9 @@ def run_trial(config: Dict[str, Any]) -> None:
         output.write(f"\n$ python -m sb3_vgcrl.train {' '.join(argv)}\n")
         output.flush()
         process = subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.train", *argv], stdout=output, stderr=output,
-                                   env=env, preexec_fn=_die_with_parent)
+                                   env=env, preexec_fn=_die_with_parent,
+                                   start_new_session=True)  # out of the worker's process group: Ray's kill of it
+                                                            # must not cut the run's final save short
         try:
             while True:
                 finished = process.poll() is not None
@@ -281,16 +283,21 @@ def sweep(argv: Optional[List[str]] = None) -> int:
                                   failure_config=tune.FailureConfig(max_failures=0)),
     )
     results = tuner.fit()
-    summary = []
+    summary, n_finished = [], 0
     for trial in trials:
-        rows = evaluation_rows(run_folder_of(log_root, trial))
-        summary.append({"trial": trial["name"], **(rows[-1] if rows else {"timesteps": 0})})
+        run = run_folder_of(log_root, trial)
+        rows = evaluation_rows(run)
+        model = run / f"{trial['env']}.zip"
+        steps = int(model_data(model)["num_timesteps"]) if model.is_file() else 0
+        n_finished += steps >= grid["n_timesteps"]
+        summary.append({"trial": trial["name"], "num_timesteps": steps, **(rows[-1] if rows else {"timesteps": 0})})
     with atomic_open(log_root / "summary.json", "w") as file:
         json.dump(summary, file, indent=1)
-    n_errors = results.num_errors
-    print(f"Grid {grid['name']}: {len(trials) - n_errors}/{len(trials)} trials finished; summary in "
-          f"{log_root / 'summary.json'}; table: python -m sb3_vgcrl.table {log_root}")
-    return 0 if n_errors == 0 else 1
+    print(f"Grid {grid['name']}: {n_finished}/{len(trials)} trials finished ({results.num_errors} failed); summary "
+          f"in {log_root / 'summary.json'}; table: python -m sb3_vgcrl.table {log_root}")
+    if n_finished < len(trials):
+        print(f"Continue the others with the same command: python -m sb3_vgcrl.sweep {' '.join(argv or sys.argv[1:])}")
+    return 0 if n_finished == len(trials) and results.num_errors == 0 else 1
 
 
 def main(argv: Optional[List[str]] = None) -> int:
