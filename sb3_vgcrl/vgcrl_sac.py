@@ -23,6 +23,7 @@ buffer first collects ``learning_starts`` fresh transitions.
 """
 
 import io
+import math
 import pathlib
 import warnings
 from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
@@ -250,16 +251,16 @@ class VGCRLSAC(SAC):
 
     def _check_finite(self) -> None:
         """:raises NonFiniteError: the last q step's reward mean or loss, or SAC's losses, are NaN or infinite."""
-        values: Dict[str, Any] = dict(self.logger.name_to_value)
+        ours: Dict[str, Any] = {}
         if self.disc_trainer.last_step is not None:
-            loss, f_batch = self.disc_trainer.last_step
-            values["train/disc_loss"], values["train/F_batch"] = loss, f_batch
+            ours["train/disc_loss"], ours["train/F_batch"] = self.disc_trainer.last_step
+        fallback: Dict[str, Any] = {}
         if self.replay_buffer is not None and self.replay_buffer.last_reward_mean is not None:
-            values.setdefault("train/F_batch", self.replay_buffer.last_reward_mean)
-        checked = [(what, key, hint, values[key]) for what, key, hint in _FINITE_CHECKS if key in values]
-        finite = th.isfinite(th.as_tensor([float(value) for *_, value in checked], dtype=th.float64))
-        for (what, key, hint, value), ok in zip(checked, finite.tolist()):
-            if not ok:
+            fallback["train/F_batch"] = self.replay_buffer.last_reward_mean
+        logged = self.logger.name_to_value
+        for what, key, hint in _FINITE_CHECKS:
+            value = ours.get(key, logged.get(key, fallback.get(key)))
+            if value is not None and not math.isfinite(float(value)):
                 raise NonFiniteError(f"{what} ({key})", float(value), hint)
 
     def _ready_to_train(self) -> bool:
