@@ -83,7 +83,6 @@ from sb3_vgcrl.runs import (
     EVAL_SEED_OFFSET,
     RunNotFound,
     load_run_config,
-    make_latent_env,
     make_vec_envs,
     model_data,
     newest_checkpoint,
@@ -360,17 +359,15 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                 save_vecnormalize=True, verbose=args.verbose,
                                                 keep_replay_buffers=args.keep_replay_buffers))
     if args.eval_freq > 0:
+        eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
         extra_metrics = None
         # LGR needs target states; coverage needs positions (a maze, or an env with torso-position keys).
-        probe = make_latent_env(args.env, config)
-        has_positions = bool(layouts.position_keys(args.env)) or layouts.maze_of(probe) is not None
-        probe.close()
+        has_positions = bool(layouts.position_keys(args.env)) or layouts.maze_of(eval_env.envs[0]) is not None
         if target_states is not None or has_positions:
             extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config,
                                               target_states=target_states, n_episodes=args.eval_episodes,
                                               n_targets=args.eval_lgr_targets, seed=seed,
                                               normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
-        eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
         if isinstance(env, VecNormalize):
             eval_env = normalized(eval_env, training=False)
         callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
