@@ -100,7 +100,11 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     step = VGCRLSAC.load(checkpoint).num_timesteps
     assert checkpoint.name == f"rl_model_{step}_steps.zip" and step >= 600
     assert (folder / f"rl_model_replay_buffer_{step}_steps.pkl").is_file()
-    assert len(list(folder.glob("rl_model_replay_buffer_*_steps.pkl"))) == 1, "--keep-replay-buffers 1"
+    buffer_steps = sorted(int(p.name.split("_")[4]) for p in folder.glob("rl_model_replay_buffer_*_steps.pkl"))
+    # --keep-replay-buffers 1: one buffer up to the newest checkpoint; a kill between the next buffer's write
+    # and its zip's (the zip is written last, then older buffers are pruned) leaves that one newer buffer too.
+    assert [s for s in buffer_steps if s <= step] == [step], "--keep-replay-buffers 1"
+    assert len(buffer_steps) <= 2 and all(s in (step, step + 200) for s in buffer_steps), buffer_steps
 
     result = run("sb3_vgcrl.train", "--resume", str(folder), "--verbose", "1")
     assert f"Removed {stale.name}, left by a process that was killed" in result.stderr
