@@ -214,7 +214,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         """
         q, batch_size, n_virtual = self.discriminator, len(real_latents), len(virtual_batch_idx)
         assert q is not None and self.prior is not None
-        with th.set_grad_enabled(with_grad):
+        # q's two forwards share its spectrally normalised weights (one power iteration, as before).
+        with q.weights_reused(), th.set_grad_enabled(with_grad):
             next_params = q.training_params(next_goals) if with_grad else q.params(next_goals)
             new_latents = real_latents[:0]
             if n_virtual > 0:

@@ -17,7 +17,7 @@ categorical       ``OneHotCategorical(logits(g))`` (DIAYN)
 
 import dataclasses
 import math
-from typing import Any, Dict, Optional, Tuple, Union
+from typing import Any, ContextManager, Dict, Optional, Tuple, Union
 
 import torch as th
 from torch import nn
@@ -32,6 +32,7 @@ from torch.distributions import (
     TanhTransform,
     TransformedDistribution,
 )
+from torch.nn.utils import parametrize
 from torch.nn.utils.parametrizations import spectral_norm
 
 from sb3_vgcrl.checks import check_choice, check_int, check_number
@@ -300,6 +301,12 @@ class Discriminator(nn.Module):
             return self.params(g)
         finally:
             self.eval()
+
+    def weights_reused(self) -> ContextManager[None]:
+        """Inside this context every spectrally normalised weight is computed once, at its first use
+        (with its power iteration in training mode), and reused by later forwards: torch's
+        ``parametrize.cached``. Close it before q's optimizer steps, or the weights go stale."""
+        return parametrize.cached()
 
     def log_prob_from(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
         """``log q(z | g)`` in nats, shape ``(batch,)``, from :meth:`params`' output.

@@ -1,6 +1,7 @@
 """VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q.
 
-One SAC gradient step, in order (``VGCRLSAC.train`` -> SB3's ``SAC.train``):
+One SAC gradient step, in order (``VGCRLSAC.train`` -> :class:`~sb3_vgcrl.lean_sac.LeanSAC`'s ``train``,
+which computes SB3 ``SAC.train``'s losses and updates):
 
 1. sample: SAC asks the :class:`~sb3_vgcrl.PosteriorHerReplayBuffer` for a batch of
    transitions of finished episodes (uniform over them);
@@ -13,7 +14,7 @@ One SAC gradient step, in order (``VGCRLSAC.train`` -> SB3's ``SAC.train``):
    one Adam step on ``-mean log q(z | g')`` of the batch's REAL pairs (reusing step 3's
    forward), then ``disc_gradient_steps - 1`` steps on real pairs sampled for q alone
    (all ``disc_gradient_steps`` of them with an integer ``disc_batch_size``);
-5. SAC's step on the batch of step 1-3: critics, actor, entropy coefficient, target update;
+5. SAC's step on the batch of step 1-3: entropy coefficient, critics, actor, target update;
 6. logs: SAC's ``train/*`` at the end of each ``train()`` call; q's ``train/disc_*`` by the
    trainer at every episode end.
 
@@ -30,7 +31,6 @@ from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
@@ -40,6 +40,7 @@ from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer
 from sb3_vgcrl.checks import check_int, check_number
 from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, check_spectral_norm
+from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.priors import Prior
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -78,7 +79,7 @@ def check_sac_options(n_steps: int = 1, optimize_memory_usage: bool = False) -> 
                          f"got {optimize_memory_usage!r}")
 
 
-class VGCRLSAC(SAC):
+class VGCRLSAC(LeanSAC):
     """Variational GCRL (Choi et al., 2021) with SAC.
 
     The env must be a :class:`~sb3_vgcrl.LatentGoalWrapper` (it holds the prior p(z)).

@@ -1,0 +1,187 @@
+"""LeanSAC: SB3's SAC gradient step, the same losses and updates without the work SB3 throws away.
+
+SB3's ``SAC.train`` (2.x) per gradient step, and what this one does instead:
+
+- the actor loss backpropagates into the critics' weights, whose gradients the next critic step
+  zeroes unread: here the actor's backward differentiates the actor's parameters only
+  (``backward(inputs=...)``), so autograd skips the critics' weight gradients;
+- the critic's features of the observations (CombinedExtractor: flatten and concatenate the dict
+  keys) are computed for the critic loss and again for the actor loss: here once, when the
+  critic's extractor has no parameters or buffers (then both are the same numbers);
+- the target update loops over the critics' tensors with two ops each: here two ``_foreach`` ops;
+- four ``.item()`` per gradient step (a device sync each on a GPU): here the scalars stay tensors and
+  are gathered once per ``train()`` call;
+- the actor's, critics' and entropy coefficient's Adam loop over their tensors in Python, several ops
+  each: here they are torch's fused Adam (one kernel per step; the same update to float rounding),
+  unless ``policy_kwargs["optimizer_kwargs"]`` chooses ``fused`` or ``foreach`` itself.
+
+Given the same parameters, batch and random state, the losses and the parameters after each step
+equal ``SAC.train``'s (tests/test_lean_sac.py checks them to 1e-5; fused Adam rounds differently from
+the loop, by about 1e-8 per step).
+"""
+
+from typing import Any, Dict, List, Optional, Tuple, TypeVar, Union
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import SAC
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
+from stable_baselines3.common.utils import polyak_update
+
+TensorObs = Union[th.Tensor, Dict[str, th.Tensor]]
+Samples = Union[ReplayBufferSamples, DictReplayBufferSamples]
+OptimizerType = TypeVar("OptimizerType", bound=th.optim.Optimizer)
+
+
+class LeanSAC(SAC):
+    """SB3's SAC with a leaner gradient step (see the module docstring); every argument is SAC's."""
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        chosen = self.policy_kwargs.get("optimizer_kwargs") or {}
+        if "fused" not in chosen and "foreach" not in chosen:
+            self.actor.optimizer = fused_adam(self.actor.optimizer)
+            self.critic.optimizer = fused_adam(self.critic.optimizer)
+            if self.ent_coef_optimizer is not None:
+                self.ent_coef_optimizer = fused_adam(self.ent_coef_optimizer)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers += [self.ent_coef_optimizer]
+        self._update_learning_rate(optimizers)
+
+        logs: Dict[str, List[th.Tensor]] = {"ent_coef": [], "actor_loss": [], "critic_loss": [], "ent_coef_loss": []}
+        actor_parameters = [p for group in self.actor.optimizer.param_groups for p in group["params"] if p.requires_grad]
+        for gradient_step in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            if self.use_sde:
+                self.actor.reset_noise()
+            actions_pi, log_prob = self.actor.action_log_prob(replay_data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            ent_coef = self._entropy_step(log_prob, logs)
+            features = self._critic_step(replay_data, discounts, ent_coef, logs)
+            self._actor_step(replay_data.observations, features, actions_pi, log_prob, ent_coef, actor_parameters, logs)
+            if gradient_step % self.target_update_interval == 0:
+                self._update_targets()
+        self._n_updates += gradient_steps
+
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in _gathered(logs).items():
+            self.logger.record(f"train/{key}", float(np.mean(values)))
+
+    def _entropy_step(self, log_prob: th.Tensor, logs: Dict[str, List[th.Tensor]]) -> th.Tensor:
+        """The entropy coefficient for this step (before its update), and its update when it is learned.
+
+        :param log_prob: log pi(a|s) of the actor's actions, ``(batch, 1)``.
+        :return: the coefficient alpha, a 1-element tensor without gradient.
+        """
+        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
+            ent_coef = self.ent_coef_tensor
+        else:
+            ent_coef = th.exp(self.log_ent_coef.detach())
+            assert isinstance(self.target_entropy, float)
+            ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+            logs["ent_coef_loss"].append(ent_coef_loss.detach())
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.backward()
+            self.ent_coef_optimizer.step()
+        logs["ent_coef"].append(ent_coef)
+        return ent_coef
+
+    def _critic_step(self, replay_data: Samples, discounts: Union[th.Tensor, float], ent_coef: th.Tensor,
+                     logs: Dict[str, List[th.Tensor]]) -> Optional[th.Tensor]:
+        """One step of the critics on the TD targets of ``replay_data``.
+
+        :return: the critic's features of the observations ``(batch, features_dim)`` when the actor
+            step may reuse them, else ``None``.
+        """
+        with th.no_grad():
+            next_actions, next_log_prob = self.actor.action_log_prob(replay_data.next_observations)
+            next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+            next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+            next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
+            target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
+
+        critic = self.critic
+        with th.set_grad_enabled(not critic.share_features_extractor):
+            features = critic.extract_features(replay_data.observations, critic.features_extractor)
+        current_q_values = _q_values(critic, features, replay_data.actions)
+        critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+        assert isinstance(critic_loss, th.Tensor)
+        logs["critic_loss"].append(critic_loss.detach())
+        critic.optimizer.zero_grad()
+        critic_loss.backward()
+        critic.optimizer.step()
+        return features.detach() if _stateless(critic.features_extractor) else None
+
+    def _actor_step(self, observations: TensorObs, features: Optional[th.Tensor], actions_pi: th.Tensor,
+                    log_prob: th.Tensor, ent_coef: th.Tensor, actor_parameters: List[th.Tensor],
+                    logs: Dict[str, List[th.Tensor]]) -> None:
+        """One step of the actor on ``mean(alpha log pi - min_i Q_i(s, a_pi))``, differentiating the actor only.
+
+        :param features: the critic's features of ``observations`` from the critic step, or ``None``
+            to compute them again.
+        """
+        critic = self.critic
+        if features is None:
+            with th.set_grad_enabled(not critic.share_features_extractor):
+                features = critic.extract_features(observations, critic.features_extractor)
+        q_values_pi = th.cat(_q_values(critic, features, actions_pi), dim=1)
+        min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
+        actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
+        logs["actor_loss"].append(actor_loss.detach())
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward(inputs=actor_parameters)
+        self.actor.optimizer.step()
+
+    def _update_targets(self) -> None:
+        """Polyak update of the target critics, two fused ops for all their tensors."""
+        with th.no_grad():
+            targets: List[th.Tensor] = list(self.critic_target.parameters())
+            sources: List[th.Tensor] = list(self.critic.parameters())
+            th._foreach_mul_(targets, 1 - self.tau)
+            th._foreach_add_(targets, sources, alpha=self.tau)
+        polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+
+
+def fused_adam(optimizer: OptimizerType) -> OptimizerType:
+    """``optimizer`` rebuilt as fused Adam (same class, parameter groups and settings) when it is a fresh
+    ``Adam``/``AdamW`` on CPU or CUDA floating-point parameters; otherwise ``optimizer`` itself."""
+    if type(optimizer) not in (th.optim.Adam, th.optim.AdamW) or optimizer.state:
+        return optimizer
+    if any(group.get("differentiable") for group in optimizer.param_groups):  # fused Adam refuses it
+        return optimizer
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    if not params or not all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params):
+        return optimizer
+    groups = [{**group, "fused": True, "foreach": None} for group in optimizer.param_groups]
+    return type(optimizer)(groups, **{**optimizer.defaults, "fused": True, "foreach": None})
+
+
+def _gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
+    """The logged 0-d or 1-element tensors as floats, with one device-to-host copy for all of them."""
+    keys = [key for key, values in logs.items() if values]
+    if not keys:
+        return {}
+    flat = th.cat([th.stack([v.reshape(()) for v in logs[key]]) for key in keys]).tolist()
+    out, start = {}, 0
+    for key in keys:
+        out[key] = flat[start:start + len(logs[key])]
+        start += len(logs[key])
+    return out
+
+
+def _q_values(critic: Any, features: th.Tensor, actions: th.Tensor) -> Tuple[th.Tensor, ...]:
+    """Each critic's Q(s, a), ``(batch, 1)``, from the critic's features of s (SB3's ContinuousCritic.forward)."""
+    qvalue_input = th.cat([features, actions], dim=1)
+    return tuple(q_net(qvalue_input) for q_net in critic.q_networks)
+
+
+def _stateless(module: th.nn.Module) -> bool:
+    """Whether ``module`` has no parameters or buffers (so its output does not change with a step)."""
+    return next(module.parameters(), None) is None and next(module.buffers(), None) is None
+
