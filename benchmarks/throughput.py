@@ -3,6 +3,8 @@
 Plain SAC uses SB3's own HerReplayBuffer on the same LatentGoalWrapper with a fixed
 reward (``compute_reward`` returns 0), so the ratio isolates what VGCRL adds on SAC's hot
 path: the step reward, P-HER with recomputed rewards, and the discriminator's updates.
+A third model, SB3 SAC with its plain DictReplayBuffer (no relabelling) on the same env, is the
+floor of what SB3 costs.
 Both are timed after the same warm-up (random actions until ``learning_starts``) and
 trained in alternating chunks, so drifts in machine speed hit both. SB3's HER relabels z with g, so
 the goal features are ``--goal-indices`` (as many as ``--latent-dim``) for both.
@@ -41,7 +43,7 @@ class FixedRewardWrapper(LatentGoalWrapper):
         return np.zeros(np.asarray(achieved_goal).shape[:-1], dtype=np.float32)
 
 
-KINDS = ("sac", "vgcrl_sac")
+KINDS = ("sac", "sac_dict", "vgcrl_sac")
 
 
 def build(kind: str, args: argparse.Namespace, seed: int):
@@ -52,6 +54,8 @@ def build(kind: str, args: argparse.Namespace, seed: int):
     if kind == "sac":
         env = FixedRewardWrapper(gym.make(args.env), **wrapper)
         return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, **common)
+    if kind == "sac_dict":
+        return SAC("MultiInputPolicy", FixedRewardWrapper(gym.make(args.env), **wrapper), **common)
     env = LatentGoalWrapper(gym.make(args.env), step_reward=args.step_reward, **wrapper)
     return VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std), spectral_norm=args.spectral_norm,
                     disc_gradient_steps=1, disc_batch_size=args.disc_batch_size, replay_buffer_kwargs=her, **common)
@@ -126,20 +130,24 @@ def main() -> None:
             parts[kind].append(breakdown)
             detail = ", ".join(f"{k} {v:.2f}" for k, v in breakdown.items())
             print(f"repeat {repeat}: {kind:10s} {rate:7.2f} env-steps/s  (ms per env step: {detail})", flush=True)
-    sac, vgcrl = float(np.median(rates["sac"])), float(np.median(rates["vgcrl_sac"]))
-    pair_ratios = [v / s for s, v in zip(rates["sac"], rates["vgcrl_sac"])]
+    medians = {kind: float(np.median(rates[kind])) for kind in KINDS}
+    ratios = {base: [v / s for s, v in zip(rates[base], rates["vgcrl_sac"])] for base in ("sac", "sac_dict")}
     result = {
         **run_metadata(),
         "settings": {k: v for k, v in vars(args).items() if k != "out"},
-        "env_steps_per_s": {"sac_her_fixed_reward": rates["sac"], "vgcrl_sac": rates["vgcrl_sac"]},
+        "env_steps_per_s": {"sac_her_fixed_reward": rates["sac"], "sac_dict_buffer": rates["sac_dict"], "vgcrl_sac": rates["vgcrl_sac"]},
         "ms_per_env_step_by_part": parts,
-        "median": {"sac": sac, "vgcrl_sac": vgcrl},
-        "ratio_per_repeat": pair_ratios,
-        "median_ratio": float(np.median(pair_ratios)),
-        "target_ratio": 0.85,
+        "median": medians,
+        "ratio_per_repeat": ratios["sac"],
+        "median_ratio": float(np.median(ratios["sac"])),
+        "ratio_to_sac_dict_per_repeat": ratios["sac_dict"],
+        "median_ratio_to_sac_dict": float(np.median(ratios["sac_dict"])),
+        "target_ratio": 1.0 if args.spectral_norm > 0 else 1.1,
     }
-    print(f"median: SAC {sac:.2f}  VGCRL-SAC {vgcrl:.2f} env-steps/s; ratio per repeat "
-          f"{', '.join(f'{r:.3f}' for r in pair_ratios)}, median {np.median(pair_ratios):.3f} (target >= 0.85)")
+    print(f"median env-steps/s: SAC+HER {medians['sac']:.2f}, SAC+DictReplayBuffer {medians['sac_dict']:.2f}, "
+          f"VGCRL-SAC {medians['vgcrl_sac']:.2f}; VGCRL-SAC / SAC+HER per repeat "
+          f"{', '.join(f'{r:.3f}' for r in ratios['sac'])}, median {result['median_ratio']:.3f} "
+          f"(target >= {result['target_ratio']}); / SAC+DictReplayBuffer median {result['median_ratio_to_sac_dict']:.3f}")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         tmp = args.out.with_suffix(".tmp")

@@ -4,7 +4,7 @@ One VGCRLSAC model (throughput.py's settings), warmed up with random actions, th
 in alternating chunks of two updates on the same model and buffer:
 
 - ``sb3``: SB3's ``SAC.train`` body (2.9.2, copied below with timing marks; q's steps ride on the
-  batch as in VGCRLSAC);
+  batch as in VGCRLSAC), with SB3's own (loop) Adam for the actor, critics and entropy coefficient;
 - ``lean``: ``VGCRLSAC.train`` as shipped (LeanSAC's update), timed by wrapping its methods.
 
 Times are exclusive (a part nested in another is not counted twice) and CPU-only, so no device
@@ -69,14 +69,21 @@ class PartTimer:
         return lambda: object.__delattr__(obj, method) if method in vars(obj) else None
 
 
-def sb3_train(model: VGCRLSAC, timer: PartTimer, batch_size: int) -> None:
-    """One gradient step of SB3 2.9.2's SAC.train (its body with marks), q's steps riding on the batch."""
+def loop_adam(optimizer: th.optim.Optimizer) -> th.optim.Optimizer:
+    """SB3's optimizer as SB3 builds it (Adam's per-tensor loop), on the same parameters."""
+    return type(optimizer)([{**group, "fused": None, "foreach": None} for group in optimizer.param_groups],
+                           **{**optimizer.defaults, "fused": None, "foreach": None})
+
+
+def sb3_train(model: VGCRLSAC, optimizers: Dict[str, th.optim.Optimizer], timer: PartTimer, batch_size: int) -> None:
+    """One gradient step of SB3 2.9.2's SAC.train (its body with marks), q's steps riding on the batch.
+
+    :param optimizers: ``actor``, ``critic`` and ``ent_coef`` optimizers as SB3 builds them.
+    """
+    actor_optimizer, critic_optimizer, ent_coef_optimizer = optimizers["actor"], optimizers["critic"], optimizers["ent_coef"]
     with model.replay_buffer.training_discriminator(model.disc_trainer.on_sac_batch, share_batch=model.shares_sac_batch):
         model.policy.set_training_mode(True)
-        optimizers = [model.actor.optimizer, model.critic.optimizer]
-        if model.ent_coef_optimizer is not None:
-            optimizers += [model.ent_coef_optimizer]
-        model._update_learning_rate(optimizers)
+        model._update_learning_rate([actor_optimizer, critic_optimizer, ent_coef_optimizer])
         replay_data = model.replay_buffer.sample(batch_size, env=model._vec_normalize_env)
         discounts = replay_data.discounts if replay_data.discounts is not None else model.gamma
         actions_pi, log_prob = model.actor.action_log_prob(replay_data.observations)
@@ -86,9 +93,9 @@ def sb3_train(model: VGCRLSAC, timer: PartTimer, batch_size: int) -> None:
             ent_coef_loss = -(model.log_ent_coef * (log_prob + model.target_entropy).detach()).mean()
             ent_coef_loss.item()
             ent_coef.item()
-            model.ent_coef_optimizer.zero_grad()
+            ent_coef_optimizer.zero_grad()
             ent_coef_loss.backward()
-            model.ent_coef_optimizer.step()
+            ent_coef_optimizer.step()
         with timer.part("critic"):
             with th.no_grad():
                 next_actions, next_log_prob = model.actor.action_log_prob(replay_data.next_observations)
@@ -99,17 +106,17 @@ def sb3_train(model: VGCRLSAC, timer: PartTimer, batch_size: int) -> None:
             current_q_values = model.critic(replay_data.observations, replay_data.actions)
             critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
             critic_loss.item()
-            model.critic.optimizer.zero_grad()
+            critic_optimizer.zero_grad()
             critic_loss.backward()
-            model.critic.optimizer.step()
+            critic_optimizer.step()
         with timer.part("actor"):
             q_values_pi = th.cat(model.critic(replay_data.observations, actions_pi), dim=1)
             min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
             actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
             actor_loss.item()
-            model.actor.optimizer.zero_grad()
+            actor_optimizer.zero_grad()
             actor_loss.backward()
-            model.actor.optimizer.step()
+            actor_optimizer.step()
         with timer.part("target update"):
             polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
             polyak_update(model.batch_norm_stats, model.batch_norm_stats_target, 1.0)
@@ -133,6 +140,8 @@ def measure(args: argparse.Namespace, seed: int) -> Dict[str, Dict[str, float]]:
     model.learn(args.warmup)
     timer = PartTimer()
     instrument(model, timer)
+    sb3_optimizers = {"actor": loop_adam(model.actor.optimizer), "critic": loop_adam(model.critic.optimizer),
+                      "ent_coef": loop_adam(model.ent_coef_optimizer)}
     totals: Dict[str, Dict[str, float]] = {"sb3": collections.defaultdict(float), "lean": collections.defaultdict(float)}
     whole = {"sb3": 0.0, "lean": 0.0}
     for _ in range(args.steps // args.chunk):
@@ -141,7 +150,7 @@ def measure(args: argparse.Namespace, seed: int) -> Dict[str, Dict[str, float]]:
             start = time.perf_counter()
             for _ in range(args.chunk):
                 if kind == "sb3":
-                    sb3_train(model, timer, args.batch_size)
+                    sb3_train(model, sb3_optimizers, timer, args.batch_size)
                 else:
                     model.train(1, args.batch_size)
             whole[kind] += time.perf_counter() - start

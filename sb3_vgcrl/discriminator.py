@@ -17,7 +17,7 @@ categorical       ``OneHotCategorical(logits(g))`` (DIAYN)
 
 import dataclasses
 import math
-from typing import Any, ContextManager, Dict, Optional, Tuple, Union
+from typing import Any, ContextManager, Dict, List, Optional, Tuple, Union
 
 import torch as th
 from torch import nn
@@ -222,6 +222,11 @@ class Discriminator(nn.Module):
             self.head = self._linear(width, sum(torso_heads.values()))
         if mapping == "linear":
             self.linear_mean = self._linear(self.goal_dim, n_mean)
+        #: the spectral-norm parametrizations (what ``training_params`` switches to training mode)
+        self._mode_dependent: List[nn.Module] = [
+            parametrization for module in self.modules() if parametrize.is_parametrized(module)
+            for parametrizations in module.parametrizations.values() for parametrization in parametrizations  # type: ignore[operator]
+        ]
         # Empty buffer that follows .to(device): the identity/fixed-std q has no parameters.
         self.register_buffer("_device_anchor", th.zeros(0), persistent=False)
         if G > 1:
@@ -294,13 +299,17 @@ class Discriminator(nn.Module):
         return z.clamp(-1.0 + TANH_EPS, 1.0 - TANH_EPS) if self.use_tanh else z
 
     def training_params(self, g: th.Tensor) -> Dict[str, th.Tensor]:
-        """:meth:`params` for q's own update: in train mode, so that spectral norm's power
-        iteration advances (q is in eval mode otherwise: it runs only when q learns)."""
-        self.train()
+        """:meth:`params` for q's own update: with spectral norm's power iteration advancing (q is in
+        eval mode otherwise: it runs only when q learns). The spectral-norm parametrizations are the
+        only parts of q whose forward depends on the mode, so only they are switched: ``train()`` and
+        ``eval()`` walk all of q's modules, about 0.1-0.2 ms per gradient step on this machine."""
+        for module in self._mode_dependent:
+            module.training = True
         try:
             return self.params(g)
         finally:
-            self.eval()
+            for module in self._mode_dependent:
+                module.training = False
 
     def weights_reused(self) -> ContextManager[None]:
         """Inside this context every spectrally normalised weight is computed once, at its first use

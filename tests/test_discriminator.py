@@ -1,5 +1,6 @@
 """q(z | g): densities against independent formulas, supports, clips, GCRL equivalence, SN."""
 
+import copy
 import math
 
 import pytest
@@ -204,3 +205,23 @@ def test_spectral_norm_weights_follow_updates_and_loads(fused):
         fresh.load_state_dict(q.state_dict())
         th.testing.assert_close(fresh.log_prob(z, g), after)
     th.testing.assert_close(q.log_prob(z, g).detach(), after, atol=1e-5, rtol=1e-5)
+
+
+def test_training_params_runs_the_power_iteration_as_train_mode_does():
+    q = make(std="learned", lipschitz=2.0).eval()  # as VGCRLSAC keeps it
+    twin = copy.deepcopy(q)
+    g = th.randn(BATCH, DIM_G)
+    u_before = {k: v.clone() for k, v in q.state_dict().items() if k.endswith("_u")}
+    assert u_before, "spectral norm keeps its power-iteration vectors in the state dict"
+    ours = q.training_params(g)
+    twin.train()
+    theirs = twin.params(g)
+    twin.eval()
+    for key in ours:
+        th.testing.assert_close(ours[key], theirs[key])
+    th.testing.assert_close(q.state_dict(), twin.state_dict())
+    assert any(not th.equal(u_before[k], q.state_dict()[k]) for k in u_before), "the power iteration must advance"
+    assert not any(m.training for m in q.modules()), "q is left in eval mode"
+    after = {k: v.clone() for k, v in q.state_dict().items()}
+    q.params(g)
+    th.testing.assert_close(q.state_dict(), after)  # no iteration outside training_params
