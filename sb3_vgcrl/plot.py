@@ -5,7 +5,8 @@
     python -m sb3_vgcrl.plot skills --env Ant-v4 -f logs --sweep 8 -o ant_skills.png
 
 ``curves``: each argument is a group of runs (a folder or a quoted glob, optionally
-``label=``); a group's runs are seeds: the plot shows their mean and +- one std.
+``label=``; a folder above run folders, such as a sweep's trial, stands for the runs below it);
+a group's runs are seeds: the plot shows their mean and +- one std.
 ``skills``: torso x-y trajectories (point-mass positions, or the first two goal features,
 for other envs) of the deterministic policy, coloured by z, for a sweep of latents.
 """
@@ -23,6 +24,7 @@ from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import rollout
 from sb3_vgcrl.plots import plot_metric_curves, plot_skills
 from sb3_vgcrl.priors import sweep_latents
+from sb3_vgcrl.runs import evaluation_folders
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,9 +51,10 @@ def parse_groups(specs: List[str]) -> Dict[str, List[pathlib.Path]]:
         label, sep, pattern = spec.partition("=")
         if not sep:
             label, pattern = pathlib.Path(spec).name.rstrip("*").rstrip("_") or spec, spec
-        runs = sorted(pathlib.Path(p) for p in glob.glob(pattern) if pathlib.Path(p).is_dir())
+        # a match may be a run folder, or a folder above runs (a sweep's trial or grid folder)
+        runs = sorted({run for match in glob.glob(pattern) for run in evaluation_folders(pathlib.Path(match))})
         if not runs:
-            raise ValueError(f"curves: no run folder matches {pattern!r}")
+            raise ValueError(f"curves: no run folder with an evaluations.npz matches {pattern!r}")
         groups[label] = runs
     return groups
 

@@ -6,7 +6,7 @@ import pathlib
 import re
 import signal
 import zipfile
-from typing import Any, Callable, Dict, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import gymnasium as gym
 import yaml
@@ -35,6 +35,15 @@ class NormalizedPolicy:
 
     def predict(self, obs: Any, deterministic: bool = True):
         return self.policy.predict(self.normalize_obs(obs), deterministic=deterministic)
+
+
+def evaluation_folders(path: pathlib.Path) -> List[pathlib.Path]:
+    """The run folders at or below ``path`` that hold an ``evaluations.npz`` (a run, a trial or a grid folder)."""
+    if not path.is_dir():
+        return []
+    if (path / "evaluations.npz").is_file():
+        return [path]
+    return sorted(npz.parent for npz in path.rglob("evaluations.npz"))
 
 
 def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> LatentGoalWrapper:

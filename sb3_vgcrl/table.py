@@ -29,6 +29,7 @@ from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.plots import plot_metric_curves
+from sb3_vgcrl.runs import evaluation_folders
 from sb3_vgcrl.sweep import evaluation_rows
 
 TABLE_METRICS = ("F", "LGR_v", "LGR_z")
@@ -70,8 +71,7 @@ def find_runs(specs: List[str]) -> List[Run]:
     for spec in specs:
         matches = [pathlib.Path(p) for p in glob.glob(spec)] or [pathlib.Path(spec)]
         for path in matches:
-            candidates = [path, *path.rglob("*")] if path.is_dir() else []
-            folders |= {c for c in candidates if c.is_dir() and (c / "evaluations.npz").is_file()}
+            folders |= set(evaluation_folders(path))
     runs = []
     for folder in sorted(folders):
         configs = sorted(folder.glob("*/config.yml"))

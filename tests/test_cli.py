@@ -214,14 +214,15 @@ def test_evaluate_lgr_on_halfcheetah(tmp_path, cheetah_states):
 def test_plot_curves_and_skills(trained, tmp_path):
     runs = trained / "vgcrl_sac"
     curves = tmp_path / "curves.png"
-    run("sb3_vgcrl.plot", "curves", f"a={runs}/{ENV}_1", f"b={runs}/{ENV}_*", "-o", str(curves))
+    # c: a folder above the run folders (as a sweep's trial folder) stands for the runs below it
+    run("sb3_vgcrl.plot", "curves", f"a={runs}/{ENV}_1", f"b={runs}/{ENV}_*", f"c={trained}", "-o", str(curves))
     assert curves.stat().st_size > 5000
     skills = tmp_path / "skills.png"
     run("sb3_vgcrl.plot", "skills", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--sweep", "4",
         "--episode-steps", "30", "-o", str(skills))
     assert skills.stat().st_size > 5000
     bad = run("sb3_vgcrl.plot", "curves", str(tmp_path / "none_*"), "-o", str(curves), check=False)
-    assert bad.returncode == 2 and "no run folder matches" in bad.stderr
+    assert bad.returncode == 2 and "no run folder with an evaluations.npz matches" in bad.stderr
 
 
 def test_normalize_writes_statistics_used_by_evaluate(tmp_path):
