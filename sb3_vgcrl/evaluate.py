@@ -62,10 +62,12 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
     def show(value, digits=3):
         return "-" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
-    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage   (F: +- {show(f_sem)} s.e., "
+    # in a maze, coverage counts maze cells and coverage_fine quarter-cell x-y bins
+    fine_head, fine_value = ("   coverage_fine", f"   {show(metrics['coverage_fine']):>13}") if "coverage_fine" in metrics else ("", "")
+    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage{fine_head}   (F: +- {show(f_sem)} s.e., "
           f"{n_episodes} episodes, seed {eval_seed})")
     print(f"{args.env:<24} {show(metrics['F']):>8} / {show(metrics['LGR_v']):>8} / {show(metrics['LGR_z']):>8}   "
-          f"{show(metrics['coverage'])}")
+          f"{show(metrics['coverage']):>8}{fine_value}")
     if args.json:
         settings = {"env": args.env, "model": str(model_path), "target_states": name, "n_targets": args.n_targets,
                     "n_episodes": n_episodes, "eval_seed": eval_seed, "episode_steps": args.episode_steps, "seed": args.seed,

@@ -11,7 +11,9 @@ stops being read after its first episode. Results are deterministic given ``seed
 - **LGR_v(s)**: the same rollouts, RMS over the velocity entries of the observation
   (torso x-y velocity; x only for HalfCheetah) of ``s_t - s*``.
 - **coverage**: distinct unit cells of the torso position (x-y; x for HalfCheetah)
-  visited over the F episodes.
+  visited over the F episodes; in a Gymnasium-Robotics maze, distinct maze cells of the x-y position.
+- **coverage_fine** (mazes only): distinct x-y bins of a quarter of a maze cell's side (16 per cell)
+  visited over the same episodes, which tells apart policies that reach the same cells.
 """
 
 import dataclasses
@@ -49,12 +51,14 @@ def evaluate_intrinsic(model: Any, eval_env: Any, n_episodes: int, seed: Optiona
 class Rollouts:
     """One episode per latent. Lists of arrays, one per episode, ``T_i`` steps each:
     ``goals`` ``(T_i, dim_g)`` and ``observations`` ``(T_i, n_obs)`` of the reached states,
-    ``positions`` ``(T_i, axes)`` (torso position from ``info``, empty when absent)."""
+    ``positions`` ``(T_i, axes)`` (torso position from ``info``, empty when absent; in a maze,
+    its x-y position), and ``maze``: the env's Gymnasium-Robotics ``Maze`` (None elsewhere)."""
 
     latents: np.ndarray
     goals: List[np.ndarray]
     observations: List[np.ndarray]
     positions: List[np.ndarray]
+    maze: Optional[Any] = None
 
 
 def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.ndarray, seed: int = 0,
@@ -63,6 +67,7 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
     goals: List[np.ndarray] = []
     observations: List[np.ndarray] = []
     positions: List[np.ndarray] = []
+    maze = None
     for start in range(0, len(latents), batch_envs):
         chunk = latents[start: start + batch_envs]
         vec_env = DummyVecEnv([make_env for _ in chunk])
@@ -84,8 +89,8 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
                 reached = infos[i]["terminal_observation"] if dones[i] else {k: v[i] for k, v in obs.items()}  # type: ignore[union-attr]
                 trace_g[i].append(reached["achieved_goal"])
                 trace_o[i].append(reached["observation"])
-                if maze is not None:  # a maze's position is its achieved goal, counted in maze cells
-                    trace_p[i].append(list(layouts.maze_cells(maze, reached["achieved_goal"])[0]))
+                if maze is not None:  # a maze's position is its x-y, its achieved goal
+                    trace_p[i].append(list(reached["achieved_goal"][:2]))
                 else:
                     trace_p[i].append([infos[i][k] for k in position_keys if k in infos[i]])
                 if dones[i]:
@@ -94,7 +99,7 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
         goals += [np.array(t, dtype=np.float32) for t in trace_g]
         observations += [np.array(t, dtype=np.float32) for t in trace_o]
         positions += [np.array(t, dtype=np.float32) for t in trace_p]
-    return Rollouts(np.asarray(latents, dtype=np.float32), goals, observations, positions)
+    return Rollouts(np.asarray(latents, dtype=np.float32), goals, observations, positions, maze)
 
 
 def _torch(x: np.ndarray, discriminator: Discriminator) -> th.Tensor:
@@ -145,12 +150,30 @@ def velocity_goal_reaching(rollouts: Rollouts, target_observations: np.ndarray, 
     return float(np.mean(errors))
 
 
+#: bins per maze cell side for ``coverage_fine``
+FINE_BINS_PER_CELL = 4
+
+
 def coverage(rollouts: Rollouts) -> Optional[int]:
     """Distinct unit cells of the torso position over all episodes (maze cells in a maze); None without positions."""
-    cells = [np.floor(p).astype(np.int64) for p in rollouts.positions if p.size]
-    if not cells:
+    positions = [p for p in rollouts.positions if p.size]
+    if not positions:
         return None
+    if rollouts.maze is not None:
+        cells = [layouts.maze_cells(rollouts.maze, p) for p in positions]
+    else:
+        cells = [np.floor(p).astype(np.int64) for p in positions]
     return int(len(np.unique(np.concatenate(cells), axis=0)))
+
+
+def fine_coverage(rollouts: Rollouts) -> Optional[int]:
+    """Distinct x-y bins of side ``maze_size_scaling / FINE_BINS_PER_CELL`` over all episodes; None outside a maze."""
+    positions = [p for p in rollouts.positions if p.size]
+    if rollouts.maze is None or not positions:
+        return None
+    side = float(rollouts.maze.maze_size_scaling) / FINE_BINS_PER_CELL
+    bins = [np.floor(p / side).astype(np.int64) for p in positions]
+    return int(len(np.unique(np.concatenate(bins), axis=0)))
 
 
 def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, make_env: Callable[[], LatentGoalWrapper],
@@ -162,7 +185,8 @@ def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, ma
     goal features ``target_goals`` ``(n, dim_g)``; LGR_v(s) when ``target_observations``
     ``(n, n_obs)`` and ``velocity_indices`` are given too.
 
-    :return: ``{"F", "LGR_z", "LGR_v", "coverage"}``, ``None`` where a metric does not apply.
+    :return: ``{"F", "LGR_z", "LGR_v", "coverage"}``, ``None`` where a metric does not apply, and
+        ``coverage_fine`` in a maze.
     """
     rng = np.random.default_rng(seed)
     latents = np.stack([prior.sample_numpy(rng) for _ in range(n_episodes)])
@@ -173,6 +197,8 @@ def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, ma
         "LGR_v": None,
         "coverage": coverage(episodes),
     }
+    if episodes.maze is not None:
+        result["coverage_fine"] = fine_coverage(episodes)
     if target_goals is not None:
         z_star = target_latents(discriminator, target_goals)
         reaching = rollout(policy, make_env, z_star, seed + 100_000, max_steps, batch_envs)

@@ -31,9 +31,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.plot", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    curves = sub.add_parser("curves", help="learning curves of F, LGR_z, LGR_v, coverage from evaluations.npz")
+    curves = sub.add_parser("curves", help="learning curves of F, LGR_z, LGR_v, coverage (and coverage_fine in mazes) from evaluations.npz")
     curves.add_argument("groups", nargs="+", help="[label=]run folder or glob, one group each")
-    curves.add_argument("--metrics", nargs="+", default=["F"], choices=["F", "LGR_z", "LGR_v", "coverage"])
+    curves.add_argument("--metrics", nargs="+", default=["F"], choices=["F", "LGR_z", "LGR_v", "coverage", "coverage_fine"])
     curves.add_argument("-o", "--out", required=True)
     curves.add_argument("--title", default="")
     skills = sub.add_parser("skills", help="trajectories coloured by z for a sweep of latents")

@@ -21,7 +21,7 @@ paper's full grid, and ``halfcheetah_small.yml``, which fits 2 CPU cores)::
 Each trial is an ordinary ``train`` run in its own rl-zoo log folder, ``<-f>/<grid>/<trial>/vgcrl_sac/<Env>_1``,
 named by its settings (``HalfCheetah-v4_G2_learned+pher+sn_s0``), run as a subprocess (it dies with its
 Ray worker). Tune receives ``timesteps``, ``F``, ``F_sem`` (standard error of the mean of F over the
-evaluation episodes), ``LGR_z``, ``LGR_v`` and ``coverage`` at every evaluation, read from the run's
+evaluation episodes), ``LGR_z``, ``LGR_v``, ``coverage`` (and ``coverage_fine`` in mazes) at every evaluation, read from the run's
 ``evaluations.npz``. Stopping the grid (Ctrl-C, a crash, a machine going away) and running the same command
 again continues every unfinished trial from its newest intact checkpoint and replay buffer
 (``train --resume``), counting steps on; finished trials only report their evaluations again.
@@ -88,7 +88,7 @@ GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "hyperparams": dict, "eval_freq": int, "eval_episodes": int, "save_freq": int, "eval_target_states": str,
     "eval_lgr_targets": int,
 }
-METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage")
+METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine")
 
 
 def load_grid(path: pathlib.Path) -> Dict[str, Any]:
@@ -183,7 +183,7 @@ def evaluation_rows(run: pathlib.Path) -> List[Dict[str, float]]:
         for i, step in enumerate(data["timesteps"]):
             f, f_sem = intrinsic_objective_of(results[i], lengths[i])
             row = {"timesteps": int(step), "F": f, "F_sem": f_sem}
-            for key in ("LGR_z", "LGR_v", "coverage"):
+            for key in METRICS[2:]:
                 row[key] = float(data[key][i]) if key in data.files else float("nan")
             rows.append(row)
     return rows

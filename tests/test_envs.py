@@ -9,6 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper, intrinsic_reward
 from sb3_vgcrl.envs import layouts
+from sb3_vgcrl.metrics import Rollouts, coverage, fine_coverage
 from tests.test_cli import run
 
 FLAGS = ["--eval-episodes", "2", "--verbose", "0"]
@@ -67,15 +68,29 @@ def test_maze_cells_and_walls_follow_the_maze():
     assert len(walls) == sum(cell == 1 for row in maze.maze_map for cell in row) and walls[0][2] == 1.0
 
 
+def test_maze_coverage_counts_cells_and_quarter_cell_bins():
+    maze = layouts.maze_of(gym.make("PointMaze_UMaze-v3"))
+    centre = maze.cell_rowcol_to_xy(np.array([1, 1]))  # a free cell of side maze_size_scaling = 1
+    offsets = np.array([[-0.4, -0.4], [-0.3, -0.3], [0.1, -0.4], [0.4, 0.4]])  # 3 quarter bins of one cell
+    positions = [(centre + offsets).astype(np.float32), (centre + [[1.0, 0.0]]).astype(np.float32)]
+    episodes = Rollouts(np.zeros((2, 2)), [np.zeros((4, 2)), np.zeros((1, 2))], [np.zeros((4, 4)), np.zeros((1, 4))],
+                        positions, maze)
+    assert coverage(episodes) == 2 and fine_coverage(episodes) == 3 + 1
+    outside = Rollouts(episodes.latents, episodes.goals, episodes.observations, positions)
+    assert fine_coverage(outside) is None and coverage(outside) == len({tuple(c) for p in positions for c in np.floor(p)})
+
+
 def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
     run("sb3_vgcrl.train", "--env", "PointMaze_UMaze-v3", "-n", "700", "-f", str(tmp_path), "--seed", "1",
         "--eval-freq", "700", *tiny(300))
     result = run("sb3_vgcrl.evaluate", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--n-episodes", "3",
                  "--episode-steps", "50")
-    row = result.stdout.strip().splitlines()[-1].split()
-    assert row[0] == "PointMaze_UMaze-v3" and 1 <= int(row[-1]) <= 7, "coverage in maze cells (7 free cells)"
+    header, row = (line.split() for line in result.stdout.strip().splitlines()[-2:])
+    assert header[header.index("coverage") + 1] == "coverage_fine"
+    assert row[0] == "PointMaze_UMaze-v3" and 1 <= int(row[-2]) <= 7, "coverage in maze cells (7 free cells)"
+    assert int(row[-2]) <= int(row[-1]) <= 16 * 7, "coverage_fine in quarter-cell bins"
     evaluations = np.load(tmp_path / "vgcrl_sac" / "PointMaze_UMaze-v3_1" / "evaluations.npz")
-    assert 1 <= evaluations["coverage"][-1] <= 7
+    assert 1 <= evaluations["coverage"][-1] <= 7 and evaluations["coverage"][-1] <= evaluations["coverage_fine"][-1]
     out = tmp_path / "skills.png"
     run("sb3_vgcrl.plot", "skills", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--sweep", "4",
         "--episode-steps", "30", "-o", str(out))
