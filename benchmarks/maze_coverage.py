@@ -2,8 +2,10 @@
 
 For each maze: train VGCRL-SAC from the shipped entry (uniform box prior, learned std, P-HER, SN c=2)
 for ``--steps`` env steps with ``python -m sb3_vgcrl.train`` (resumable: run the same command again),
-then count the distinct maze cells that ``--episodes`` episodes visit, for the trained policy with
-z ~ p(z) (deterministic actions) and for uniformly random actions, and draw the skills over the maze.
+then count the distinct maze cells (and quarter-cell x-y bins, ``coverage_fine``) that ``--episodes``
+episodes visit, for the trained policy with z ~ p(z) (deterministic actions) and for uniformly random
+actions, and draw the skills over the maze. A finished run is not trained again: rerunning the
+command evaluates it again.
 
     python benchmarks/maze_coverage.py --mazes PointMaze_UMaze-v3 PointMaze_Medium-v3 --steps 100000 \\
         --out benchmarks/results/maze_coverage
@@ -23,7 +25,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
 
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
+from sb3_vgcrl.metrics import coverage, fine_coverage, rollout  # noqa: E402
 from sb3_vgcrl.runs import load_run  # noqa: E402
 
 
@@ -74,7 +76,8 @@ def main() -> int:
         random = rollout(RandomPolicy(env.action_space, args.seed), trained.make_env, latents, seed=args.seed)
         result = {"maze": maze, "steps": trained.model.num_timesteps, "train_seconds_this_call": round(seconds, 1),
                   "free_cells": int(free_cells), "episodes": args.episodes,
-                  "coverage_vgcrl": coverage(vgcrl), "coverage_random": coverage(random)}
+                  "coverage_vgcrl": coverage(vgcrl), "coverage_random": coverage(random),
+                  "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": fine_coverage(random)}
         print(json.dumps(result), flush=True)
         results.append(result)
         args.out.mkdir(parents=True, exist_ok=True)
