@@ -4,6 +4,7 @@ from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer, IntrinsicEvalCallback
 from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, intrinsic_reward
 from sb3_vgcrl.envs import WindyPointMassEnv, register_envs
+from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.priors import Prior, UniformBoxPrior, UniformCategoricalPrior, make_prior
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
@@ -17,6 +18,7 @@ __all__ = [
     "Discriminator",
     "DiscriminatorTrainer",
     "IntrinsicEvalCallback",
+    "LeanSAC",
     "LatentGoalWrapper",
     "PosteriorConfig",
     "PosteriorHerReplayBuffer",

@@ -9,8 +9,7 @@ import pytest
 import torch as th
 from stable_baselines3 import SAC
 
-from sb3_vgcrl import VGCRLSAC, Discriminator, PosteriorConfig
-from sb3_vgcrl.lean_sac import LeanSAC
+from sb3_vgcrl import VGCRLSAC, Discriminator, LeanSAC, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.runs import load_run
 from tests.helpers import TINY_SAC, pendulum
