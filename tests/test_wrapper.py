@@ -89,7 +89,8 @@ def test_episode_reward_timing_reports_the_exact_return_at_the_end():
     assert rewards["off"] == [0.0] * 20
     assert rewards["episode"][:-1] == [0.0] * 19
     assert rewards["episode"][-1] == pytest.approx(sum(rewards["step"]), abs=1e-4)
-    np.testing.assert_allclose(infos["episode"]["intrinsic_rewards"], rewards["step"], atol=1e-6)
+    # one batched q pass against one pass per step: float32 matmuls of different shapes round differently
+    np.testing.assert_allclose(infos["episode"]["intrinsic_rewards"], rewards["step"], rtol=1e-5, atol=1e-5)
     assert "intrinsic_rewards" not in infos["step"]
     assert len(envs["episode"]._episode_goals) == 0, "the next episode starts empty"
 
