@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from sb3_vgcrl.envs.layouts import velocity_layout
 from sb3_vgcrl.experts import (
     VELOCITY_LAYOUTS,
     available_target_states,
@@ -84,11 +85,13 @@ def test_unknown_env_layout():
         make_task_env("Hopper-v4")
 
 
-@pytest.mark.parametrize("env_id, n_states", [("HalfCheetah-v4", 42), ("Ant-v4", 294), ("Humanoid-v4", 294)])
+@pytest.mark.parametrize("env_id, n_states", [(f"{name}-{version}", n) for version in ("v4", "v5")
+                                               for name, n in (("HalfCheetah", 42), ("Ant", 294), ("Humanoid", 294))])
 def test_shipped_sets(env_id, n_states):
     assert env_id in available_target_states()
     states = load_target_states(env_id)
-    assert states.observations.shape[0] == n_states
+    assert states.observations.shape == (n_states, *gym.make(env_id).observation_space.shape), "the env's own observations"
+    assert states.metadata["velocity_obs_indices"] == list(velocity_layout(env_id).obs_indices)
     for key in ("expert_budget_timesteps", "mean_tracking_error", "tracking_error_per_target", "velocity_obs_indices"):
         assert key in states.metadata
 
