@@ -184,4 +184,3 @@ def _q_values(critic: Any, features: th.Tensor, actions: th.Tensor) -> Tuple[th.
 def _stateless(module: th.nn.Module) -> bool:
     """Whether ``module`` has no parameters or buffers (so its output does not change with a step)."""
     return next(module.parameters(), None) is None and next(module.buffers(), None) is None
-
