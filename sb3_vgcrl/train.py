@@ -98,7 +98,7 @@ except ImportError:  # Windows: no run-folder lock
     fcntl = None  # type: ignore[assignment]
 
 #: flags that may be given beside --resume (the rest comes from the run's args.yml)
-RESUME_FLAGS = ("resume", "device", "verbose", "progress")
+RESUME_FLAGS = ("resume", "device", "num_threads", "verbose", "progress")
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -129,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", default=None, metavar="RUN_FOLDER",
                         help="continue this run in its folder from its newest intact model, with its own command")
     parser.add_argument("--device", default="auto", help="PyTorch device: auto, cpu, cuda, cuda:1, mps, ...")
+    parser.add_argument("--num-threads", type=int, default=-1,
+                        help="PyTorch CPU threads (-1: torch's default, one per core), as rl_zoo3's flag; on a 2-core "
+                             "machine 1 thread ran the default networks faster than 2 (benchmarks/results/README.md)")
     parser.add_argument("--vec-env", default="dummy", choices=["dummy", "subproc"], help="VecEnv type")
     parser.add_argument("--progress", action="store_true", help="show a progress bar (tqdm, rich)")
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML in the same format")
@@ -155,6 +158,8 @@ def check_flags(args: argparse.Namespace) -> None:
                         ("--eval-lgr-targets", args.eval_lgr_targets)):
         check_int(flag, value, minimum=1)
     check_int("--keep-replay-buffers", args.keep_replay_buffers, minimum=0)
+    if args.num_threads != -1:
+        check_int("--num-threads", args.num_threads, minimum=1, message="must be an integer >= 1 (or -1: torch's default)")
     check_device(args.device)
     check_writable_folder("-f", pathlib.Path(args.log_folder))
 
@@ -281,7 +286,7 @@ def resumed_args(args: argparse.Namespace, argv: List[str]) -> argparse.Namespac
     if given:
         flags = ", ".join("--" + key.replace("_", "-") for key in given)
         raise UserError(f"--resume: runs the command the run was started with; drop {flags} "
-                        f"(only --device, --verbose and --progress may change)")
+                        f"(only --device, --num-threads, --verbose and --progress may change)")
     recorded = yaml.safe_load(recorded_files[0].read_text())
     resumed = argparse.Namespace(**{**defaults, **recorded})
     for key in RESUME_FLAGS:
@@ -505,6 +510,8 @@ def train(args: argparse.Namespace, argv: Optional[List[str]] = None) -> int:
 
 def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSignal"]) -> int:
     args, config, run, trained_agent, resuming = prepare(args, argv)
+    if args.num_threads > 0:
+        th.set_num_threads(args.num_threads)
     target_states, states_name = None, args.eval_target_states
     if states_name != "none" and args.eval_freq > 0:
         try:

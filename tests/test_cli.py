@@ -31,7 +31,7 @@ def trained(tmp_path_factory):
     """One tiny run with evaluation, checkpoints and the replay buffer."""
     logs = tmp_path_factory.mktemp("logs")
     run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(logs), "--seed", "3", "--eval-freq", "200",
-        "--eval-episodes", "2", "--save-freq", "200", "--save-replay-buffer", "--verbose", "0", *TINY)
+        "--eval-episodes", "2", "--save-freq", "200", "--save-replay-buffer", "--verbose", "0", "--num-threads", "1", *TINY)
     return logs
 
 
@@ -46,6 +46,7 @@ def test_train_writes_the_rl_zoo_layout(trained):
     assert config["policy_kwargs"] == {"net_arch": [32, 32]}
     assert "disc_batch_size" in config and config["disc_batch_size"] is None
     assert "sb3_vgcrl.train" in (folder / ENV / "command.txt").read_text()
+    assert yaml.safe_load((folder / ENV / "args.yml").read_text())["num_threads"] == 1
     evaluations = np.load(folder / "evaluations.npz")
     np.testing.assert_array_equal(evaluations["timesteps"], [200, 400])
     assert evaluations["results"].shape == (2, 2) and evaluations["F"].shape == (2,)
@@ -98,6 +99,7 @@ def test_continue_training_with_i(trained):
         (["--env", ENV, "-i", "missing.zip"], "-i: 'missing.zip' is not an existing .zip file"),
         (["--env", ENV, "-params", "prior:gauss"], "prior: unknown prior 'gauss'; allowed: uniform, categorical"),
         (["--env", ENV, "-params", "n_envs:2", "learning_starts:150"], "learning_starts: must be at least 200"),
+        (["--env", ENV, "--num-threads", "0"], "--num-threads: must be an integer >= 1 (or -1: torch's default), got 0"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, message):
