@@ -107,8 +107,7 @@ class LeanSAC(SAC):
             target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
 
         critic = self.critic
-        with th.set_grad_enabled(not critic.share_features_extractor):
-            features = critic.extract_features(replay_data.observations, critic.features_extractor)
+        features = _critic_features(critic, replay_data.observations)
         current_q_values = _q_values(critic, features, replay_data.actions)
         critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
         assert isinstance(critic_loss, th.Tensor)
@@ -128,8 +127,7 @@ class LeanSAC(SAC):
         """
         critic = self.critic
         if features is None:
-            with th.set_grad_enabled(not critic.share_features_extractor):
-                features = critic.extract_features(observations, critic.features_extractor)
+            features = _critic_features(critic, observations)
         q_values_pi = th.cat(_q_values(critic, features, actions_pi), dim=1)
         min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
         actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
@@ -173,6 +171,13 @@ def _gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
         out[key] = flat[start:start + len(logs[key])]
         start += len(logs[key])
     return out
+
+
+def _critic_features(critic: Any, observations: TensorObs) -> th.Tensor:
+    """The critic's features of ``observations``, ``(batch, features_dim)``, with gradient unless the
+    extractor is the actor's (SB3's ContinuousCritic.forward)."""
+    with th.set_grad_enabled(not critic.share_features_extractor):
+        return critic.extract_features(observations, critic.features_extractor)
 
 
 def _q_values(critic: Any, features: th.Tensor, actions: th.Tensor) -> Tuple[th.Tensor, ...]:

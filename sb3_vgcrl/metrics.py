@@ -156,24 +156,25 @@ FINE_BINS_PER_CELL = 4
 
 def coverage(rollouts: Rollouts) -> Optional[int]:
     """Distinct unit cells of the torso position over all episodes (maze cells in a maze); None without positions."""
-    positions = [p for p in rollouts.positions if p.size]
-    if not positions:
-        return None
     if rollouts.maze is not None:
-        cells = [layouts.maze_cells(rollouts.maze, p) for p in positions]
-    else:
-        cells = [np.floor(p).astype(np.int64) for p in positions]
-    return int(len(np.unique(np.concatenate(cells), axis=0)))
+        return _distinct_bins(rollouts, lambda p: layouts.maze_cells(rollouts.maze, p))
+    return _distinct_bins(rollouts, lambda p: np.floor(p).astype(np.int64))
 
 
 def fine_coverage(rollouts: Rollouts) -> Optional[int]:
     """Distinct x-y bins of side ``maze_size_scaling / FINE_BINS_PER_CELL`` over all episodes; None outside a maze."""
-    positions = [p for p in rollouts.positions if p.size]
-    if rollouts.maze is None or not positions:
+    if rollouts.maze is None:
         return None
     side = float(rollouts.maze.maze_size_scaling) / FINE_BINS_PER_CELL
-    bins = [np.floor(p / side).astype(np.int64) for p in positions]
-    return int(len(np.unique(np.concatenate(bins), axis=0)))
+    return _distinct_bins(rollouts, lambda p: np.floor(p / side).astype(np.int64))
+
+
+def _distinct_bins(rollouts: Rollouts, bins_of: Callable[[np.ndarray], np.ndarray]) -> Optional[int]:
+    """Distinct rows of ``bins_of(positions)`` (integer bins ``(T_i, axes)``) over all episodes; None without positions."""
+    positions = [p for p in rollouts.positions if p.size]
+    if not positions:
+        return None
+    return int(len(np.unique(np.concatenate([bins_of(p) for p in positions]), axis=0)))
 
 
 def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, make_env: Callable[[], LatentGoalWrapper],
