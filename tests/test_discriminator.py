@@ -154,7 +154,7 @@ def test_spectral_norm_bounds_every_layer(c):
     q = make(std="full", lipschitz=c)
     layers = [m for m in q.modules() if isinstance(m, LipschitzLinear)]
     assert len(layers) == 2 + 1, "two hidden layers and the layer of the three heads"
-    assert not any(type(m) is th.nn.Linear and m not in [layer.linear for layer in layers] for m in q.modules())
+    assert not any(type(m) is th.nn.Linear for m in q.modules())
     # Power iteration runs when q trains; a few steps converge the estimate.
     q.train()
     optimizer = th.optim.Adam(q.parameters(), lr=1e-2)
@@ -168,6 +168,54 @@ def test_spectral_norm_bounds_every_layer(c):
         sigma = th.linalg.matrix_norm(layer.weight.detach(), ord=2).item()
         assert sigma <= c * 1.02, f"largest singular value {sigma} > c = {c}"
         assert sigma >= c * 0.9, "the scale c must be applied"
+
+
+class TorchLipschitzLinear(th.nn.Module):
+    """The reference: torch's spectral_norm parametrization of nn.Linear, times c (the layer of earlier releases)."""
+
+    def __init__(self, n_in, n_out, c):
+        super().__init__()
+        self.linear = th.nn.utils.parametrizations.spectral_norm(th.nn.Linear(n_in, n_out))
+        self.c = c
+
+    def forward(self, x):
+        return th.nn.functional.linear(x, self.c * self.linear.weight, self.linear.bias)
+
+
+def test_spectral_norm_equals_torchs_parametrization():
+    """LipschitzLinear against torch's spectral_norm: the same initial state from the same seed, then
+    training steps (power iteration, backward, Adam) and eval forwards with equal values, gradients, u and v."""
+    th.manual_seed(3)
+    ours = th.nn.Sequential(LipschitzLinear(5, 32, 2.0), th.nn.ReLU(), LipschitzLinear(32, 4, 2.0))
+    th.manual_seed(3)
+    torchs = th.nn.Sequential(TorchLipschitzLinear(5, 32, 2.0), th.nn.ReLU(), TorchLipschitzLinear(32, 4, 2.0))
+    th.testing.assert_close(list(ours.state_dict().values()), list(torchs.state_dict().values()))
+    optimizers = [th.optim.Adam(net.parameters(), lr=1e-2) for net in (ours, torchs)]
+    for step in range(5):
+        x = th.randn(BATCH, 5)
+        outputs = []
+        for net, optimizer in zip((ours, torchs), optimizers):
+            net.train()
+            out = net(x)
+            optimizer.zero_grad()
+            (out ** 2).mean().backward()
+            optimizer.step()
+            net.eval()
+            outputs.append((out, net(x), [p.grad for p in net.parameters()]))
+        th.testing.assert_close(outputs[0], outputs[1], rtol=1e-5, atol=1e-5)
+        th.testing.assert_close(list(ours.state_dict().values()), list(torchs.state_dict().values()), rtol=1e-5, atol=1e-5)
+
+
+def test_a_state_dict_of_torchs_spectral_norm_loads():
+    """Models saved before LipschitzLinear held torch's parametrization keys; they load, to the same outputs."""
+    torchs = TorchLipschitzLinear(5, 7, 2.0)
+    ours = LipschitzLinear(5, 7, 2.0)
+    assert set(torchs.state_dict()) != set(ours.state_dict())
+    ours.load_state_dict(torchs.state_dict())
+    x = th.randn(BATCH, 5)
+    with th.no_grad():
+        th.testing.assert_close(ours.eval()(x), torchs.eval()(x))
+    assert [p.shape for p in ours.parameters()] == [p.shape for p in torchs.parameters()], "the order a saved Adam state follows"
 
 
 def test_spectral_norm_off_uses_plain_linear_layers():
