@@ -13,25 +13,33 @@ SB3's ``SAC.train`` (2.x) per gradient step, and what this one does instead:
   are gathered once per ``train()`` call;
 - the actor's, critics' and entropy coefficient's Adam loop over their tensors in Python, several ops
   each: here they are torch's fused Adam (one kernel per step; the same update to float rounding),
-  unless ``policy_kwargs["optimizer_kwargs"]`` chooses ``fused`` or ``foreach`` itself.
+  unless ``policy_kwargs["optimizer_kwargs"]`` chooses ``fused`` or ``foreach`` itself;
+- the actor's squashed Gaussian builds torch and SB3 distribution objects and validates their
+  arguments twice per gradient step: here the same draw and formulas on tensors (``_action_log_prob``;
+  SB3's validation raised on NaN parameters, VGCRLSAC's non-finite check names them after the call);
+- the entropy coefficient's loss is differentiated by autograd: here its gradient, a batch mean, is
+  written directly (the loss is still logged).
 
 Given the same parameters, batch and random state, the losses and the parameters after each step
 equal ``SAC.train``'s (tests/test_lean_sac.py checks them to 1e-5; fused Adam rounds differently from
 the loop, by about 1e-8 per step).
 """
 
+import math
 from typing import Any, Dict, List, Optional, Tuple, TypeVar, Union
 
 import numpy as np
 import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import SAC
+from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 
 TensorObs = Union[th.Tensor, Dict[str, th.Tensor]]
 Samples = Union[ReplayBufferSamples, DictReplayBufferSamples]
 OptimizerType = TypeVar("OptimizerType", bound=th.optim.Optimizer)
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch's Normal.log_prob constant, computed as it does
 
 
 class LeanSAC(SAC):
@@ -60,7 +68,7 @@ class LeanSAC(SAC):
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             if self.use_sde:
                 self.actor.reset_noise()
-            actions_pi, log_prob = self.actor.action_log_prob(replay_data.observations)
+            actions_pi, log_prob = _action_log_prob(self.actor, replay_data.observations)
             log_prob = log_prob.reshape(-1, 1)
             ent_coef = self._entropy_step(log_prob, logs)
             features = self._critic_step(replay_data, discounts, ent_coef, logs)
@@ -84,10 +92,11 @@ class LeanSAC(SAC):
         else:
             ent_coef = th.exp(self.log_ent_coef.detach())
             assert isinstance(self.target_entropy, float)
-            ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
-            logs["ent_coef_loss"].append(ent_coef_loss.detach())
-            self.ent_coef_optimizer.zero_grad()
-            ent_coef_loss.backward()
+            with th.no_grad():
+                entropy_gap = log_prob + self.target_entropy
+                logs["ent_coef_loss"].append(-(self.log_ent_coef * entropy_gap).mean())
+                # d loss / d log alpha of SB3's loss -mean(log alpha * gap), without autograd's graph
+                self.log_ent_coef.grad = -entropy_gap.mean().reshape(self.log_ent_coef.shape)
             self.ent_coef_optimizer.step()
         logs["ent_coef"].append(ent_coef)
         return ent_coef
@@ -100,7 +109,7 @@ class LeanSAC(SAC):
             step may reuse them, else ``None``.
         """
         with th.no_grad():
-            next_actions, next_log_prob = self.actor.action_log_prob(replay_data.next_observations)
+            next_actions, next_log_prob = _action_log_prob(self.actor, replay_data.next_observations)
             next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
             next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
             next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
@@ -171,6 +180,26 @@ def _gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
         out[key] = flat[start:start + len(logs[key])]
         start += len(logs[key])
     return out
+
+
+def _action_log_prob(actor: Any, observations: TensorObs) -> Tuple[th.Tensor, th.Tensor]:
+    """SB3's ``Actor.action_log_prob`` for its squashed diagonal Gaussian: the same random draw and formulas
+    (torch's ``Normal.rsample`` and ``log_prob``, SB3's tanh correction with its epsilon), without building
+    the distribution objects or validating their arguments (about 0.13 ms per call on this machine).
+    Other actors (gSDE, other distributions) go through SB3's method.
+
+    :return: the squashed actions ``(batch, action_dim)`` and their log-probabilities ``(batch,)``.
+    """
+    dist = actor.action_dist
+    if actor.use_sde or type(dist) is not SquashedDiagGaussianDistribution:
+        return actor.action_log_prob(observations)
+    mean_actions, log_std, _ = actor.get_action_dist_params(observations)
+    std = log_std.exp()
+    gaussian_actions = mean_actions + th.empty_like(mean_actions).normal_() * std
+    actions = th.tanh(gaussian_actions)
+    log_prob = -((gaussian_actions - mean_actions) ** 2) / (2 * std**2) - std.log() - _LOG_SQRT_2PI
+    log_prob = log_prob.sum(dim=1) - th.log(1 - actions**2 + dist.epsilon).sum(dim=1)
+    return actions, log_prob
 
 
 def _critic_features(critic: Any, observations: TensorObs) -> th.Tensor:

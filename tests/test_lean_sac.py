@@ -41,6 +41,8 @@ def _assert_same(reference, model, keys=LOSSES):
         th.testing.assert_close(params[name], value, rtol=1e-5, atol=1e-5, msg=name)
     if reference.log_ent_coef is not None:
         th.testing.assert_close(model.log_ent_coef, reference.log_ent_coef, rtol=1e-5, atol=1e-5)
+        # Adam's step is blind to the gradient's scale: compare the last gradient itself
+        th.testing.assert_close(model.log_ent_coef.grad, reference.log_ent_coef.grad, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("target_update_interval", [1, 2])
@@ -137,3 +139,30 @@ def test_reused_spectral_norm_weights_equal_recomputed_ones():
     for (name, p), (_, p_twin) in zip(q.named_parameters(), twin.named_parameters()):
         th.testing.assert_close(p.grad, p_twin.grad, rtol=1e-6, atol=1e-6, msg=name)
     th.testing.assert_close(q.state_dict(), twin.state_dict())
+
+
+@pytest.mark.parametrize("use_sde", [False, True])
+def test_action_log_prob_equals_sb3s(use_sde):
+    """LeanSAC's squashed-Gaussian sample and log-probability equal SB3's Actor.action_log_prob from the
+    same random state: values and the actor's gradients (gSDE goes through SB3's method)."""
+    from sb3_vgcrl.lean_sac import _action_log_prob
+
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), use_sde=use_sde, device="cpu", seed=0, policy_kwargs=dict(net_arch=[32, 32]))
+    actor = model.actor
+    observations = th.randn(64, *model.observation_space.shape)
+    results = []
+    for method in (actor.action_log_prob, lambda obs: _action_log_prob(actor, obs)):
+        th.manual_seed(7)
+        if use_sde:
+            actor.reset_noise()
+        actor.zero_grad(set_to_none=True)
+        actions, log_prob = method(observations)
+        (log_prob.sum() + actions.sum()).backward()
+        results.append((actions, log_prob, [p.grad.clone() for p in actor.parameters() if p.grad is not None]))
+    (actions, log_prob, grads), (lean_actions, lean_log_prob, lean_grads) = results
+    assert lean_actions.shape == actions.shape == (64, 1) and lean_log_prob.shape == log_prob.shape == (64,)
+    th.testing.assert_close(lean_actions, actions, rtol=0, atol=1e-6)
+    th.testing.assert_close(lean_log_prob, log_prob, rtol=1e-6, atol=1e-5)
+    assert len(lean_grads) == len(grads) > 0
+    for lean_grad, grad in zip(lean_grads, grads):
+        th.testing.assert_close(lean_grad, grad, rtol=1e-5, atol=1e-5)
