@@ -43,6 +43,7 @@ MAPPINGS = ("mlp", "identity", "linear")
 # Under tanh every z (sampled, mode, or given) lies this far inside (-1, 1): |u| <= atanh(1 - 1e-6)
 # = 7.25, so log q stays finite and a sampled z is scored exactly where it lies.
 TANH_EPS = 1e-6
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # as torch's Normal.log_prob computes it
 
 
 @dataclasses.dataclass
@@ -386,7 +387,30 @@ class Discriminator(nn.Module):
 
         Under tanh a z on the box's edge is scored at the clipped point (see ``TANH_EPS``).
         """
+        if self.config.family == "gaussian" and self.config.std != "full":
+            return self._diagonal_log_prob(params, self._inside_box(z))
         return self.distribution_from(params).log_prob(self._inside_box(z))
+
+    def _diagonal_log_prob(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
+        """:meth:`distribution_from`'s ``log_prob`` for the diagonal Gaussian (fixed or learned std, with or
+        without tanh) written out with torch.distributions' formulas (``Normal.log_prob``,
+        ``TanhTransform.log_abs_det_jacobian``): the same numbers without building four distribution objects
+        per call on SAC's hot path (tests/test_discriminator.py checks values and gradients against them).
+
+        :param z: latents inside the support, ``(batch, G)``. :return: ``(batch,)``, nats.
+        """
+        cfg, mean = self.config, params["mean"]
+        u = th.atanh(z) if self.use_tanh else z
+        if cfg.std == "learned":
+            scale = params["log_std"].exp()
+            log_density = -((u - mean) ** 2) / (2 * scale**2) - scale.log()
+        else:
+            scale_ = math.exp(cfg.fixed_log_std)
+            log_density = -((u - mean) ** 2) / (2 * scale_**2) - math.log(scale_)
+        log_prob = (log_density - _LOG_SQRT_2PI).sum(-1)
+        if self.use_tanh:
+            log_prob = log_prob - (2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))).sum(-1)
+        return log_prob
 
     def sample_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:
         """One z per row of :meth:`params`' output, ``(batch, G)``, in the prior's support.

@@ -273,3 +273,24 @@ def test_training_params_runs_the_power_iteration_as_train_mode_does():
     after = {k: v.clone() for k, v in q.state_dict().items()}
     q.params(g)
     th.testing.assert_close(q.state_dict(), after)  # no iteration outside training_params
+
+
+@pytest.mark.parametrize("std", ["fixed", "learned"])
+@pytest.mark.parametrize("tanh", [None, False])
+def test_written_out_diagonal_density_equals_torch_distributions(std, tanh):
+    """log_prob_from's diagonal-Gaussian formulas against torch.distributions' objects (distribution_from):
+    the same values and the same gradients of q's parameters, z near the box's edge included."""
+    q = make(std=std, tanh=tanh, fixed_log_std=math.log(0.4))
+    g, z = th.randn(BATCH, DIM_G), random_z()
+    z[0] = 1.0  # on the edge: clipped inside the box under tanh
+    results = []
+    for log_prob in (lambda p: q.log_prob_from(p, z), lambda p: q.distribution_from(p).log_prob(q._inside_box(z))):
+        q.zero_grad(set_to_none=True)
+        values = log_prob(q.params(g))
+        values.mean().backward()
+        results.append((values, [p.grad.clone() for p in q.parameters()]))
+    (ours, our_grads), (torchs, torch_grads) = results
+    assert ours.shape == (BATCH,) and th.isfinite(ours).all()
+    th.testing.assert_close(ours, torchs, rtol=1e-5, atol=1e-5)
+    for ours_grad, torch_grad in zip(our_grads, torch_grads):
+        th.testing.assert_close(ours_grad, torch_grad, rtol=1e-5, atol=1e-6)
