@@ -32,7 +32,7 @@ from _meta import run_metadata  # noqa: E402
 from stable_baselines3.common.utils import polyak_update  # noqa: E402
 from throughput import build  # noqa: E402
 
-from sb3_vgcrl import VGCRLSAC  # noqa: E402
+from sb3_vgcrl import VGCRLSAC, lean_sac  # noqa: E402
 
 PARTS = ("sample", "relabel + rewards", "q step", "actor forward", "entropy coef", "critic", "actor", "target update")
 
@@ -58,15 +58,18 @@ class PartTimer:
                 self._stack[-1][1] += elapsed
 
     def wrap(self, obj: object, method: str, name: str) -> Callable[[], None]:
-        """Time every call of ``obj.method`` as ``name``; returns the function that undoes it."""
-        original = getattr(obj, method)
+        """Time every call of ``obj.method`` (an instance's method or a module's function) as ``name``;
+        returns the function that undoes it."""
+        original, own = getattr(obj, method), method in vars(obj)
 
         def timed(*args, **kwargs):
             with self.part(name):
                 return original(*args, **kwargs)
 
         object.__setattr__(obj, method, timed)
-        return lambda: object.__delattr__(obj, method) if method in vars(obj) else None
+        if own:
+            return lambda: object.__setattr__(obj, method, original)
+        return lambda: object.__delattr__(obj, method)
 
 
 def loop_adam(optimizer: th.optim.Optimizer) -> th.optim.Optimizer:
@@ -127,7 +130,8 @@ def instrument(model: VGCRLSAC, timer: PartTimer) -> None:
     timer.wrap(buffer, "sample", "sample")
     timer.wrap(buffer, "_latents_and_rewards", "relabel + rewards")
     timer.wrap(model.disc_trainer, "on_sac_batch", "q step")
-    timer.wrap(model.actor, "action_log_prob", "actor forward")
+    timer.wrap(model.actor, "action_log_prob", "actor forward")  # SB3's column
+    timer.wrap(lean_sac, "_action_log_prob", "actor forward")  # LeanSAC's
     timer.wrap(model, "_entropy_step", "entropy coef")
     timer.wrap(model, "_critic_step", "critic")
     timer.wrap(model, "_actor_step", "actor")

@@ -118,6 +118,11 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         full[: len(rows)] = rows
         return full
 
+    def to_torch(self, array: np.ndarray, copy: bool = False) -> th.Tensor:
+        """SB3's ``to_torch`` without its copy by default: every array a sample converts is already a
+        fresh one (fancy indexing or computed), so a second copy is work thrown away on the hot path."""
+        return super().to_torch(array, copy=copy)
+
     def attach(self, discriminator: Discriminator, prior: Prior) -> None:
         """Use ``discriminator`` and ``prior`` for relabelling and rewards."""
         self.discriminator = discriminator
