@@ -10,6 +10,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 
+from sb3_vgcrl import optimizers
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import check_int
 from sb3_vgcrl.discriminator import intrinsic_reward
@@ -79,9 +80,9 @@ class DiscriminatorTrainer(BaseCallback):
         model = self.model
         loss = -log_q.mean()
         if model.disc_optimizer is not None:
-            model.disc_optimizer.zero_grad(set_to_none=True)
+            optimizers.zero_grad(model.disc_optimizer)
             loss.backward()
-            model.disc_optimizer.step()
+            optimizers.step(model.disc_optimizer)
         model.disc_n_updates += 1
         f_batch = intrinsic_reward(model.discriminator, model.prior, latents, log_q=log_q).mean()
         self.last_step = (loss.detach(), f_batch)

@@ -276,7 +276,8 @@ class Discriminator(nn.Module):
         if torso_heads:
             layers, width = [], self.goal_dim
             for hidden in config.hidden_sizes:
-                layers += [self._linear(width, hidden), nn.ReLU()]
+                # in place: a linear layer's backward does not read its output (one activation buffer fewer)
+                layers += [self._linear(width, hidden), nn.ReLU(inplace=True)]
                 width = hidden
             self.torso = nn.Sequential(*layers)
             # All heads in one linear layer: one matmul (and one spectral norm) instead of one per head.

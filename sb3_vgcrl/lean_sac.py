@@ -13,12 +13,15 @@ SB3's ``SAC.train`` (2.x) per gradient step, and what this one does instead:
   are gathered once per ``train()`` call;
 - the actor's, critics' and entropy coefficient's Adam loop over their tensors in Python, several ops
   each: here they are torch's fused Adam (one kernel per step; the same update to float rounding),
-  unless ``policy_kwargs["optimizer_kwargs"]`` chooses ``fused`` or ``foreach`` itself;
+  unless ``policy_kwargs["optimizer_kwargs"]`` chooses ``fused`` or ``foreach`` itself, and they step
+  through torch's functional Adam without ``Optimizer.step``'s per-call Python (:mod:`sb3_vgcrl.optimizers`);
 - the actor's squashed Gaussian builds torch and SB3 distribution objects and validates their
   arguments twice per gradient step: here the same draw and formulas on tensors (``_action_log_prob``;
   SB3's validation raised on NaN parameters, VGCRLSAC's non-finite check names them after the call);
 - the entropy coefficient's loss is differentiated by autograd: here its gradient, a batch mean, is
-  written directly (the loss is still logged).
+  written directly (the loss is still logged);
+- each ReLU after a linear layer writes a new activation tensor: here it works in place
+  (``_relus_in_place``; the linear layer's backward does not read its output).
 
 Given the same parameters, batch and random state, the losses and the parameters after each step
 equal ``SAC.train``'s (tests/test_lean_sac.py checks them to 1e-5; fused Adam rounds differently from
@@ -26,7 +29,7 @@ the loop, by about 1e-8 per step).
 """
 
 import math
-from typing import Any, Dict, List, Optional, Tuple, TypeVar, Union
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 import torch as th
@@ -36,9 +39,10 @@ from stable_baselines3.common.distributions import SquashedDiagGaussianDistribut
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 
+from sb3_vgcrl import optimizers
+
 TensorObs = Union[th.Tensor, Dict[str, th.Tensor]]
 Samples = Union[ReplayBufferSamples, DictReplayBufferSamples]
-OptimizerType = TypeVar("OptimizerType", bound=th.optim.Optimizer)
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch's Normal.log_prob constant, computed as it does
 
 
@@ -47,19 +51,20 @@ class LeanSAC(SAC):
 
     def _setup_model(self) -> None:
         super()._setup_model()
+        _relus_in_place(self.policy)
         chosen = self.policy_kwargs.get("optimizer_kwargs") or {}
         if "fused" not in chosen and "foreach" not in chosen:
-            self.actor.optimizer = fused_adam(self.actor.optimizer)
-            self.critic.optimizer = fused_adam(self.critic.optimizer)
+            self.actor.optimizer = optimizers.fused_adam(self.actor.optimizer)
+            self.critic.optimizer = optimizers.fused_adam(self.critic.optimizer)
             if self.ent_coef_optimizer is not None:
-                self.ent_coef_optimizer = fused_adam(self.ent_coef_optimizer)
+                self.ent_coef_optimizer = optimizers.fused_adam(self.ent_coef_optimizer)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)
-        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        scheduled = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
-            optimizers += [self.ent_coef_optimizer]
-        self._update_learning_rate(optimizers)
+            scheduled += [self.ent_coef_optimizer]
+        self._update_learning_rate(scheduled)
 
         logs: Dict[str, List[th.Tensor]] = {"ent_coef": [], "actor_loss": [], "critic_loss": [], "ent_coef_loss": []}
         actor_parameters = [p for group in self.actor.optimizer.param_groups for p in group["params"] if p.requires_grad]
@@ -97,7 +102,7 @@ class LeanSAC(SAC):
                 logs["ent_coef_loss"].append(-(self.log_ent_coef * entropy_gap).mean())
                 # d loss / d log alpha of SB3's loss -mean(log alpha * gap), without autograd's graph
                 self.log_ent_coef.grad = -entropy_gap.mean().reshape(self.log_ent_coef.shape)
-            self.ent_coef_optimizer.step()
+            optimizers.step(self.ent_coef_optimizer)
         logs["ent_coef"].append(ent_coef)
         return ent_coef
 
@@ -121,9 +126,9 @@ class LeanSAC(SAC):
         critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
         assert isinstance(critic_loss, th.Tensor)
         logs["critic_loss"].append(critic_loss.detach())
-        critic.optimizer.zero_grad()
+        optimizers.zero_grad(critic.optimizer)
         critic_loss.backward()
-        critic.optimizer.step()
+        optimizers.step(critic.optimizer)
         return features.detach() if _stateless(critic.features_extractor) else None
 
     def _actor_step(self, observations: TensorObs, features: Optional[th.Tensor], actions_pi: th.Tensor,
@@ -141,9 +146,9 @@ class LeanSAC(SAC):
         min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
         actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
         logs["actor_loss"].append(actor_loss.detach())
-        self.actor.optimizer.zero_grad()
+        optimizers.zero_grad(self.actor.optimizer)
         actor_loss.backward(inputs=actor_parameters)
-        self.actor.optimizer.step()
+        optimizers.step(self.actor.optimizer)
 
     def _update_targets(self) -> None:
         """Polyak update of the target critics, two fused ops for all their tensors."""
@@ -155,18 +160,19 @@ class LeanSAC(SAC):
         polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
 
-def fused_adam(optimizer: OptimizerType) -> OptimizerType:
-    """``optimizer`` rebuilt as fused Adam (same class, parameter groups and settings) when it is a fresh
-    ``Adam``/``AdamW`` on CPU or CUDA floating-point parameters; otherwise ``optimizer`` itself."""
-    if type(optimizer) not in (th.optim.Adam, th.optim.AdamW) or optimizer.state:
-        return optimizer
-    if any(group.get("differentiable") for group in optimizer.param_groups):  # fused Adam refuses it
-        return optimizer
-    params = [p for group in optimizer.param_groups for p in group["params"]]
-    if not params or not all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params):
-        return optimizer
-    groups = [{**group, "fused": True, "foreach": None} for group in optimizer.param_groups]
-    return type(optimizer)(groups, **{**optimizer.defaults, "fused": True, "foreach": None})
+def _relus_in_place(module: th.nn.Module) -> None:
+    """Make every ``nn.ReLU`` that directly follows an ``nn.Linear`` in an ``nn.Sequential`` compute in place.
+
+    A linear layer's backward reads its input and weight, not its output, so overwriting that output
+    changes no value or gradient; it saves one activation-sized buffer per layer and forward (on this
+    CPU the elementwise ops after a matmul are memory-bound). The modules' state dicts are unchanged.
+    """
+    for sequential in module.modules():
+        if isinstance(sequential, th.nn.Sequential):
+            layers = list(sequential)
+            for previous, layer in zip(layers, layers[1:]):
+                if type(layer) is th.nn.ReLU and isinstance(previous, th.nn.Linear):
+                    layer.inplace = True
 
 
 def _gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
