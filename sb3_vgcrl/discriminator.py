@@ -421,6 +421,10 @@ class Discriminator(nn.Module):
         is the z its reward scores.
         """
         with th.no_grad():
+            if self.config.family == "gaussian" and self.config.std == "learned":
+                # distribution_from(params).sample() written out: the same torch.normal draw, then tanh
+                u = th.normal(params["mean"], params["log_std"].exp())
+                return self._inside_box(th.tanh(u) if self.use_tanh else u)
             return self._inside_box(self.distribution_from(params).sample())
 
     def mode_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:

@@ -8,7 +8,8 @@ SB3's ``SAC.train`` (2.x) per gradient step, and what this one does instead:
 - the critic's features of the observations (CombinedExtractor: flatten and concatenate the dict
   keys) are computed for the critic loss and again for the actor loss: here once, when the
   critic's extractor has no parameters or buffers (then both are the same numbers);
-- the target update loops over the critics' tensors with two ops each: here two ``_foreach`` ops;
+- the target update walks the critics' modules and loops over their tensors with two ops each: here
+  two ``_foreach`` ops over tensor lists made once;
 - four ``.item()`` per gradient step (a device sync each on a GPU): here the scalars stay tensors and
   are gathered once per ``train()`` call;
 - the actor's, critics' and entropy coefficient's Adam loop over their tensors in Python, several ops
@@ -152,12 +153,26 @@ class LeanSAC(SAC):
 
     def _update_targets(self) -> None:
         """Polyak update of the target critics, two fused ops for all their tensors."""
+        targets, sources = self._polyak_tensors
         with th.no_grad():
-            targets: List[th.Tensor] = list(self.critic_target.parameters())
-            sources: List[th.Tensor] = list(self.critic.parameters())
             th._foreach_mul_(targets, 1 - self.tau)
             th._foreach_add_(targets, sources, alpha=self.tau)
-        polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+        if self.batch_norm_stats:
+            polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+
+    @property
+    def _polyak_tensors(self) -> Tuple[List[th.Tensor], List[th.Tensor]]:
+        """The target critics' parameters and the critics', listed once per pair of modules (walking
+        them at every step cost 0.03 ms); a load copies into these same tensors."""
+        modules = (self.critic_target, self.critic)
+        cache = self.__dict__.get("_polyak_cache")
+        if cache is None or cache[0] != modules:  # modules compare by identity
+            tensors: Tuple[List[th.Tensor], List[th.Tensor]] = (list(self.critic_target.parameters()), list(self.critic.parameters()))
+            cache = self.__dict__["_polyak_cache"] = (modules, tensors)
+        return cache[1]
+
+    def _excluded_save_params(self) -> List[str]:
+        return super()._excluded_save_params() + ["_polyak_cache"]
 
 
 def _relus_in_place(module: th.nn.Module) -> None:

@@ -294,3 +294,16 @@ def test_written_out_diagonal_density_equals_torch_distributions(std, tanh):
     th.testing.assert_close(ours, torchs, rtol=1e-5, atol=1e-5)
     for ours_grad, torch_grad in zip(our_grads, torch_grads):
         th.testing.assert_close(ours_grad, torch_grad, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("tanh", [None, False])
+def test_written_out_sample_equals_torch_distributions(tanh):
+    """sample_from's learned-std Gaussian draw equals distribution_from(params).sample() from the same seed."""
+    q = make(std="learned", tanh=tanh)
+    params = q.params(th.randn(BATCH, DIM_G))
+    th.manual_seed(11)
+    ours = q.sample_from(params)
+    th.manual_seed(11)
+    torchs = q._inside_box(q.distribution_from(params).sample())
+    assert ours.shape == (BATCH, G) and not ours.requires_grad
+    th.testing.assert_close(ours, torchs, rtol=0, atol=1e-7)

@@ -93,6 +93,7 @@ def test_optimizers_are_fused_unless_the_user_chooses(tmp_path):
     lean.save(tmp_path / "lean")
     loaded = LeanSAC.load(tmp_path / "lean", env=gym.make("Pendulum-v1"), device="cpu")
     assert loaded.critic.optimizer.defaults["fused"]
+    assert "_polyak_cache" in vars(lean) and "_polyak_cache" not in vars(loaded), "the target update's tensor lists are not saved"
     relus = [m for m in loaded.policy.modules() if isinstance(m, th.nn.ReLU)]
     assert relus and all(m.inplace for m in relus), "ReLUs after linear layers work in place, after a load too"
     steps = [state["step"] for state in loaded.critic.optimizer.state.values()]
