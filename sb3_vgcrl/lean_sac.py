@@ -5,9 +5,11 @@ SB3's ``SAC.train`` (2.x) per gradient step, and what this one does instead:
 - the actor loss backpropagates into the critics' weights, whose gradients the next critic step
   zeroes unread: here the actor's backward differentiates the actor's parameters only
   (``backward(inputs=...)``), so autograd skips the critics' weight gradients;
-- the critic's features of the observations (CombinedExtractor: flatten and concatenate the dict
-  keys) are computed for the critic loss and again for the actor loss: here once, when the
-  critic's extractor has no parameters or buffers (then both are the same numbers);
+- the features of a batch (CombinedExtractor: flatten and concatenate the dict keys) are computed by
+  every network that reads it, four times per step: here once per batch of observations and once
+  per batch of next observations, when the actor's, critic's and target's extractors are the same
+  parameterless SB3 extractor (then all give the same numbers), and the critic's once for both of
+  its losses when only its extractor is parameterless;
 - the target update walks the critics' modules and loops over their tensors with two ops each: here
   two ``_foreach`` ops over tensor lists made once;
 - four ``.item()`` per gradient step (a device sync each on a GPU): here the scalars stay tensors and
@@ -30,15 +32,17 @@ the loop, by about 1e-8 per step).
 """
 
 import math
-from typing import Any, Dict, List, Optional, Tuple, Union
+from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import SAC
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 
 from sb3_vgcrl import optimizers
 
@@ -74,10 +78,10 @@ class LeanSAC(SAC):
             discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
             if self.use_sde:
                 self.actor.reset_noise()
-            actions_pi, log_prob = _action_log_prob(self.actor, replay_data.observations)
+            actions_pi, log_prob, actor_features = _action_log_prob(self.actor, replay_data.observations)
             log_prob = log_prob.reshape(-1, 1)
             ent_coef = self._entropy_step(log_prob, logs)
-            features = self._critic_step(replay_data, discounts, ent_coef, logs)
+            features = self._critic_step(replay_data, discounts, ent_coef, logs, actor_features)
             self._actor_step(replay_data.observations, features, actions_pi, log_prob, ent_coef, actor_parameters, logs)
             if gradient_step % self.target_update_interval == 0:
                 self._update_targets()
@@ -108,21 +112,29 @@ class LeanSAC(SAC):
         return ent_coef
 
     def _critic_step(self, replay_data: Samples, discounts: Union[th.Tensor, float], ent_coef: th.Tensor,
-                     logs: Dict[str, List[th.Tensor]]) -> Optional[th.Tensor]:
+                     logs: Dict[str, List[th.Tensor]], actor_features: Optional[th.Tensor] = None) -> Optional[th.Tensor]:
         """One step of the critics on the TD targets of ``replay_data``.
 
+        :param actor_features: the actor's features of the observations, or ``None``; used as the
+            critic's when the policy's extractors are interchangeable (see ``_policy_facts``).
         :return: the critic's features of the observations ``(batch, features_dim)`` when the actor
             step may reuse them, else ``None``.
         """
+        facts = self._policy_facts
         with th.no_grad():
-            next_actions, next_log_prob = _action_log_prob(self.actor, replay_data.next_observations)
-            next_q_values = th.cat(self.critic_target(replay_data.next_observations, next_actions), dim=1)
+            next_actions, next_log_prob, next_features = _action_log_prob(self.actor, replay_data.next_observations)
+            if next_features is None or not facts.features_shared:
+                next_features = _critic_features(self.critic_target, replay_data.next_observations)
+            next_q_values = th.cat(_q_values(self.critic_target, next_features, next_actions), dim=1)
             next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
             next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
             target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
 
         critic = self.critic
-        features = _critic_features(critic, replay_data.observations)
+        if actor_features is not None and facts.features_shared:
+            features = actor_features
+        else:
+            features = _critic_features(critic, replay_data.observations)
         current_q_values = _q_values(critic, features, replay_data.actions)
         critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
         assert isinstance(critic_loss, th.Tensor)
@@ -130,7 +142,7 @@ class LeanSAC(SAC):
         optimizers.zero_grad(critic.optimizer)
         critic_loss.backward()
         optimizers.step(critic.optimizer)
-        return features.detach() if _stateless(critic.features_extractor) else None
+        return features.detach() if facts.critic_features_fixed else None
 
     def _actor_step(self, observations: TensorObs, features: Optional[th.Tensor], actions_pi: th.Tensor,
                     log_prob: th.Tensor, ent_coef: th.Tensor, actor_parameters: List[th.Tensor],
@@ -153,7 +165,8 @@ class LeanSAC(SAC):
 
     def _update_targets(self) -> None:
         """Polyak update of the target critics, two fused ops for all their tensors."""
-        targets, sources = self._polyak_tensors
+        facts = self._policy_facts
+        targets, sources = facts.targets, facts.sources
         with th.no_grad():
             th._foreach_mul_(targets, 1 - self.tau)
             th._foreach_add_(targets, sources, alpha=self.tau)
@@ -161,18 +174,38 @@ class LeanSAC(SAC):
             polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
     @property
-    def _polyak_tensors(self) -> Tuple[List[th.Tensor], List[th.Tensor]]:
-        """The target critics' parameters and the critics', listed once per pair of modules (walking
-        them at every step cost 0.03 ms); a load copies into these same tensors."""
-        modules = (self.critic_target, self.critic)
-        cache = self.__dict__.get("_polyak_cache")
+    def _policy_facts(self) -> "_PolicyFacts":
+        """What the step needs to know of the actor, critic and target critic, found once per set of
+        modules (walking them at every step cost 0.03-0.05 ms); a load copies into the same tensors."""
+        modules = (self.actor, self.critic, self.critic_target)
+        cache = self.__dict__.get("_policy_facts_cache")
         if cache is None or cache[0] != modules:  # modules compare by identity
-            tensors: Tuple[List[th.Tensor], List[th.Tensor]] = (list(self.critic_target.parameters()), list(self.critic.parameters()))
-            cache = self.__dict__["_polyak_cache"] = (modules, tensors)
+            cache = self.__dict__["_policy_facts_cache"] = (modules, _PolicyFacts.of(*modules))
         return cache[1]
 
     def _excluded_save_params(self) -> List[str]:
-        return super()._excluded_save_params() + ["_polyak_cache"]
+        return super()._excluded_save_params() + ["_policy_facts_cache"]
+
+
+class _PolicyFacts(NamedTuple):
+    """Facts of one SAC policy's modules that hold until the modules are replaced."""
+
+    #: the target critics' parameters and the critics', in the same order (the Polyak update's lists)
+    targets: List[th.Tensor]
+    sources: List[th.Tensor]
+    #: the critic's extractor has no parameters or buffers: its features of a batch do not change with a step
+    critic_features_fixed: bool
+    #: the actor's, critic's and target's extractors are the same parameterless SB3 extractor (Flatten or
+    #: Combined, same image normalisation), so the actor's features of a batch are the critics' too
+    features_shared: bool
+
+    @classmethod
+    def of(cls, actor: Any, critic: Any, critic_target: Any) -> "_PolicyFacts":
+        extractors = [module.features_extractor for module in (actor, critic, critic_target)]
+        shared = (type(extractors[0]) in (FlattenExtractor, CombinedExtractor)
+                  and all(type(e) is type(extractors[0]) and _stateless(e) for e in extractors)
+                  and len({module.normalize_images for module in (actor, critic, critic_target)}) == 1)
+        return cls(list(critic_target.parameters()), list(critic.parameters()), _stateless(critic.features_extractor), shared)
 
 
 def _relus_in_place(module: th.nn.Module) -> None:
@@ -203,24 +236,29 @@ def _gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
     return out
 
 
-def _action_log_prob(actor: Any, observations: TensorObs) -> Tuple[th.Tensor, th.Tensor]:
+def _action_log_prob(actor: Any, observations: TensorObs) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:
     """SB3's ``Actor.action_log_prob`` for its squashed diagonal Gaussian: the same random draw and formulas
     (torch's ``Normal.rsample`` and ``log_prob``, SB3's tanh correction with its epsilon), without building
     the distribution objects or validating their arguments (about 0.13 ms per call on this machine).
     Other actors (gSDE, other distributions) go through SB3's method.
 
-    :return: the squashed actions ``(batch, action_dim)`` and their log-probabilities ``(batch,)``.
+    :return: the squashed actions ``(batch, action_dim)``, their log-probabilities ``(batch,)``, and the
+        actor's features of ``observations`` ``(batch, features_dim)`` (``None`` through SB3's method).
     """
     dist = actor.action_dist
     if actor.use_sde or type(dist) is not SquashedDiagGaussianDistribution:
-        return actor.action_log_prob(observations)
-    mean_actions, log_std, _ = actor.get_action_dist_params(observations)
+        return (*actor.action_log_prob(observations), None)
+    # SB3's Actor.get_action_dist_params without gSDE, keeping the features
+    features = actor.extract_features(observations, actor.features_extractor)
+    latent_pi = actor.latent_pi(features)
+    mean_actions = actor.mu(latent_pi)
+    log_std = th.clamp(actor.log_std(latent_pi), LOG_STD_MIN, LOG_STD_MAX)
     std = log_std.exp()
     gaussian_actions = mean_actions + th.empty_like(mean_actions).normal_() * std
     actions = th.tanh(gaussian_actions)
     log_prob = -((gaussian_actions - mean_actions) ** 2) / (2 * std**2) - std.log() - _LOG_SQRT_2PI
     log_prob = log_prob.sum(dim=1) - th.log(1 - actions**2 + dist.epsilon).sum(dim=1)
-    return actions, log_prob
+    return actions, log_prob, features
 
 
 def _critic_features(critic: Any, observations: TensorObs) -> th.Tensor:

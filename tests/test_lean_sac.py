@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import SAC
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from sb3_vgcrl import VGCRLSAC, Discriminator, LeanSAC, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
@@ -61,6 +62,34 @@ def test_the_lean_step_equals_sb3_sac_train(target_update_interval, ent_coef, n_
     for _ in _train_alike(models):
         _assert_same(sac, lean)
     th.testing.assert_close(lean.critic_target.state_dict(), sac.critic_target.state_dict(), rtol=1e-5, atol=1e-5)
+    assert lean._policy_facts.features_shared, "MlpPolicy's FlattenExtractors: the actor's features serve the critics"
+
+
+class _LearnedExtractor(BaseFeaturesExtractor):
+    """A features extractor with parameters: its features must not be shared or reused across a step."""
+
+    def __init__(self, observation_space, features_dim=8):
+        super().__init__(observation_space, features_dim)
+        self.linear = th.nn.Linear(observation_space.shape[0], features_dim)
+
+    def forward(self, observations):
+        return th.tanh(self.linear(observations))
+
+
+@pytest.mark.parametrize("share_features_extractor", [False, True])
+def test_the_lean_step_equals_sb3_with_a_learned_extractor(share_features_extractor):
+    models = []
+    for algo in (SAC, LeanSAC):
+        model = algo("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=200, batch_size=64, seed=0, device="cpu",
+                     policy_kwargs=dict(net_arch=[32], features_extractor_class=_LearnedExtractor,
+                                        share_features_extractor=share_features_extractor))
+        model.learn(200)
+        models.append(model)
+    sac, lean = models
+    facts = lean._policy_facts
+    assert not facts.features_shared and not facts.critic_features_fixed
+    for _ in _train_alike(models):
+        _assert_same(sac, lean)
 
 
 @pytest.mark.parametrize("spectral_norm", [0.0, 2.0])
@@ -83,6 +112,7 @@ def test_vgcrl_sac_step_equals_sb3_sac_train_on_the_same_batch(spectral_norm):
         _assert_same(reference, model)
         th.testing.assert_close(model.discriminator.state_dict(), reference.discriminator.state_dict(), rtol=1e-5, atol=1e-5)
         assert model.disc_n_updates == reference.disc_n_updates
+    assert model._policy_facts.features_shared, "MultiInputPolicy's CombinedExtractors: features once per batch"
 
 
 def test_optimizers_are_fused_unless_the_user_chooses(tmp_path):
@@ -93,7 +123,7 @@ def test_optimizers_are_fused_unless_the_user_chooses(tmp_path):
     lean.save(tmp_path / "lean")
     loaded = LeanSAC.load(tmp_path / "lean", env=gym.make("Pendulum-v1"), device="cpu")
     assert loaded.critic.optimizer.defaults["fused"]
-    assert "_polyak_cache" in vars(lean) and "_polyak_cache" not in vars(loaded), "the target update's tensor lists are not saved"
+    assert "_policy_facts_cache" in vars(lean) and "_policy_facts_cache" not in vars(loaded), "the step's cached facts are not saved"
     relus = [m for m in loaded.policy.modules() if isinstance(m, th.nn.ReLU)]
     assert relus and all(m.inplace for m in relus), "ReLUs after linear layers work in place, after a load too"
     steps = [state["step"] for state in loaded.critic.optimizer.state.values()]
@@ -154,7 +184,7 @@ def test_action_log_prob_equals_sb3s(use_sde):
     actor = model.actor
     observations = th.randn(64, *model.observation_space.shape)
     results = []
-    for method in (actor.action_log_prob, lambda obs: _action_log_prob(actor, obs)):
+    for method in (actor.action_log_prob, lambda obs: _action_log_prob(actor, obs)[:2]):
         th.manual_seed(7)
         if use_sde:
             actor.reset_noise()
