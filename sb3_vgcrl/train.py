@@ -284,16 +284,23 @@ def resumed_args(args: argparse.Namespace, argv: List[str]) -> argparse.Namespac
     defaults = vars(build_parser().parse_args([]))
     given = [key for key, value in vars(args).items() if key not in RESUME_FLAGS and value != defaults[key]]
     if given:
-        flags = ", ".join("--" + key.replace("_", "-") for key in given)
+        flags = ", ".join(_flag(key) for key in given)
+        *others, last = [_flag(key) for key in RESUME_FLAGS if key != "resume"]
         raise UserError(f"--resume: runs the command the run was started with; drop {flags} "
-                        f"(only --device, --num-threads, --verbose and --progress may change)")
+                        f"(only {', '.join(others)} and {last} may change)")
     recorded = yaml.safe_load(recorded_files[0].read_text())
     resumed = argparse.Namespace(**{**defaults, **recorded})
     for key in RESUME_FLAGS:
-        if key == "resume" or f"--{key}" in argv:
+        flag = _flag(key)
+        if key == "resume" or any(word == flag or word.startswith(flag + "=") for word in argv):
             setattr(resumed, key, getattr(args, key))
     resumed.resume = str(folder)
     return resumed
+
+
+def _flag(key: str) -> str:
+    """The command-line flag of an ``args`` key: ``num_threads`` -> ``--num-threads``."""
+    return "--" + key.replace("_", "-")
 
 
 def atomic_text(path: pathlib.Path, text: str) -> None:

@@ -140,6 +140,19 @@ def test_resume_refuses_other_flags_and_other_folders(tmp_path):
     result = run("sb3_vgcrl.train", "--resume", str(tmp_path), "-n", "5", "--seed", "2", check=False)
     assert result.returncode == 2
     assert "--resume: runs the command the run was started with; drop --n-timesteps, --seed" in result.stderr
+    assert "(only --device, --num-threads, --verbose and --progress may change)" in result.stderr
+
+
+@pytest.mark.parametrize("given, expected", [([], (1, "cpu")), (["--num-threads", "2", "--device=cuda"], (2, "cuda"))])
+def test_resume_takes_the_flags_that_may_change_from_its_command_line(tmp_path, given, expected):
+    """Multi-word flags (``--num-threads``) and ``--flag=value`` count as given; the rest comes from args.yml."""
+    from sb3_vgcrl.train import build_parser, resumed_args
+
+    (tmp_path / ENV).mkdir()
+    (tmp_path / ENV / "args.yml").write_text(yaml.safe_dump({"env": ENV, "num_threads": 1, "device": "cpu", "seed": 4}))
+    argv = ["--resume", str(tmp_path), *given]
+    resumed = resumed_args(build_parser().parse_args(argv), argv)
+    assert (resumed.num_threads, resumed.device) == expected and resumed.seed == 4 and resumed.env == ENV
 
 
 def test_i_on_a_checkpoint_takes_its_own_buffer_and_never_another(tmp_path):
