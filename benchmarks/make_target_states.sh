@@ -1,17 +1,21 @@
 #!/usr/bin/env bash
-# Trains the velocity-conditioned experts and writes the shipped target-state sets.
-# Budgets are what 2 CPU cores allow in a session (see each set's metadata for its tracking error).
-# Usage: [VERSION=v5] bash benchmarks/make_target_states.sh [HALFCHEETAH_STEPS ANT_STEPS HUMANOID_STEPS]
-# (VERSION: the MuJoCo env version, v4 by default)
+# Trains one velocity-conditioned expert per robot (on v4; v4 and v5 share the dynamics and the
+# observation prefix the expert reads) and writes the shipped v4 and v5 target-state sets from it.
+# Resumable: the same command continues each expert from its newest checkpoint (experts/<Env>_checkpoints/).
+# Usage: bash benchmarks/make_target_states.sh [ROBOT ...]   (default: HalfCheetah Ant Humanoid)
+# Budgets: STEPS_HalfCheetah=... STEPS_Ant=... STEPS_Humanoid=... override the ones below.
+# Two cores: run `... HalfCheetah Humanoid` and `... Ant` side by side (one torch thread each).
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
-steps=("${1:-40000}" "${2:-30000}" "${3:-20000}")
-version=${VERSION:-v4}
-envs=("HalfCheetah-$version" "Ant-$version" "Humanoid-$version")
+declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-200000} [Ant]=${STEPS_Ant:-400000} [Humanoid]=${STEPS_Humanoid:-400000})
+robots=("${@:-HalfCheetah Ant Humanoid}")
 mkdir -p experts benchmarks/results/experts
-for i in 0 1 2; do
-  env=${envs[$i]}
-  python -m sb3_vgcrl.experts train --env "$env" -n "${steps[$i]}" --learning-starts 5000 -o "experts/$env.zip"
-  python -m sb3_vgcrl.experts collect --env "$env" --model "experts/$env.zip" -o "sb3_vgcrl/data/target_states_$env.npz"
-  cp "experts/$env.json" "benchmarks/results/experts/$env.json"
+for robot in ${robots[@]}; do
+  expert="experts/$robot-v4.zip"
+  python -m sb3_vgcrl.experts train --env "$robot-v4" -n "${steps[$robot]}" --learning-starts 5000 -o "$expert"
+  cp "experts/$robot-v4.json" "benchmarks/results/experts/$robot-v4.json"
+  for version in v4 v5; do
+    python -m sb3_vgcrl.experts collect --env "$robot-$version" --model "$expert" \
+      -o "sb3_vgcrl/data/target_states_$robot-$version.npz"
+  done
 done

@@ -8,7 +8,9 @@ Finds the run like ``sb3_vgcrl.enjoy`` (``--env``, ``-f``, ``--exp-id``, ``--loa
 evaluations: SB3's ``evaluate_policy`` on the run's eval env, seeded as in training, for as many episodes
 (``--eval-seed``, ``--n-episodes`` change them), so a run's last evaluation and ``evaluate`` on its final
 model agree. Coverage and LGR come from rollouts seeded with ``--seed``. LGR uses ``--target-states`` (a shipped set's name or a ``.npz``);
-by default the set shipped for ``--env`` when there is one, else LGR is not computed.
+by default the set shipped for ``--env`` when there is one, else LGR is not computed. Below the
+row, the set's reference scores on the same targets: a zero-action policy's and the expert's (LGR(z)
+through this model's q), so that a number reads against standing still and against the expert.
 """
 
 import argparse
@@ -68,6 +70,9 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
           f"{n_episodes} episodes, seed {eval_seed})")
     print(f"{args.env:<24} {show(metrics['F']):>8} / {show(metrics['LGR_v']):>8} / {show(metrics['LGR_z']):>8}   "
           f"{show(metrics['coverage']):>8}{fine_value}")
+    if metrics.get("LGR_v_zero") is not None:  # the set's reference scores, on the same targets
+        print(f"{'  zero-action policy':<24} {'':>8} / {show(metrics['LGR_v_zero']):>8} / {show(metrics['LGR_z_zero']):>8}")
+        print(f"{'  expert':<24} {'':>8} / {show(metrics['LGR_v_expert']):>8} / {show(metrics['LGR_z_expert']):>8}")
     if args.json:
         settings = {"env": args.env, "model": str(model_path), "target_states": name, "n_targets": args.n_targets,
                     "n_episodes": n_episodes, "eval_seed": eval_seed, "episode_steps": args.episode_steps, "seed": args.seed,

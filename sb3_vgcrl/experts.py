@@ -21,7 +21,7 @@ import json
 import pathlib
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import gymnasium as gym
 import numpy as np
@@ -29,10 +29,16 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.monitor import Monitor
 
+from sb3_vgcrl import metrics
 from sb3_vgcrl.atomic import atomic_open, with_suffix
+from sb3_vgcrl.callbacks import SafeCheckpointCallback
 from sb3_vgcrl.envs.layouts import VELOCITY_LAYOUTS, VelocityLayout, velocity_layout
+from sb3_vgcrl.lean_sac import LeanSAC
+from sb3_vgcrl.runs import CHECKPOINT_PREFIX, checkpoint_step
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: formats ``load_target_states`` reads (1: no reference rollouts)
+READABLE_FORMATS = (1, 2)
 TARGET_SPEEDS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0)
 STATES_PER_TARGET = 6
 
@@ -47,21 +53,35 @@ def huber(x: np.ndarray, delta: float = 1.0) -> np.ndarray:
     return np.where(abs_x <= delta, 0.5 * x**2, delta * (abs_x - 0.5 * delta))
 
 
+#: The observation prefix an expert reads, per robot: ``qpos[2:]`` then ``qvel``, the entries that
+#: v4 and v5 share (v5's default observation adds contact forces, Humanoid's both versions add
+#: inertias and forces that are functions of these or of the action). One expert per robot then
+#: serves both versions, whose dynamics are the same; the sets still store each env's own observation.
+EXPERT_OBS_DIMS: Dict[str, int] = {"HalfCheetah": 17, "Ant": 27, "Humanoid": 45}
+
+
+def expert_obs_dim(env_id: str, full_dim: int) -> int:
+    """How many leading observation entries the expert of ``env_id``'s robot reads."""
+    return min(EXPERT_OBS_DIMS.get(env_id.split("-")[0], full_dim), full_dim)
+
+
 class TargetVelocityWrapper(gym.Wrapper):
     """The target-velocity task: reward ``alive_bonus - sum_axes Huber(v_target - v)``.
 
     The target is drawn from ``TARGET_SPEEDS^axes`` at each reset (or given as
-    ``options["target_velocity"]``) and appended to the observation. The alive bonus
-    (decision, default 1) keeps the reward of staying up positive, so the env's own
-    termination on falling is a penalty, not a way out.
+    ``options["target_velocity"]``) and appended to the first ``obs_dim`` entries of the env's
+    observation (all by default). The alive bonus (decision, default 1) keeps the reward of
+    staying up positive, so the env's own termination on falling is a penalty, not a way out.
+    ``info["observation"]`` holds the env's whole observation.
     """
 
-    def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: float = 1.0):
+    def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: float = 1.0, obs_dim: Optional[int] = None):
         super().__init__(env)
         self.layout, self.alive_bonus = layout, float(alive_bonus)
         self.targets = target_velocities(len(layout.info_keys))
         assert isinstance(env.observation_space, spaces.Box), "a Box observation"
-        low, high = env.observation_space.low, env.observation_space.high
+        self.obs_dim = env.observation_space.shape[0] if obs_dim is None else int(obs_dim)
+        low, high = env.observation_space.low[: self.obs_dim], env.observation_space.high[: self.obs_dim]
         speed = max(abs(s) for s in TARGET_SPEEDS)
         n_axes = len(layout.info_keys)
         self.observation_space = spaces.Box(np.concatenate([low, np.full(n_axes, -speed)]).astype(np.float32),
@@ -75,73 +95,221 @@ class TargetVelocityWrapper(gym.Wrapper):
             self.target = np.asarray(options["target_velocity"], dtype=np.float32).reshape(len(self.layout.info_keys))
         else:
             self.target = self.targets[self.np_random.integers(len(self.targets))]
+        info["observation"] = obs
         return self._obs(obs), info
 
     def _obs(self, obs: np.ndarray) -> np.ndarray:
-        return np.concatenate([obs, self.target]).astype(np.float32)
+        return np.concatenate([obs[: self.obs_dim], self.target]).astype(np.float32)
 
     def step(self, action):
         obs, _, terminated, truncated, info = self.env.step(action)
         velocity = np.array([info[key] for key in self.layout.info_keys])
         info["velocity_error"] = np.abs(self.target - velocity)
+        info["observation"] = obs
         reward = self.alive_bonus - float(huber(self.target - velocity).sum())
         return self._obs(obs), reward, terminated, truncated, info
 
 
-def make_task_env(env_id: str, **kwargs: Any) -> TargetVelocityWrapper:
-    return TargetVelocityWrapper(gym.make(env_id, **kwargs), velocity_layout(env_id))
+def make_task_env(env_id: str, obs_dim: Optional[int] = None, **kwargs: Any) -> TargetVelocityWrapper:
+    """The task on ``gym.make(env_id, **kwargs)``; the expert reads ``obs_dim`` entries (by default
+    :func:`expert_obs_dim`'s prefix)."""
+    env = gym.make(env_id, **kwargs)
+    assert env.observation_space.shape is not None
+    obs_dim = expert_obs_dim(env_id, env.observation_space.shape[0]) if obs_dim is None else obs_dim
+    return TargetVelocityWrapper(env, velocity_layout(env_id), obs_dim=obs_dim)
+
+
+class _ExpertCheckpoint(SafeCheckpointCallback):
+    """Checkpoints (model and replay buffer) that also record the training seconds spent so far."""
+
+    def __init__(self, *args: Any, seconds_before: float = 0.0, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.seconds_before, self.started = seconds_before, time.time()
+
+    def seconds(self) -> float:
+        return self.seconds_before + time.time() - self.started
+
+    def save_checkpoint(self) -> pathlib.Path:
+        path = super().save_checkpoint()
+        with atomic_open(pathlib.Path(self.save_path) / "progress.json", "w") as file:
+            json.dump({"num_timesteps": self.model.num_timesteps, "seconds": round(self.seconds(), 1),
+                       "checkpoint": path.name}, file)
+        return path
+
+
+def checkpoint_folder(out: pathlib.Path) -> pathlib.Path:
+    """Where the expert ``out`` keeps its checkpoints: ``<out without .zip>_checkpoints/``."""
+    out = with_suffix(out, "zip")
+    return out.with_name(f"{out.stem}_checkpoints")
 
 
 def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0, verbose: int = 0,
-                 **sac_kwargs: Any):
-    """SB3 SAC (default hyperparameters) on the target-velocity task; saved to ``out``."""
-    model = SAC("MlpPolicy", Monitor(make_task_env(env_id)), seed=seed, verbose=verbose, **sac_kwargs)
-    start = time.time()
-    model.learn(n_timesteps, progress_bar=False)
-    with atomic_open(with_suffix(out, "zip")) as file:
+                 save_freq: int = 10_000, **sac_kwargs: Any) -> Tuple[SAC, float]:
+    """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
+    task, saved to ``out``. Resumable: a checkpoint (model and replay buffer) every ``save_freq`` steps
+    in :func:`checkpoint_folder`; the same call continues from the newest one to ``n_timesteps`` in all
+    (``sac_kwargs`` then apply only to a new model).
+
+    :return: the model and the training seconds over all calls.
+    """
+    folder, out = checkpoint_folder(out), with_suffix(out, "zip")
+    env = Monitor(make_task_env(env_id))
+    progress = folder / "progress.json"
+    newest = folder / json.loads(progress.read_text())["checkpoint"] if progress.is_file() else None
+    if newest is not None and newest.is_file():
+        model = LeanSAC.load(newest, env=env, device="cpu")
+        step = checkpoint_step(newest)
+        model.load_replay_buffer(folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl")
+        seconds_before = float(json.loads(progress.read_text())["seconds"])
+        if verbose:
+            print(f"expert: continuing {newest} ({model.num_timesteps} of {n_timesteps} steps)")
+    else:
+        model = LeanSAC("MlpPolicy", env, seed=seed, verbose=verbose, device="cpu", **sac_kwargs)
+        seconds_before = 0.0
+    checkpoints = _ExpertCheckpoint(save_freq, str(folder), CHECKPOINT_PREFIX, save_replay_buffer=True,
+                                    seconds_before=seconds_before)
+    remaining = n_timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=checkpoints, reset_num_timesteps=False, progress_bar=False)
+        checkpoints.save_checkpoint()  # the next call continues from exactly here
+    with atomic_open(out) as file:
         model.save(file)  # type: ignore[arg-type]  # a binary file
-    return model, time.time() - start
+    return model, checkpoints.seconds()
 
 
-def collect_target_states(env_id: str, model, states_per_target: int = STATES_PER_TARGET, episode_steps: int = 1000,
-                          seed: int = 0) -> Dict[str, Any]:
-    """Roll the expert out once per target velocity and sample states from the second half.
+#: How close a kept state's own velocity (its observation's velocity entries) is to its target, m/s:
+#: |v_x - v*| for one axis (HalfCheetah), the Euclidean distance in x-y for two (Ant, Humanoid).
+TOLERANCES: Dict[int, float] = {1: 0.15, 2: 0.3}
+#: Steps before a termination (a fall) that are not steady gait.
+FALL_MARGIN = 100
 
-    :return: arrays ``observations`` ``(n, obs_dim)`` (the env's own observation, without the
-        target), ``target_velocity`` ``(n, axes)``, ``positions`` ``(n, axes)`` (torso x(-y)),
-        ``tracking_error`` ``(targets, axes)`` (mean |v - v_target| over each episode's second half).
+
+def state_velocity_errors(observations: np.ndarray, targets: np.ndarray, velocity_indices: Sequence[int]) -> np.ndarray:
+    """``||s[velocity_indices] - v*||`` per state, ``(n,)`` m/s, from observations ``(n, obs_dim)``
+    and their targets ``(n, axes)``."""
+    return np.linalg.norm(observations[:, list(velocity_indices)] - targets, axis=1)
+
+
+def _expert_env(env_id: str, model: Any, **kwargs: Any) -> TargetVelocityWrapper:
+    """The task env whose expert observation has the width ``model`` reads (an expert of either version)."""
+    n_axes = len(velocity_layout(env_id).info_keys)
+    return make_task_env(env_id, obs_dim=int(model.observation_space.shape[0]) - n_axes, **kwargs)
+
+
+def collect_target_states(env_id: str, model: Any, states_per_target: int = STATES_PER_TARGET, episode_steps: int = 1000,
+                          seed: int = 0, tolerance: Optional[float] = None, episodes_per_target: int = 5,
+                          warmup_steps: Optional[int] = None) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
+    """Roll the expert out on each target velocity and keep states of its steady gait that sit at the target.
+
+    Per target, up to ``episodes_per_target`` episodes (deterministic policy); steady gait is every step
+    from ``warmup_steps`` (default half the episode) on, less the last ``FALL_MARGIN`` steps of an
+    episode that ended in a fall. A state qualifies when its own velocity, read from its observation,
+    is within ``tolerance`` (default ``TOLERANCES[axes]``; ``inf`` keeps every steady state) of the
+    target; ``states_per_target`` of them, evenly spaced through the qualifying ones, are kept. A target
+    with fewer qualifying states is dropped (and reported). The expert may be trained on the other
+    version of the env (:data:`EXPERT_OBS_DIMS`): the states are always ``env_id``'s own observations.
+
+    :return: the arrays (``observations`` ``(n, obs_dim)``, ``target_velocity`` and ``positions``
+        ``(n, axes)``, ``tracking_error`` ``(kept targets, axes)``: mean |v - v*| of the info velocity over
+        the steady steps) and a report for the metadata (tolerance, dropped targets, per-target errors).
     """
     layout = velocity_layout(env_id)
-    env = make_task_env(env_id, max_episode_steps=episode_steps)
-    rng = np.random.default_rng(seed)
+    n_axes = len(layout.info_keys)
+    tolerance = TOLERANCES[n_axes] if tolerance is None else float(tolerance)
+    warmup = episode_steps // 2 if warmup_steps is None else int(warmup_steps)
+    env = _expert_env(env_id, model, max_episode_steps=episode_steps)
+    enough = 20 * states_per_target
     observations, targets, positions, errors = [], [], [], []
+    per_target: Dict[str, Dict[str, Any]] = {}
+    dropped: List[List[float]] = []
     for index, target in enumerate(env.targets):
-        obs, _ = env.reset(seed=seed + index, options={"target_velocity": target})
-        trajectory, pos, errs = [], [], []
-        done = False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, info = env.step(action)
-            trajectory.append(obs[: -len(target)])
-            pos.append([info[key] for key in layout.position_keys])
-            errs.append(info["velocity_error"])
-            done = terminated or truncated
-        half = len(trajectory) // 2
-        chosen = rng.choice(np.arange(half, len(trajectory)), size=states_per_target, replace=len(trajectory) - half < states_per_target)
-        observations += [trajectory[i] for i in chosen]
-        positions += [pos[i] for i in chosen]
+        steady_obs: List[np.ndarray] = []
+        steady_pos: List[List[float]] = []
+        steady_err: List[np.ndarray] = []
+        n_qualifying, episodes = 0, 0
+        while episodes < episodes_per_target and n_qualifying < enough:
+            obs, _ = env.reset(seed=seed + 1000 * index + episodes, options={"target_velocity": target})
+            trace: List[Tuple[np.ndarray, List[float], np.ndarray]] = []
+            terminated = truncated = False
+            while not (terminated or truncated):
+                action, _ = model.predict(obs, deterministic=True)
+                obs, _, terminated, truncated, info = env.step(action)
+                trace.append((info["observation"], [info[key] for key in layout.position_keys], info["velocity_error"]))
+            steady = trace[warmup: len(trace) - (FALL_MARGIN if terminated else 0)]
+            steady_obs += [o for o, _, _ in steady]
+            steady_pos += [p for _, p, _ in steady]
+            steady_err += [e for _, _, e in steady]
+            if steady:
+                found = state_velocity_errors(np.array([o for o, _, _ in steady]), np.tile(target, (len(steady), 1)),
+                                              layout.obs_indices)
+                n_qualifying += int((found <= tolerance).sum())
+            episodes += 1
+        key = ",".join(f"{v:g}" for v in target)
+        if steady_obs:
+            all_obs = np.array(steady_obs, dtype=np.float32)
+            state_errors = state_velocity_errors(all_obs, np.tile(target, (len(all_obs), 1)), layout.obs_indices)
+            qualifying = np.flatnonzero(state_errors <= tolerance)
+        else:
+            state_errors, qualifying = np.zeros(0), np.zeros(0, dtype=int)
+        report = {"episodes": episodes, "steady_states": len(steady_obs), "qualifying_states": int(len(qualifying)),
+                  "steady_tracking_error": np.mean(steady_err, axis=0).round(4).tolist() if steady_err else None}
+        if len(qualifying) < states_per_target:
+            dropped.append([float(v) for v in target])
+            per_target[key] = {**report, "kept": False}
+            continue
+        chosen = qualifying[np.linspace(0, len(qualifying) - 1, states_per_target).round().astype(int)]
+        observations += [steady_obs[i] for i in chosen]
+        positions += [steady_pos[i] for i in chosen]
         targets += [target] * states_per_target
-        errors.append(np.mean(errs[half:], axis=0))
-    return {
-        "observations": np.array(observations, dtype=np.float32),
-        "target_velocity": np.array(targets, dtype=np.float32),
-        "positions": np.array(positions, dtype=np.float32),
-        "tracking_error": np.array(errors, dtype=np.float32),
+        errors.append(np.mean(steady_err, axis=0))
+        per_target[key] = {**report, "kept": True, "kept_state_error_mean": round(float(state_errors[chosen].mean()), 4),
+                           "kept_state_error_max": round(float(state_errors[chosen].max()), 4)}
+    obs_dim = env.env.observation_space.shape[0]  # type: ignore[index]
+    data = {
+        "observations": np.array(observations, dtype=np.float32).reshape(-1, obs_dim),
+        "target_velocity": np.array(targets, dtype=np.float32).reshape(-1, n_axes),
+        "positions": np.array(positions, dtype=np.float32).reshape(-1, n_axes),
+        "tracking_error": np.array(errors, dtype=np.float32).reshape(-1, n_axes),
     }
+    report = {"tolerance": tolerance, "episodes_per_target": episodes_per_target, "warmup_steps": warmup,
+              "targets_kept": len(env.targets) - len(dropped), "targets_total": len(env.targets),
+              "dropped_targets": dropped, "per_target": per_target}
+    return data, report
+
+
+def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_steps: int = 1000,
+                       seed: int = 0) -> Dict[str, np.ndarray]:
+    """The last ``metrics.LAST_FRACTION`` of one episode of the zero-action policy and one of the expert
+    per target ``(k, axes)``: the steps LGR reads, for the reference scores of :meth:`TargetStates.reference_scores`.
+
+    :return: ``reference_zero_observations`` ``(L, obs_dim)`` and ``reference_zero_positions`` ``(L, axes)``;
+        ``reference_expert_observations`` / ``_positions`` (the targets' segments one after the other) and
+        ``reference_expert_lengths`` ``(k,)``.
+    """
+    layout = velocity_layout(env_id)
+    env = _expert_env(env_id, model, max_episode_steps=episode_steps)
+
+    def episode(act: Any, target: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        obs, _ = env.reset(seed=seed, options={"target_velocity": target})
+        trace_o, trace_p, done = [], [], False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(act(obs))
+            trace_o.append(info["observation"])
+            trace_p.append([info[key] for key in layout.position_keys])
+            done = terminated or truncated
+        return metrics.last_steps(np.array(trace_o, dtype=np.float32)), metrics.last_steps(np.array(trace_p, dtype=np.float32))
+
+    zero = np.zeros(env.action_space.shape or (), dtype=np.float32)
+    zero_obs, zero_pos = episode(lambda obs: zero, np.asarray(targets[0]))
+    expert = [episode(lambda obs: model.predict(obs, deterministic=True)[0], np.asarray(t)) for t in targets]
+    return {"reference_zero_observations": zero_obs, "reference_zero_positions": zero_pos,
+            "reference_expert_observations": np.concatenate([o for o, _ in expert]),
+            "reference_expert_positions": np.concatenate([p for _, p in expert]),
+            "reference_expert_lengths": np.array([len(o) for o, _ in expert], dtype=np.int64)}
 
 
 def save_target_states(path: pathlib.Path, env_id: str, data: Dict[str, Any], metadata: Dict[str, Any]) -> None:
-    """Write a versioned set: arrays plus ``metadata`` (JSON) with env id, layout, budget, errors."""
+    """Write a versioned set (compressed): arrays plus ``metadata`` (JSON) with env id, layout, budget, errors."""
     layout = velocity_layout(env_id)
     meta = {
         "format_version": FORMAT_VERSION,
@@ -150,40 +318,83 @@ def save_target_states(path: pathlib.Path, env_id: str, data: Dict[str, Any], me
         "velocity_info_keys": list(layout.info_keys),
         "position_info_keys": list(layout.position_keys),
         "observation_layout": f"{env_id} default observation ({data['observations'].shape[1]} values)",
-        "mean_tracking_error": float(np.mean(data["tracking_error"])),
+        "mean_tracking_error": float(np.mean(data["tracking_error"])) if len(data["tracking_error"]) else None,
         **metadata,
     }
     with atomic_open(path) as file:
-        np.savez(file, metadata=np.array(json.dumps(meta)), **data)
+        np.savez_compressed(file, metadata=np.array(json.dumps(meta)), **data)
+
+
+#: The reference scores next to LGR: a zero-action policy's and the expert's, on the same targets.
+REFERENCE_KEYS = ("LGR_v_zero", "LGR_v_expert", "LGR_z_zero", "LGR_z_expert")
 
 
 @dataclasses.dataclass
 class TargetStates:
     """A loaded set. Shapes: ``observations`` ``(n, obs_dim)``, ``target_velocity`` and ``positions``
-    ``(n, axes)``, ``tracking_error`` ``(targets, axes)``; ``metadata`` as saved."""
+    ``(n, axes)``, ``tracking_error`` ``(targets, axes)``; ``metadata`` as saved; ``reference``: the
+    arrays of :func:`reference_rollouts` (empty for a set without them)."""
 
     observations: np.ndarray
     target_velocity: np.ndarray
     positions: np.ndarray
     tracking_error: np.ndarray
     metadata: Dict[str, Any]
+    reference: Dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     @property
     def velocity_obs_indices(self) -> List[int]:
         return list(self.metadata["velocity_obs_indices"])
 
     def goal_features(self, goal_indices: Optional[Sequence[int]] = None,
-                      goal_info_keys: Optional[Sequence[str]] = None) -> np.ndarray:
-        """g(s*) for each target state, as a LatentGoalWrapper with these settings computes it."""
+                      goal_info_keys: Optional[Sequence[str]] = None, observations: Optional[np.ndarray] = None,
+                      positions: Optional[np.ndarray] = None) -> np.ndarray:
+        """g(s) as a LatentGoalWrapper with these settings computes it, for each target state (or for the
+        given ``observations`` / ``positions`` of other states of this env)."""
+        observations = self.observations if observations is None else observations
+        positions = self.positions if positions is None else positions
         if goal_info_keys is not None:
             keys = list(self.metadata["position_info_keys"])
             missing = [k for k in goal_info_keys if k not in keys]
             if missing:
                 raise ValueError(f"goal_info_keys: {missing} are not stored in the target states (stored: {keys})")
-            return self.positions[:, [keys.index(k) for k in goal_info_keys]]
+            return positions[:, [keys.index(k) for k in goal_info_keys]]
         if goal_indices is not None:
-            return self.observations[:, list(goal_indices)]
-        return self.observations
+            return observations[:, list(goal_indices)]
+        return observations
+
+    def reference_scores(self, chosen: Optional[np.ndarray] = None, discriminator: Any = None,
+                         goal_indices: Optional[Sequence[int]] = None,
+                         goal_info_keys: Optional[Sequence[str]] = None) -> Dict[str, Optional[float]]:
+        """LGR_v(s) and LGR(z) of the zero-action policy and of the expert on the target states ``chosen``
+        (indices, all by default), with the definitions of :mod:`sb3_vgcrl.metrics` applied to the stored
+        last steps of their episodes. LGR(z) needs the model's q (``discriminator``: z* = mode q(z | g(s*))
+        against mode q(z | g(s_t))); without it, or for a set without reference rollouts, those are None.
+        """
+        scores: Dict[str, Optional[float]] = dict.fromkeys(REFERENCE_KEYS)
+        if not self.reference:
+            return scores
+        chosen = np.arange(len(self.observations)) if chosen is None else np.asarray(chosen)
+        targets = np.unique(self.target_velocity, axis=0)
+        ends = np.cumsum(self.reference["reference_expert_lengths"])
+        segments: Dict[str, List[Tuple[np.ndarray, np.ndarray]]] = {"zero": [], "expert": []}
+        for i in chosen:
+            k = int(np.flatnonzero((targets == self.target_velocity[i]).all(axis=1))[0])
+            start = ends[k] - self.reference["reference_expert_lengths"][k]
+            segments["expert"].append((self.reference["reference_expert_observations"][start:ends[k]],
+                                       self.reference["reference_expert_positions"][start:ends[k]]))
+            segments["zero"].append((self.reference["reference_zero_observations"], self.reference["reference_zero_positions"]))
+        z_star = None if discriminator is None else \
+            metrics.target_latents(discriminator, self.goal_features(goal_indices, goal_info_keys)[chosen])
+        for name, parts in segments.items():
+            goals = [self.goal_features(goal_indices, goal_info_keys, o, p) for o, p in parts]
+            episodes = metrics.Rollouts(np.zeros((len(parts), 0)) if z_star is None else z_star, goals,
+                                        [o for o, _ in parts], [p for _, p in parts])
+            scores[f"LGR_v_{name}"] = metrics.velocity_goal_reaching(episodes, self.observations[chosen],
+                                                                     self.velocity_obs_indices, last_fraction=1.0)
+            if discriminator is not None:
+                scores[f"LGR_z_{name}"] = metrics.latent_goal_reaching(episodes, discriminator, last_fraction=1.0)
+        return scores
 
 
 def available_target_states() -> List[str]:
@@ -202,10 +413,12 @@ def load_target_states(name_or_path: str) -> TargetStates:
         path = pathlib.Path(str(importlib.resources.files("sb3_vgcrl.data").joinpath(f"target_states_{name_or_path}.npz")))
     with np.load(path) as data:
         metadata = json.loads(str(data["metadata"]))
-        if metadata.get("format_version") != FORMAT_VERSION:
-            raise ValueError(f"target states: {path} has format {metadata.get('format_version')}, expected {FORMAT_VERSION}")
+        if metadata.get("format_version") not in READABLE_FORMATS:
+            raise ValueError(f"target states: {path} has format {metadata.get('format_version')}, "
+                             f"expected one of {READABLE_FORMATS}")
+        reference = {key: data[key] for key in data.files if key.startswith("reference_")}
         return TargetStates(data["observations"], data["target_velocity"], data["positions"], data["tracking_error"],
-                            metadata)
+                            metadata, reference)
 
 
 def target_states_for(env_id: str, name: Optional[str] = None) -> Optional[TargetStates]:
@@ -235,17 +448,23 @@ def main(argv: Optional[List[str]] = None) -> int:
     train_p.add_argument("-n", "--n-timesteps", type=int, default=100_000)
     train_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="expert .zip")
     train_p.add_argument("--learning-starts", type=int, default=10_000)
+    train_p.add_argument("--save-freq", type=int, default=10_000, help="checkpoint every N steps (the same command continues)")
     collect_p.add_argument("--model", type=pathlib.Path, required=True, help="expert .zip from 'train'")
     collect_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="target-state .npz")
     collect_p.add_argument("--states-per-target", type=int, default=STATES_PER_TARGET)
     collect_p.add_argument("--episode-steps", type=int, default=1000)
+    collect_p.add_argument("--tolerance", type=float, default=None,
+                           help="m/s a kept state's own velocity may be off its target (default 0.15 for x, 0.3 for x-y)")
+    collect_p.add_argument("--episodes-per-target", type=int, default=5)
     args = parser.parse_args(argv)
 
     if args.command == "train":
-        _, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed,
-                                  learning_starts=args.learning_starts)
-        meta = {"env_id": args.env, "n_timesteps": args.n_timesteps, "seconds": round(seconds, 1), "seed": args.seed,
-                "learning_starts": args.learning_starts}
+        model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
+                                      save_freq=args.save_freq, learning_starts=args.learning_starts)
+        meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,
+                "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
+                "expert_obs_dim": int(model.observation_space.shape[0]) - len(  # type: ignore[index]
+                    velocity_layout(args.env).info_keys)}
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
         print(f"expert: {args.out} ({args.n_timesteps} steps, {seconds:.0f} s)")
@@ -254,18 +473,35 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"error: --model: no file {args.model}", file=sys.stderr)
         return 2
     model = SAC.load(args.model, device="cpu")
-    data = collect_target_states(args.env, model, args.states_per_target, args.episode_steps, args.seed)
+    started = time.time()
+    data, report = collect_target_states(args.env, model, args.states_per_target, args.episode_steps, args.seed,
+                                         args.tolerance, args.episodes_per_target)
+    if not len(data["observations"]):
+        print(f"error: no target of {args.env} has {args.states_per_target} states within {report['tolerance']} m/s: "
+              f"nothing written", file=sys.stderr)
+        return 1
+    kept = np.unique(data["target_velocity"], axis=0)
+    data.update(reference_rollouts(args.env, model, kept, args.episode_steps, args.seed))
     sidecar = args.model.with_suffix(".json")
     budget = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
-    save_target_states(args.out, args.env, data, {
+    metadata = {
         "expert": "one SAC policy conditioned on the target velocity, trained across all targets",
+        "expert_env_id": budget.get("env_id"), "expert_obs_dim": budget.get("expert_obs_dim"),
         "expert_budget_timesteps": budget.get("n_timesteps"), "expert_train_seconds": budget.get("seconds"),
         "states_per_target": args.states_per_target, "episode_steps": args.episode_steps, "seed": args.seed,
-        "tracking_error_per_target": {",".join(f"{v:g}" for v in t): e.tolist()
-                                      for t, e in zip(target_velocities(data["target_velocity"].shape[1]),
-                                                      data["tracking_error"])},
-    })
-    print(f"{len(data['observations'])} target states -> {args.out}; mean |v - v*| = {np.mean(data['tracking_error']):.3f}")
+        "collection": report, "collect_seconds": None, "velocity_obs_indices": list(velocity_layout(args.env).obs_indices),
+        "tracking_error_per_target": {",".join(f"{v:g}" for v in t): e.tolist() for t, e in zip(kept, data["tracking_error"])},
+    }
+    states = TargetStates(data["observations"], data["target_velocity"], data["positions"], data["tracking_error"],
+                          metadata, {k: v for k, v in data.items() if k.startswith("reference_")})
+    metadata["reference_scores"] = {k: v for k, v in states.reference_scores().items() if v is not None}
+    metadata["reference_episode_steps"] = args.episode_steps
+    metadata["collect_seconds"] = round(time.time() - started, 1)
+    save_target_states(args.out, args.env, data, metadata)
+    refs = metadata["reference_scores"]
+    print(f"{len(data['observations'])} target states ({report['targets_kept']}/{report['targets_total']} targets within "
+          f"{report['tolerance']} m/s) -> {args.out}; LGR_v(s) of a zero-action policy {refs['LGR_v_zero']:.3f}, "
+          f"of the expert {refs['LGR_v_expert']:.3f}; dropped: {report['dropped_targets'] or 'none'}")
     return 0
 
 

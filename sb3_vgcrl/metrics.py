@@ -117,8 +117,9 @@ def intrinsic_objective(rollouts: Rollouts, discriminator: Discriminator, prior:
     return total / max(count, 1)
 
 
-def _last_steps(values: np.ndarray) -> np.ndarray:
-    return values[-max(1, int(round(LAST_FRACTION * len(values)))):]
+def last_steps(values: np.ndarray, fraction: float = LAST_FRACTION) -> np.ndarray:
+    """The last ``fraction`` of an episode's steps (at least one): the steps LGR reads."""
+    return values[-max(1, int(round(fraction * len(values)))):]
 
 
 def _rms(difference: np.ndarray) -> np.ndarray:
@@ -132,20 +133,21 @@ def target_latents(discriminator: Discriminator, target_goals: np.ndarray) -> np
         return discriminator.mode(_torch(target_goals, discriminator)).cpu().numpy()
 
 
-def latent_goal_reaching(rollouts: Rollouts, discriminator: Discriminator) -> float:
-    """LGR(z) for rollouts run on z* = ``rollouts.latents``."""
+def latent_goal_reaching(rollouts: Rollouts, discriminator: Discriminator, last_fraction: float = LAST_FRACTION) -> float:
+    """LGR(z) for rollouts run on z* = ``rollouts.latents`` (``last_fraction=1`` for episodes already cut to their last steps)."""
     errors = []
     with th.no_grad():
         for z_star, goals in zip(rollouts.latents, rollouts.goals):
-            modes = discriminator.mode(_torch(_last_steps(goals), discriminator)).cpu().numpy()
+            modes = discriminator.mode(_torch(last_steps(goals, last_fraction), discriminator)).cpu().numpy()
             errors.append(_rms(modes - z_star).mean())
     return float(np.mean(errors))
 
 
-def velocity_goal_reaching(rollouts: Rollouts, target_observations: np.ndarray, velocity_indices: Sequence[int]) -> float:
+def velocity_goal_reaching(rollouts: Rollouts, target_observations: np.ndarray, velocity_indices: Sequence[int],
+                           last_fraction: float = LAST_FRACTION) -> float:
     """LGR_v(s): RMS over the velocity entries between ``s_t`` and ``s*``, last 10 %, mean over targets."""
     index = list(velocity_indices)
-    errors = [_rms(_last_steps(obs)[:, index] - s_star[index]).mean()
+    errors = [_rms(last_steps(obs, last_fraction)[:, index] - s_star[index]).mean()
               for obs, s_star in zip(rollouts.observations, target_observations)]
     return float(np.mean(errors))
 
@@ -214,7 +216,10 @@ def model_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any
                   seed: int = 0, normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
     """:func:`evaluate_metrics` for a trained VGCRL-SAC model on ``env_id`` built as ``config`` says.
 
-    :param target_states: a :class:`~sb3_vgcrl.experts.TargetStates` (for LGR), or None.
+    :param target_states: a :class:`~sb3_vgcrl.experts.TargetStates` (for LGR), or None. A set with
+        reference rollouts adds ``LGR_v_zero``, ``LGR_v_expert``, ``LGR_z_zero`` and ``LGR_z_expert``: the
+        same metrics for a zero-action policy and for the set's expert on the same targets (LGR(z) through
+        this model's q), so that a score can be read against standing still and against the expert.
     :param n_targets: use this many targets, evenly spaced through the set (all by default).
     :param normalize_obs: the run's ``VecNormalize.normalize_obs`` when it was trained with ``normalize``.
     :raises ValueError: target states for an env without a velocity layout.
@@ -230,6 +235,10 @@ def model_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any
         kwargs = dict(target_goals=goals[chosen], target_observations=target_states.observations[chosen],
                       velocity_indices=target_states.velocity_obs_indices)
     policy = model if normalize_obs is None else NormalizedPolicy(model, normalize_obs)
-    return evaluate_metrics(policy, model.discriminator, model.prior, lambda: make_latent_env(env_id, config),
-                            n_episodes=n_episodes, max_steps=max_steps, seed=seed,
-                            position_keys=layouts.position_keys(env_id), **kwargs)
+    result = evaluate_metrics(policy, model.discriminator, model.prior, lambda: make_latent_env(env_id, config),
+                              n_episodes=n_episodes, max_steps=max_steps, seed=seed,
+                              position_keys=layouts.position_keys(env_id), **kwargs)
+    if target_states is not None and target_states.reference:
+        result.update(target_states.reference_scores(chosen, model.discriminator, wrapper.get("goal_indices"),
+                                                     wrapper.get("goal_info_keys")))
+    return result

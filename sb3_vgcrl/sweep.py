@@ -60,6 +60,7 @@ from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.callbacks import intrinsic_objective_of
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
+from sb3_vgcrl.experts import REFERENCE_KEYS
 from sb3_vgcrl.hyperparams import close_matches
 from sb3_vgcrl.runs import ALGO, model_data
 
@@ -88,7 +89,7 @@ GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "hyperparams": dict, "eval_freq": int, "eval_episodes": int, "save_freq": int, "eval_target_states": str,
     "eval_lgr_targets": int,
 }
-METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine")
+METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", *REFERENCE_KEYS)
 
 
 def load_grid(path: pathlib.Path) -> Dict[str, Any]:

@@ -9,6 +9,9 @@ glob. A run's cell is read off its ``<Env>/config.yml``: the goal size |G| (``la
 :data:`sb3_vgcrl.sweep.VARIANTS`) and the env; its values are those of its last evaluation
 (``evaluations.npz``: F in nats per step, LGR_v(s), LGR(z)). A cell shows the mean +- std over its runs
 (seeds) and, in brackets, the paper's value (``sb3_vgcrl/data/table5.csv``, the appendix's Table 5).
+The last two columns are the target-state set's reference scores on the same targets (mean over the
+cell's runs): LGR_v(s) and LGR(z) of a zero-action policy and of the set's expert (LGR(z) through each
+run's own q), so that a cell reads against standing still and against the expert.
 Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``).
 """
 
@@ -28,6 +31,7 @@ import yaml
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.cli import exit_on_user_error
+from sb3_vgcrl.experts import REFERENCE_KEYS
 from sb3_vgcrl.plots import plot_metric_curves
 from sb3_vgcrl.runs import evaluation_folders
 from sb3_vgcrl.sweep import evaluation_rows
@@ -80,7 +84,7 @@ def find_runs(specs: List[str]) -> List[Run]:
             continue
         config = yaml.safe_load(configs[0].read_text())
         runs.append(Run(folder, configs[0].parent.name, int(config.get("latent_dim", 2)), variant_of(config),
-                        int(rows[-1]["timesteps"]), {m: rows[-1][m] for m in TABLE_METRICS}))
+                        int(rows[-1]["timesteps"]), {m: rows[-1][m] for m in (*TABLE_METRICS, *REFERENCE_KEYS)}))
     if not runs:
         raise UserError(f"table: no run with evaluations under {', '.join(specs)}")
     return runs
@@ -107,6 +111,9 @@ def summary_rows(runs: List[Run]) -> List[Dict[str, object]]:
             row[f"{metric}_mean"] = float(finite.mean()) if len(finite) else float("nan")
             row[f"{metric}_std"] = float(finite.std()) if len(finite) > 1 else float("nan")
             row[f"paper_{metric}"] = reference[metric] if reference else float("nan")
+        for key in REFERENCE_KEYS:
+            values = np.array([r.values[key] for r in members], dtype=float)
+            row[key] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
         rows.append(row)
     return rows
 
@@ -118,12 +125,18 @@ def _cell(row: Dict[str, object], metric: str) -> str:
     return text + ("" if np.isnan(paper) else f" ({paper:.3f})")
 
 
+def _pair(row: Dict[str, object], metric: str) -> str:
+    values = [float(row[f"{metric}_{who}"]) for who in ("zero", "expert")]  # type: ignore[arg-type]
+    return " / ".join("-" if np.isnan(v) else f"{v:.3f}" for v in values)
+
+
 def markdown(rows: List[Dict[str, object]]) -> str:
-    lines = ["| G | variant | env | runs | steps | F (paper) | LGR_v(s) (paper) | LGR(z) (paper) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| G | variant | env | runs | steps | F (paper) | LGR_v(s) (paper) | LGR(z) (paper) "
+             "| LGR_v(s) zero-action / expert | LGR(z) zero-action / expert |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in rows:
         lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['n_runs']} | {row['timesteps']} | "
-                     + " | ".join(_cell(row, m) for m in TABLE_METRICS) + " |")
+                     + " | ".join(_cell(row, m) for m in TABLE_METRICS) + f" | {_pair(row, 'LGR_v')} | {_pair(row, 'LGR_z')} |")
     return "\n".join(lines) + "\n"
 
 

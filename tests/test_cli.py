@@ -160,12 +160,14 @@ def test_evaluate_writes_json(trained, tmp_path):
 @pytest.fixture(scope="module")
 def cheetah_states(tmp_path_factory):
     """A HalfCheetah target-state set from an expert of a tiny budget."""
-    from sb3_vgcrl.experts import collect_target_states, save_target_states, train_expert
+    from sb3_vgcrl.experts import collect_target_states, reference_rollouts, save_target_states, train_expert
 
     folder = tmp_path_factory.mktemp("states")
     expert, _ = train_expert("HalfCheetah-v4", 110, folder / "expert.zip", learning_starts=100, batch_size=16)
     states = folder / "states.npz"
-    save_target_states(states, "HalfCheetah-v4", collect_target_states("HalfCheetah-v4", expert, episode_steps=10), {})
+    data, _ = collect_target_states("HalfCheetah-v4", expert, episode_steps=10, tolerance=float("inf"))
+    data.update(reference_rollouts("HalfCheetah-v4", expert, np.unique(data["target_velocity"], axis=0), episode_steps=20))
+    save_target_states(states, "HalfCheetah-v4", data, {})
     return states
 
 
@@ -201,11 +203,15 @@ def test_evaluate_lgr_on_halfcheetah(tmp_path, cheetah_states):
     assert {"F", "LGR_z", "LGR_v", "coverage"} <= set(evaluations.files)
     assert np.isfinite(evaluations["LGR_z"]).all() and evaluations["coverage"][0] >= 1
     out = tmp_path / "m.json"
-    run("sb3_vgcrl.evaluate", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--target-states", str(states),
-        "--n-targets", "3", "--n-episodes", "2", "--episode-steps", "20", "--json", str(out))
+    printed = run("sb3_vgcrl.evaluate", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--target-states", str(states),
+                  "--n-targets", "3", "--n-episodes", "2", "--episode-steps", "20", "--json", str(out))
     metrics = json.loads(out.read_text())
     assert all(np.isfinite(metrics[k]) and metrics[k] >= 0 for k in ("LGR_z", "LGR_v"))
     assert isinstance(metrics["coverage"], int) and metrics["coverage"] >= 1
+    # the set's reference scores sit beside the metrics, in the JSON, the printed rows and the eval logs
+    assert all(np.isfinite(metrics[k]) and metrics[k] >= 0 for k in ("LGR_v_zero", "LGR_v_expert", "LGR_z_zero", "LGR_z_expert"))
+    assert np.isfinite(evaluations["LGR_v_zero"]).all() and np.isfinite(evaluations["LGR_z_expert"]).all()
+    assert "zero-action policy" in printed.stdout and "expert" in printed.stdout
     # An mp4 of a MuJoCo env, rendered offscreen.
     video = tmp_path / "cheetah.mp4"
     run("sb3_vgcrl.enjoy", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--sweep", "2", "-n", "5",

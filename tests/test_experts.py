@@ -8,16 +8,22 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
+from stable_baselines3 import SAC
 
 from sb3_vgcrl.envs.layouts import velocity_layout
 from sb3_vgcrl.experts import (
     VELOCITY_LAYOUTS,
+    TargetStates,
     available_target_states,
+    checkpoint_folder,
     collect_target_states,
     huber,
     load_target_states,
     make_task_env,
+    reference_rollouts,
     save_target_states,
+    state_velocity_errors,
     target_states_for,
     target_velocities,
     train_expert,
@@ -42,12 +48,15 @@ def test_task_reward_is_alive_bonus_minus_huber():
     assert huber(np.array([0.5, 3.0])).tolist() == [0.125, 2.5]
 
 
-@pytest.mark.parametrize("env_id, n_states", [("HalfCheetah-v4", 42), ("Ant-v4", 294)])
+@pytest.mark.parametrize("env_id, n_states", [("HalfCheetah-v4", 42), ("Ant-v5", 294)])
 def test_pipeline_end_to_end_on_a_tiny_budget(tmp_path, env_id, n_states):
-    model, _ = train_expert(env_id, 150, tmp_path / "expert.zip", learning_starts=100, batch_size=32,
+    # Ant-v5's states come from an expert of Ant-v4, which reads the observation prefix both share
+    expert_env = env_id.replace("v5", "v4")
+    model, _ = train_expert(expert_env, 150, tmp_path / "expert.zip", learning_starts=100, batch_size=32,
                             policy_kwargs=dict(net_arch=[32, 32]))
     assert (tmp_path / "expert.zip").is_file()
-    data = collect_target_states(env_id, model, episode_steps=12)
+    data, report = collect_target_states(env_id, model, episode_steps=12, tolerance=float("inf"))
+    assert report["targets_kept"] == report["targets_total"] == n_states // 6 and report["dropped_targets"] == []
     path = tmp_path / "states.npz"
     save_target_states(path, env_id, data, {"expert_budget_timesteps": 150})
     states = load_target_states(str(path))
@@ -63,6 +72,81 @@ def test_pipeline_end_to_end_on_a_tiny_budget(tmp_path, env_id, n_states):
     assert states.velocity_obs_indices == list(VELOCITY_LAYOUTS[env_id].obs_indices)
 
 
+def test_a_resumed_expert_continues_from_its_checkpoint(tmp_path):
+    out = tmp_path / "expert.zip"
+    kwargs = dict(learning_starts=50, batch_size=16, policy_kwargs=dict(net_arch=[16]), save_freq=40)
+    first, _ = train_expert("HalfCheetah-v4", 100, out, **kwargs)
+    assert first.num_timesteps == 100 and (checkpoint_folder(out) / "rl_model_100_steps.zip").is_file()
+    progress = json.loads((checkpoint_folder(out) / "progress.json").read_text())
+    assert progress["num_timesteps"] == 100 and progress["seconds"] > 0
+    second, seconds = train_expert("HalfCheetah-v4", 130, out, **kwargs)
+    assert second.num_timesteps == 130 and second.replay_buffer.size() == 130, "the buffer came back with the model"
+    assert seconds > progress["seconds"], "wall time adds up over the calls"
+    np.testing.assert_array_equal(first.replay_buffer.observations[:100], second.replay_buffer.observations[:100])
+
+
+def test_only_states_at_their_targets_are_kept(tmp_path):
+    """An untrained expert comes to rest: only the target 0 has steady states within 0.15 m/s."""
+    model, _ = train_expert("HalfCheetah-v4", 60, tmp_path / "expert.zip", learning_starts=100,
+                            policy_kwargs=dict(net_arch=[8]))
+    data, report = collect_target_states("HalfCheetah-v4", model, episode_steps=60, episodes_per_target=2)
+    errors = state_velocity_errors(data["observations"], data["target_velocity"], [8])
+    assert report["tolerance"] == 0.15 and len(data["observations"]) == 6 * report["targets_kept"]
+    assert (errors <= 0.15).all() and len(errors) > 0
+    assert [2.0] in report["dropped_targets"] and [-2.0] in report["dropped_targets"]
+    assert report["targets_kept"] + len(report["dropped_targets"]) == 7
+    assert all(not v["kept"] for k, v in report["per_target"].items() if [float(k)] in report["dropped_targets"])
+
+
+def test_reference_scores_follow_the_metrics_definitions():
+    """LGR_v and LGR(z) of the stored reference segments, recomputed here with numpy and q's mode."""
+    from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+    from sb3_vgcrl.priors import make_prior
+
+    rng = np.random.default_rng(0)
+    targets = np.array([[-1.0], [1.0]], dtype=np.float32)
+    observations = rng.normal(size=(4, 17)).astype(np.float32)
+    lengths = np.array([3, 2])
+    expert_obs = rng.normal(size=(5, 17)).astype(np.float32)
+    zero_obs = rng.normal(size=(4, 17)).astype(np.float32)
+    states = TargetStates(observations, np.repeat(targets, 2, axis=0), rng.normal(size=(4, 1)).astype(np.float32),
+                          np.zeros((2, 1), np.float32), {"velocity_obs_indices": [8, 9], "position_info_keys": ["x_position"]},
+                          {"reference_zero_observations": zero_obs, "reference_zero_positions": np.zeros((4, 1)),
+                           "reference_expert_observations": expert_obs, "reference_expert_positions": np.zeros((5, 1)),
+                           "reference_expert_lengths": lengths})
+    th.manual_seed(0)
+    q = Discriminator(2, make_prior("uniform", 2), PosteriorConfig())
+    scores = states.reference_scores(discriminator=q, goal_indices=[0, 3])
+    segment = [expert_obs[:3], expert_obs[:3], expert_obs[3:], expert_obs[3:]]
+
+    def lgr_v(parts):
+        return np.mean([np.sqrt(np.mean((p[:, [8, 9]] - s[[8, 9]]) ** 2, axis=1)).mean() for p, s in zip(parts, observations)])
+
+    def lgr_z(parts):
+        with th.no_grad():
+            mode = lambda x: q.mode(th.as_tensor(x[:, [0, 3]])).numpy()
+            return np.mean([np.sqrt(np.mean((mode(p) - mode(s[None])) ** 2, axis=1)).mean() for p, s in zip(parts, observations)])
+
+    assert scores["LGR_v_expert"] == pytest.approx(lgr_v(segment), rel=1e-6)
+    assert scores["LGR_v_zero"] == pytest.approx(lgr_v([zero_obs] * 4), rel=1e-6)
+    assert scores["LGR_z_expert"] == pytest.approx(lgr_z(segment), rel=1e-5)
+    assert scores["LGR_z_zero"] == pytest.approx(lgr_z([zero_obs] * 4), rel=1e-5)
+    # chosen targets only; without q, no LGR(z)
+    only = states.reference_scores(chosen=np.array([2, 3]))
+    by_hand = np.mean([np.sqrt(np.mean((expert_obs[3:, [8, 9]] - s[[8, 9]]) ** 2, axis=1)).mean() for s in observations[2:]])
+    assert only["LGR_v_expert"] == pytest.approx(by_hand, rel=1e-6)
+    assert only["LGR_z_expert"] is None and only["LGR_z_zero"] is None
+
+
+def test_a_zero_action_cheetah_comes_to_rest_in_its_reference():
+    env_id = "HalfCheetah-v4"
+    expert = SAC("MlpPolicy", make_task_env(env_id), policy_kwargs=dict(net_arch=[8]), learning_starts=0, seed=0)
+    reference = reference_rollouts(env_id, expert, np.array([[1.0], [-2.0]], np.float32), episode_steps=300)
+    assert reference["reference_zero_observations"].shape == (30, 17)
+    assert np.abs(reference["reference_zero_observations"][:, 8]).max() < 0.05, "at rest after 270 steps"
+    np.testing.assert_array_equal(reference["reference_expert_lengths"], [30, 30])
+
+
 def test_the_command_line(tmp_path):
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     expert = tmp_path / "hc.zip"
@@ -70,9 +154,18 @@ def test_the_command_line(tmp_path):
                     "--learning-starts", "100", "-o", str(expert)], check=True, env=env, capture_output=True)
     assert json.loads(expert.with_suffix(".json").read_text())["n_timesteps"] == 120
     out = tmp_path / "states.npz"
-    subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "collect", "--env", "HalfCheetah-v4", "--model",
-                    str(expert), "-o", str(out), "--episode-steps", "10"], check=True, env=env, capture_output=True)
-    assert load_target_states(str(out)).metadata["expert_budget_timesteps"] == 120
+    done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "collect", "--env", "HalfCheetah-v4", "--model",
+                           str(expert), "-o", str(out), "--episode-steps", "10", "--tolerance", "inf"],
+                          check=True, env=env, capture_output=True, text=True)
+    states = load_target_states(str(out))
+    assert states.metadata["expert_budget_timesteps"] == 120 and "LGR_v(s) of a zero-action policy" in done.stdout
+    assert set(states.metadata["reference_scores"]) == {"LGR_v_zero", "LGR_v_expert"}
+    assert states.metadata["collection"]["targets_kept"] == 7 and states.reference["reference_expert_lengths"].shape == (7,)
+    # nothing within a tolerance of 0: one line, exit 1, no file
+    nothing = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "collect", "--env", "HalfCheetah-v4", "--model",
+                              str(expert), "-o", str(tmp_path / "none.npz"), "--episode-steps", "10", "--tolerance", "0"],
+                             env=env, capture_output=True, text=True)
+    assert nothing.returncode == 1 and "nothing written" in nothing.stderr and not (tmp_path / "none.npz").exists()
 
 
 def test_unknown_set_name():
