@@ -39,10 +39,11 @@ import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import SAC
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
-from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
+from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
 from sb3_vgcrl import optimizers
 
@@ -65,6 +66,14 @@ class LeanSAC(SAC):
                 self.ent_coef_optimizer = optimizers.fused_adam(self.ent_coef_optimizer)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """SB3's ``SAC.train``: the lean step where it provably equals SB3's (the actor and critics run SB3's
+        own methods), else SB3's own body, said once at ``verbose >= 1``."""
+        reason = self._policy_facts.not_lean
+        if reason is not None:
+            if self.verbose >= 1 and not self.__dict__.get("_told_not_lean"):
+                print(f"LeanSAC: {reason}; training with SB3's SAC.train (the same update, without the lean step)")
+            self.__dict__["_told_not_lean"] = True
+            return SAC.train(self, gradient_steps, batch_size)
         self.policy.set_training_mode(True)
         scheduled = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -184,7 +193,16 @@ class LeanSAC(SAC):
         return cache[1]
 
     def _excluded_save_params(self) -> List[str]:
-        return super()._excluded_save_params() + ["_policy_facts_cache"]
+        return super()._excluded_save_params() + ["_policy_facts_cache", "_told_not_lean"]
+
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Union[th.device, str] = "auto") -> None:
+        """SB3's ``set_parameters``; the optimizers this model made fused stay fused, whatever the saved
+        parameter groups said (a zip of SB3 or of an earlier release holds ``fused=None``)."""
+        super().set_parameters(load_path_or_dict, exact_match, device)
+        for name in self._get_torch_save_params()[0]:
+            optimizer = _attribute(self, name)
+            if isinstance(optimizer, th.optim.Optimizer):
+                optimizers.keep_fused(optimizer)
 
 
 class _PolicyFacts(NamedTuple):
@@ -193,19 +211,46 @@ class _PolicyFacts(NamedTuple):
     #: the target critics' parameters and the critics', in the same order (the Polyak update's lists)
     targets: List[th.Tensor]
     sources: List[th.Tensor]
-    #: the critic's extractor has no parameters or buffers: its features of a batch do not change with a step
+    #: the critic's extractor is a parameterless SB3 extractor (Flatten or Combined): its features of a
+    #: batch do not change with a step (a user's parameterless extractor may be random: input noise)
     critic_features_fixed: bool
     #: the actor's, critic's and target's extractors are the same parameterless SB3 extractor (Flatten or
     #: Combined, same image normalisation), so the actor's features of a batch are the critics' too
     features_shared: bool
+    #: why the lean step would not be SB3's (a module or method that is not SB3's own), or None
+    not_lean: Optional[str]
 
     @classmethod
     def of(cls, actor: Any, critic: Any, critic_target: Any) -> "_PolicyFacts":
         extractors = [module.features_extractor for module in (actor, critic, critic_target)]
-        shared = (type(extractors[0]) in (FlattenExtractor, CombinedExtractor)
-                  and all(type(e) is type(extractors[0]) and _stateless(e) for e in extractors)
+        shared = (_fixed(extractors[0]) and all(type(e) is type(extractors[0]) and _fixed(e) for e in extractors)
                   and len({module.normalize_images for module in (actor, critic, critic_target)}) == 1)
-        return cls(list(critic_target.parameters()), list(critic.parameters()), _stateless(critic.features_extractor), shared)
+        return cls(list(critic_target.parameters()), list(critic.parameters()), _fixed(critic.features_extractor), shared,
+                   _not_sb3(actor, critic, critic_target))
+
+
+#: the methods of SB3's modules that SAC.train reaches and the lean step writes out
+_SB3_METHODS = ((Actor, ("forward", "get_action_dist_params", "action_log_prob", "extract_features")),
+                (ContinuousCritic, ("forward", "extract_features")))
+
+
+def _not_sb3(actor: Any, critic: Any, critic_target: Any) -> Optional[str]:
+    """Why the lean step would differ from SB3's for these modules, or None: each must be an SB3 ``Actor``
+    / ``ContinuousCritic`` whose methods that ``SAC.train`` reaches are SB3's own."""
+    for module, (base, names) in zip((actor, critic, critic_target), (_SB3_METHODS[0], _SB3_METHODS[1], _SB3_METHODS[1])):
+        if not isinstance(module, base):
+            return f"the policy's {type(module).__name__} is not an SB3 {base.__name__}"
+        for name in names:
+            if getattr(type(module), name) is not getattr(base, name):
+                return f"{type(module).__qualname__}.{name} is not SB3's {base.__name__}.{name}"
+    return None
+
+
+def _attribute(model: Any, name: str) -> Any:
+    """``model.<name>`` for SB3's dotted save names (``"actor.optimizer"``)."""
+    for part in name.split("."):
+        model = getattr(model, part, None)
+    return model
 
 
 def _relus_in_place(module: th.nn.Module) -> None:
@@ -272,6 +317,12 @@ def _q_values(critic: Any, features: th.Tensor, actions: th.Tensor) -> Tuple[th.
     """Each critic's Q(s, a), ``(batch, 1)``, from the critic's features of s (SB3's ContinuousCritic.forward)."""
     qvalue_input = th.cat([features, actions], dim=1)
     return tuple(q_net(qvalue_input) for q_net in critic.q_networks)
+
+
+def _fixed(extractor: th.nn.Module) -> bool:
+    """An SB3 Flatten or Combined extractor (its exact type) without parameters or buffers: the same
+    features for the same batch, before and after a step."""
+    return type(extractor) in (FlattenExtractor, CombinedExtractor) and _stateless(extractor)
 
 
 def _stateless(module: th.nn.Module) -> bool:

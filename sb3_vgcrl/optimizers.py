@@ -7,6 +7,7 @@ on this machine, as much as the fused kernel itself. :func:`step` calls torch's 
 and settings when nothing else is in play, and ``optimizer.step()`` otherwise.
 """
 
+import inspect
 from typing import Any, Dict, List, Optional, Tuple, TypeVar
 
 import torch as th
@@ -26,8 +27,18 @@ def fused_adam(optimizer: OptimizerType) -> OptimizerType:
     params = [p for group in optimizer.param_groups for p in group["params"]]
     if not params or not all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params):
         return optimizer
+    accepted = inspect.signature(type(optimizer).__init__).parameters  # AdamW takes no decoupled_weight_decay
+    defaults = {key: value for key, value in optimizer.defaults.items() if key in accepted}
     groups = [{**group, "fused": True, "foreach": None} for group in optimizer.param_groups]
-    return type(optimizer)(groups, **{**optimizer.defaults, "fused": True, "foreach": None})
+    return type(optimizer)(groups, **{**defaults, "fused": True, "foreach": None})
+
+
+def keep_fused(optimizer: th.optim.Optimizer) -> None:
+    """After ``load_state_dict``: the parameter groups of an optimizer built fused (its defaults say so)
+    fused again, since the saved groups (SB3's, or an earlier release's) replace them with ``fused=None``."""
+    if optimizer.defaults.get("fused"):
+        for group in optimizer.param_groups:
+            group["fused"], group["foreach"] = True, None
 
 
 def zero_grad(optimizer: th.optim.Optimizer) -> None:
@@ -81,7 +92,7 @@ def _functional_calls(optimizer: th.optim.Optimizer) -> Optional[List[_Call]]:
     calls: List[_Call] = []
     for group in optimizer.param_groups:
         if not group["fused"] or group["amsgrad"] or group["capturable"] or group["differentiable"] \
-                or group["decoupled_weight_decay"] or th.is_tensor(group["lr"]):
+                or group.get("decoupled_weight_decay", False) or th.is_tensor(group["lr"]):
             return None
         params = [p for p in group["params"] if p.grad is not None]
         state = [optimizer.state.get(p) or {} for p in params]

@@ -335,6 +335,15 @@ class VGCRLSAC(LeanSAC):
         self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr,arg-type]
         self._buffer_has_episode = False
 
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Union[th.device, str] = "auto") -> None:
+        """SB3's ``set_parameters``; q's optimizer then steps at ``disc_learning_rate`` (the saved optimizer
+        state would restore the saved rate, and ``load(..., custom_objects={"disc_learning_rate": ...})``
+        means an override, as ``learning_rate`` is for the policy)."""
+        super().set_parameters(load_path_or_dict, exact_match, device)
+        if self.disc_optimizer is not None:
+            for group in self.disc_optimizer.param_groups:
+                group["lr"] = self.disc_learning_rate
+
     def _excluded_save_params(self) -> List[str]:
         return super()._excluded_save_params() + [
             "discriminator", "disc_optimizer", "disc_trainer", "_train_after_step",

@@ -1,0 +1,141 @@
+"""LeanSAC never silently differs from SB3: customised policies take SB3's own update, every optimizer SB3
+accepts trains, loaded models keep the fast path, and ``custom_objects`` override q's learning rate."""
+
+import pathlib
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.sac.policies import Actor, SACPolicy
+
+from sb3_vgcrl import VGCRLSAC, LeanSAC, optimizers
+from sb3_vgcrl.runs import load_run
+from tests.helpers import TINY_SAC, pendulum
+from tests.test_lean_sac import _assert_same, _train_alike
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+class ScaledMeanActor(Actor):
+    def get_action_dist_params(self, obs):
+        mean, log_std, kwargs = super().get_action_dist_params(obs)
+        return 0.5 * mean, log_std - 0.3, kwargs
+
+
+class ScaledCritic(ContinuousCritic):
+    def forward(self, obs, actions):
+        return tuple(0.9 * q for q in super().forward(obs, actions))
+
+
+class ActorPolicy(SACPolicy):
+    def make_actor(self, features_extractor=None):
+        return ScaledMeanActor(**self._update_features_extractor(self.actor_kwargs, features_extractor)).to(self.device)
+
+
+class CriticPolicy(SACPolicy):
+    def make_critic(self, features_extractor=None):
+        return ScaledCritic(**self._update_features_extractor(self.critic_kwargs, features_extractor)).to(self.device)
+
+
+class NoisyFlatten(FlattenExtractor):
+    """Input-noise augmentation: parameterless, yet a new draw at every call."""
+
+    def forward(self, observations):
+        return super().forward(observations) + 0.1 * th.randn_like(observations)
+
+
+def _pair(policy="MlpPolicy", **kwargs):
+    models = []
+    for algo in (SAC, LeanSAC):
+        model = algo(policy, gym.make("Pendulum-v1"), learning_starts=200, batch_size=64, seed=0, device="cpu", **kwargs)
+        model.learn(200)  # random actions: both buffers hold the same transitions
+        models.append(model)
+    return models
+
+
+@pytest.mark.parametrize("case", ["actor", "critic", "noisy shared", "noisy own"])
+def test_a_customised_policy_trains_as_sb3s_sac(case, capsys):
+    policy, policy_kwargs = {
+        "actor": (ActorPolicy, dict(net_arch=[32])),
+        "critic": (CriticPolicy, dict(net_arch=[32])),
+        "noisy shared": (SACPolicy, dict(net_arch=[32], features_extractor_class=NoisyFlatten, share_features_extractor=True)),
+        "noisy own": (SACPolicy, dict(net_arch=[32], features_extractor_class=NoisyFlatten)),
+    }[case]
+    sac, lean = _pair(policy, policy_kwargs=policy_kwargs)
+    lean.verbose = 1
+    for _ in _train_alike([sac, lean], gradient_steps=4, calls=3):
+        _assert_same(sac, lean)
+    facts = lean._policy_facts
+    said = capsys.readouterr().out
+    if case in ("actor", "critic"):
+        name = {"actor": "ScaledMeanActor.get_action_dist_params", "critic": "ScaledCritic.forward"}[case]
+        assert facts.not_lean is not None and name in facts.not_lean
+        assert said.count("training with SB3's SAC.train") == 1, "said once, not at every call"
+    else:
+        assert facts.not_lean is None and "SAC.train" not in said, "SB3's own modules: the lean step, still equal"
+        assert not facts.features_shared and not facts.critic_features_fixed, "a random extractor's features are not reused"
+
+
+def test_sb3s_own_policies_take_the_lean_step():
+    sac, lean = _pair(policy_kwargs=dict(net_arch=[32]))
+    assert lean._policy_facts.not_lean is None and lean._policy_facts.features_shared
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **TINY_SAC)
+    assert model._policy_facts.not_lean is None
+
+
+@pytest.mark.parametrize("optimizer_class", [th.optim.Adam, th.optim.AdamW, th.optim.RMSprop, th.optim.SGD])
+def test_every_optimizer_sb3_accepts_trains_as_in_sb3(optimizer_class):
+    sac, lean = _pair(policy_kwargs=dict(net_arch=[32], optimizer_class=optimizer_class))
+    assert type(lean.actor.optimizer) is optimizer_class
+    for _ in _train_alike([sac, lean], calls=2):
+        _assert_same(sac, lean)
+    vgcrl = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu",
+                     **{**TINY_SAC, "policy_kwargs": dict(net_arch=[16], optimizer_class=optimizer_class)})
+    vgcrl.learn(160)
+    assert vgcrl._n_updates > 0 and all(th.isfinite(p).all() for p in vgcrl.policy.parameters())
+
+
+def _fast(optimizer):
+    """Whether ``optimizers.step`` takes the functional fused call for ``optimizer`` (after one step made its state)."""
+    return all(group["fused"] for group in optimizer.param_groups) and optimizers._functional_calls(optimizer) is not None
+
+
+def test_loaded_models_step_the_fast_path(tmp_path):
+    # a model saved by SB3 (loop Adam, fused=None in its groups), loaded as LeanSAC
+    sac = SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=50, batch_size=32, seed=0, device="cpu",
+              policy_kwargs=dict(net_arch=[16]))
+    sac.learn(80)
+    sac.save(tmp_path / "sb3")
+    assert sac.actor.optimizer.param_groups[0]["fused"] is None
+    lean = LeanSAC.load(tmp_path / "sb3", env=gym.make("Pendulum-v1"), device="cpu")
+    lean.learn(10, reset_num_timesteps=False)
+    assert all(_fast(o) for o in (lean.actor.optimizer, lean.critic.optimizer, lean.ent_coef_optimizer))
+    # a model of this package saved before fused Adam (q's optimizer too)
+    trained = load_run(str(ROOT / "tests" / "data" / "logs_2cad57b"), "WindyPointMass2D-v0", device="cpu")
+    model = VGCRLSAC.load(trained.model_path, env=trained.make_env(), device="cpu")
+    groups = [g for o in (model.actor.optimizer, model.critic.optimizer, model.disc_optimizer) for g in o.param_groups]
+    assert all(g["fused"] is True and g["foreach"] is None for g in groups)
+    model.learning_starts = 0
+    model.learn(20, reset_num_timesteps=False)
+    assert all(_fast(o) for o in (model.actor.optimizer, model.critic.optimizer, model.disc_optimizer))
+    # and a new model's optimizers step the same way
+    new = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **TINY_SAC)
+    new.learn(120)
+    assert all(_fast(o) for o in (new.actor.optimizer, new.critic.optimizer, new.disc_optimizer))
+
+
+def test_custom_objects_set_qs_learning_rate(tmp_path):
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **TINY_SAC)
+    model.learn(110)
+    model.save(tmp_path / "m")
+    loaded = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu", custom_objects={"disc_learning_rate": 1e-5})
+    assert loaded.disc_learning_rate == 1e-5
+    assert [g["lr"] for g in loaded.disc_optimizer.param_groups] == [1e-5]
+    loaded.learn(30, reset_num_timesteps=False)
+    assert [g["lr"] for g in loaded.disc_optimizer.param_groups] == [1e-5]
+    kept = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu")
+    assert [g["lr"] for g in kept.disc_optimizer.param_groups] == [3e-4] and np.isclose(kept.disc_learning_rate, 3e-4)
