@@ -147,8 +147,13 @@ class IntrinsicEvalCallback(EvalCallback):
 
     def restore(self, until_step: int) -> None:
         """Continue the evaluations in ``evaluations.npz`` (a resumed run): those at or before
-        ``until_step`` are kept, and the best mean return among them is the one to beat."""
+        ``until_step`` are kept, and the best mean return among them is the one to beat. Set ``n_calls``
+        to the resumed step's first: an evaluation due at ``until_step`` that is missing (the run stopped
+        between that step's checkpoint and its evaluation) runs when training starts, on the model the
+        checkpoint holds, which is what the uninterrupted run evaluated."""
+        self._evaluate_at_start = False
         if self.evaluations_path is None or not self.evaluations_path.is_file():
+            self._evaluate_at_start = self._due(until_step)
             return
         with np.load(self.evaluations_path) as data:
             keep = np.asarray(data["timesteps"]) <= until_step
@@ -162,6 +167,18 @@ class IntrinsicEvalCallback(EvalCallback):
             self.evaluations_extra = {key: [float(v) for v in data[key][keep]] for key in data.files if key not in base}
         if self.evaluations_results:
             self.best_mean_reward = float(max(np.mean(r) for r in self.evaluations_results))
+        self._evaluate_at_start = self._due(until_step) and (not self.evaluations_timesteps
+                                                             or self.evaluations_timesteps[-1] < until_step)
+
+    def _due(self, step: int) -> bool:
+        """Whether an evaluation falls on ``step`` (``n_calls`` set to it, as a resumed run does)."""
+        return step > 0 and self.eval_freq > 0 and self.n_calls > 0 and self.n_calls % self.eval_freq == 0
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        if getattr(self, "_evaluate_at_start", False):
+            self._evaluate_at_start = False
+            self._on_step()  # n_calls is a multiple of eval_freq: the missing evaluation, at this step
 
     def _on_step(self) -> bool:
         if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):

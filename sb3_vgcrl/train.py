@@ -37,6 +37,7 @@ any folder is made.
 """
 
 import argparse
+import contextlib
 import functools
 import importlib
 import os
@@ -47,7 +48,7 @@ import sys
 import threading
 import time
 import uuid
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, Iterator, List, Optional, Tuple
 
 import gymnasium as gym
 import numpy as np
@@ -455,6 +456,20 @@ def make_run_folder(run: pathlib.Path, args: argparse.Namespace, config: RunConf
         shutil.rmtree(staging, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def stop_signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back during the block (in the main thread; elsewhere they never arrive):
+    one that comes meanwhile is delivered when the block ends."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
 def save_run(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.Namespace) -> pathlib.Path:
     """The run's final files, each atomically, the model last (its zip marks them complete)."""
     if isinstance(env, VecNormalize):
@@ -536,9 +551,13 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
         start = int(model_data(trained_agent)["num_timesteps"]) if trained_agent is not None else 0
         assert config.n_timesteps is not None, "resolve_config and continued_config set it"
         args.target_timesteps = start + config.n_timesteps
-        make_run_folder(run, args, config, argv)
-        lock_run_folder(run)
+    made = False
     try:
+        if not resuming:
+            with stop_signals_held():  # the folder and the word that it is ours appear together
+                make_run_folder(run, args, config, argv)
+                made = True
+            lock_run_folder(run)
         env, model = build_env_and_model(args, config, run, args.seed, trained_agent,
                                          append_monitor=resuming and trained_agent is not None)
         callbacks = build_callbacks(args, config, run, args.seed, env, target_states, config.n_envs)
@@ -548,8 +567,11 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
                 if isinstance(callback, IntrinsicEvalCallback):
                     callback.restore(until_step=model.num_timesteps)
         n_steps = args.target_timesteps - model.num_timesteps
+        if stop is not None:  # from here a signal stops learn() at its first step, which saves the model
+            for signum in STOP_SIGNALS:
+                signal.signal(signum, stop.handle)
     except BaseException as error:
-        if not resuming:
+        if made:
             shutil.rmtree(run, ignore_errors=True)  # nothing was trained: leave no half-made run behind
             if isinstance(error, (Interrupted, KeyboardInterrupt)):
                 print(f"Stopped before training started; removed {run}", file=sys.stderr)

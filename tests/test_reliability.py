@@ -295,3 +295,39 @@ def test_a_checkpoint_zip_exists_only_once_complete(tmp_path):
             assert archive.testzip() is None and "discriminator.pth" in archive.namelist()
         with open(folder / f"rl_model_replay_buffer_{step}_steps.pkl", "rb") as file:
             assert pickle.load(file).saved_at_timestep == step
+
+
+def test_an_evaluation_missing_at_the_checkpoint_step_runs_first_on_resume(tmp_path):
+    """A run stopped between a checkpoint and the evaluation of the same step (issue 20: a sweep trial held
+    [300, 900, 1200, 1500]): the resumed run evaluates that step first, on the checkpoint's model, so it holds
+    every evaluation of an uninterrupted run, with the same F."""
+    args = [*TINY, "--eval-freq", "300", "--eval-episodes", "2", "--verbose", "0", "--save-freq", "300", "--seed", "1"]
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "900", "-f", str(tmp_path), *args)
+    folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
+    reference = dict(np.load(folder / "evaluations.npz"))
+    np.testing.assert_array_equal(reference["timesteps"], [300, 600, 900])
+    # what the stop left: the checkpoint of step 600, the evaluations before it
+    (folder / f"{ENV}.zip").unlink()
+    (folder / "rl_model_900_steps.zip").unlink()
+    keep = reference["timesteps"] < 600
+    np.savez(folder / "evaluations.npz", **{key: value[keep] for key, value in reference.items()})
+    run("sb3_vgcrl.train", "--resume", str(folder))
+    evaluations = np.load(folder / "evaluations.npz")
+    np.testing.assert_array_equal(evaluations["timesteps"], [300, 600, 900])
+    assert evaluations["F"][1] == pytest.approx(float(reference["F"][1]), rel=1e-6), "the checkpoint's model, the same episodes"
+    assert evaluations["F"][0] == reference["F"][0]
+
+
+@pytest.mark.parametrize("after", ["make_run_folder", "lock_run_folder", "build_callbacks"])
+def test_a_signal_in_the_setup_window_leaves_no_half_made_folder(tmp_path, after):
+    """SIGINT delivered right after each setup step (the folder renamed into place, locked, callbacks made),
+    before training: exit 130 and no run folder (faults.py once found one left without a model)."""
+    script = (f"import os, signal, sys\nimport sb3_vgcrl.train as t\nreal = t.{after}\n"
+              f"def patched(*a, **k):\n    out = real(*a, **k)\n    os.kill(os.getpid(), signal.SIGINT)\n    return out\n"
+              f"t.{after} = patched\n"
+              f"sys.exit(t.main(['--env', '{ENV}', '-n', '500', '-f', {str(tmp_path)!r}, '--verbose', '0', *{TINY!r}]))\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert result.returncode == 130, result.stderr[-2000:]
+    assert "Stopped before training started; removed" in result.stderr and "Traceback" not in result.stderr
+    assert not list((tmp_path / "vgcrl_sac").glob("*")), "no run folder, no staging folder"
