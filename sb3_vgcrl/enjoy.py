@@ -20,6 +20,7 @@ import imageio.v2 as imageio
 import numpy as np
 
 from sb3_vgcrl.atomic import atomic_path
+from sb3_vgcrl.checks import check_int
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.priors import sweep_latents
 
@@ -49,6 +50,8 @@ def latents_to_run(args: argparse.Namespace, prior, rng: np.random.Generator) ->
             raise ValueError(f"--z: expected comma-separated numbers, got {args.z!r}") from None
         if z.shape != (prior.dim,):
             raise ValueError(f"--z: the latent has {prior.dim} dimensions, got {len(z)} values")
+        if not prior.discrete and not prior.contains(z):
+            raise ValueError(f"--z: {args.z} is outside the prior's support, {prior.support_text}")
         if prior.discrete:
             raise ValueError("--z: the prior is categorical; use --skill")
         return [z] * args.n_episodes
@@ -69,6 +72,7 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def enjoy(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    check_int("--n-episodes", args.n_episodes, minimum=1)
     if args.video is not None and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         os.environ["MUJOCO_GL"] = "egl"  # offscreen MuJoCo rendering on a machine without a screen
     trained = load_run_from_flags(args)

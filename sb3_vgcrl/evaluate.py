@@ -15,11 +15,12 @@ through this model's q), so that a number reads against standing still and again
 
 import argparse
 import json
+import pathlib
 import sys
 from typing import List, Optional
 
 from sb3_vgcrl.atomic import atomic_open
-from sb3_vgcrl.checks import check_int
+from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.experts import target_states_for
 from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics
@@ -47,6 +48,8 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def evaluate(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.json is not None and pathlib.Path(args.json).is_dir():
+        raise UserError(f"--json: {args.json} is a folder; give the path of a file to write (e.g. {args.json}/metrics.json)")
     trained = load_run_from_flags(args)
     target_states = target_states_for(args.env, args.target_states)
     name = args.target_states or (args.env if target_states is not None else None)

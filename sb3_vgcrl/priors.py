@@ -47,6 +47,17 @@ class Prior:
         """One latent, shape ``(dim,)``, float32, drawn with ``rng``."""
         raise NotImplementedError
 
+    def contains(self, z: np.ndarray) -> bool:
+        """Whether the latent ``z`` ``(dim,)`` lies in the prior's support (torch.distributions' check)."""
+        value = th.as_tensor(np.asarray(z, dtype=np.float32))
+        support = self.distribution().support
+        return value.shape == (self.dim,) and support is not None and bool(support.check(value).all())
+
+    @property
+    def support_text(self) -> str:
+        """The support in words, for error messages."""
+        raise NotImplementedError
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dim={self.dim})"
 
@@ -70,6 +81,10 @@ class UniformBoxPrior(Prior):
     def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(-1.0, 1.0, size=self.dim).astype(np.float32)
 
+    @property
+    def support_text(self) -> str:
+        return f"the box [-1, 1]^{self.dim}"
+
 
 class UniformCategoricalPrior(Prior):
     """Uniform over K classes, z one-hot of shape ``(K,)``: ``log p(z) = -log K``."""
@@ -88,6 +103,10 @@ class UniformCategoricalPrior(Prior):
         z = np.zeros(self.dim, dtype=np.float32)
         z[rng.integers(self.dim)] = 1.0
         return z
+
+    @property
+    def support_text(self) -> str:
+        return f"one-hot vectors of {self.dim} classes"
 
 
 def make_prior(name: str, dim: int) -> Prior:

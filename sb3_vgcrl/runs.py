@@ -52,6 +52,37 @@ def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> Laten
     return LatentGoalWrapper(env, **config.wrapper)
 
 
+#: what a user can do when an env of a known family cannot be built here
+_ENV_HINTS = {"Fetch": "Gymnasium-Robotics' Fetch envs do not reset with mujoco >= 4 (README, Limits); "
+                       "the mazes (PointMaze, AntMaze) work"}
+
+
+def probe_env(env_id: str, config: RunConfig) -> None:
+    """Build and reset the run's env once, before any folder or long work.
+
+    :raises UserError: one line naming the env and what failed (the library's error, and a hint for known
+        families), instead of the library's traceback mid-run.
+    """
+    try:
+        env = make_latent_env(env_id, config)
+        try:
+            env.reset(seed=0)
+        finally:
+            env.close()
+    except Exception as error:
+        hint = next((h for family, h in _ENV_HINTS.items() if env_id.startswith(family)), None)
+        raise UserError(f"--env {env_id}: the env cannot be built and reset here ({type(error).__name__} in "
+                        f"{_origin(error)}{': ' + str(error) if str(error) else ''})" + (f"; {hint}" if hint else "")) from None
+
+
+def _origin(error: BaseException) -> str:
+    """The module of the innermost frame that raised ``error``."""
+    tb = error.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return tb.tb_frame.f_globals.get("__name__", "?") if tb is not None else "?"
+
+
 CHECKPOINT_PREFIX = "rl_model"
 _CHECKPOINT = re.compile(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip")
 

@@ -88,6 +88,7 @@ from sb3_vgcrl.runs import (
     model_data,
     newest_checkpoint,
     normalized,
+    probe_env,
     run_folder,
     saved_with,
 )
@@ -505,6 +506,7 @@ def prepare(args: argparse.Namespace, argv: List[str]) -> Tuple[argparse.Namespa
         config = continued_config(args, trained_agent)
     else:
         config = resolve_config(args)
+    probe_env(args.env, config)
     if args.seed < 0:
         args.seed = int(np.random.randint(2**31 - 1))  # recorded in args.yml: a resumed run reuses it
     return args, config, next_run_folder(args.log_folder, args.env, args.uuid), trained_agent, False

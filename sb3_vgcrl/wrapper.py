@@ -1,6 +1,5 @@
 """LatentGoalWrapper: turns any Box-observation env into a GoalEnv over latent goals z."""
 
-import warnings
 from typing import Any, Dict, List, Optional, Sequence, SupportsFloat, Tuple, Union
 
 import gymnasium as gym
@@ -32,9 +31,15 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     The env's own reward is kept in ``info["env_reward"]`` and its running episode sum in
     ``info["env_return"]`` (give ``Monitor`` ``info_keywords=("env_return",)`` to log it).
 
-    Until a discriminator is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it), ``step``
-    reports reward 0 and :meth:`compute_reward` raises. The reward ``step`` returns is for
-    the monitor and the logs only: SAC's rewards are recomputed in the replay buffer.
+    Until a discriminator is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it for its own env and the eval
+    env of every EvalCallback; ``model.attach(env)`` for any other), a reward that is due (every step with
+    ``step_reward="step"``, an episode's end with ``"episode"``) raises a ``RuntimeError`` that says so,
+    and :meth:`compute_reward` raises. The reward ``step`` returns is for the monitor and the logs only:
+    SAC's rewards are recomputed in the replay buffer.
+
+    Env checkers: Gymnasium's ``check_env`` passes with the defaults; SB3's ``check_env`` also checks a
+    GoalEnv's ``reward == compute_reward(...)`` at every step, which only ``step_reward="step"`` satisfies
+    (``"episode"`` reports 0 until the episode ends, to spare a q forward per env step); both need q attached.
 
     :param env: an env with a 1-D ``Box`` observation space, or a GoalEnv (Gymnasium-Robotics' mazes,
         Fetch, ...: a ``Dict`` of ``observation``, ``achieved_goal``, ``desired_goal``). Of a GoalEnv the
@@ -140,7 +145,6 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.step_reward = step_reward
         self._episode_goals: List[np.ndarray] = []
         self.discriminator: Optional[Discriminator] = None
-        self._warned_unattached = False
         self.latent = np.zeros(self.prior.dim, dtype=np.float32)
         self._env_return = 0.0
 
@@ -210,13 +214,12 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if self.step_reward == "off":
             pass
         elif self.discriminator is None:
-            if (terminated or truncated) and not self._warned_unattached:
-                warnings.warn(
-                    "LatentGoalWrapper: no discriminator is attached, so the rewards it reports are 0 (not "
-                    "intrinsic rewards). VGCRLSAC attaches its q to its own env and to the eval env of every "
-                    "EvalCallback given to learn(); call model.attach(env) before evaluate_policy(model, env)."
+            if self.step_reward == "step" or terminated or truncated:  # the reward is due: never a silent 0
+                raise RuntimeError(
+                    "LatentGoalWrapper: no q is attached to this env, so it has no intrinsic reward to report. "
+                    "VGCRLSAC attaches its q to its own env and to the eval env of every EvalCallback given to "
+                    "learn(); call model.attach(env) before evaluate_policy(model, env) (or step_reward='off')."
                 )
-                self._warned_unattached = True
         elif self.step_reward == "step":
             reward = float(self.compute_reward(g, self.latent, info))
         else:

@@ -347,3 +347,25 @@ def test_enjoy_sums_an_episode_cut_short_and_train_names_only_written_files(tmp_
                  "--n-episodes", "1", "-n", "30")
     (line,) = [line for line in result.stdout.splitlines() if line.strip().startswith("0")]
     assert line.split()[-1] == "30" and float(line.split()[-4]) != 0.0
+
+
+@pytest.mark.parametrize("command, args, message", [
+    ("sb3_vgcrl.enjoy", ["--z", "5,-7", "-n", "3"], "--z: 5,-7 is outside the prior's support, the box [-1, 1]^2"),
+    ("sb3_vgcrl.enjoy", ["--n-episodes", "-1"], "--n-episodes: must be"),
+    ("sb3_vgcrl.evaluate", ["--json", "{folder}"], "is a folder; give the path of a file to write"),
+])
+def test_bad_inputs_to_a_trained_run_get_one_line_and_exit_2(trained, tmp_path, command, args, message):
+    args = [a.replace("{folder}", str(tmp_path)) for a in args]
+    before = sorted(p.name for p in trained.rglob("*"))
+    result = run(command, "--env", ENV, "-f", str(trained), *args, check=False)
+    assert result.returncode == 2 and message in result.stderr, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in trained.rglob("*")) == before, "nothing written"
+
+
+def test_an_env_that_cannot_be_built_here_is_refused_before_any_folder(tmp_path):
+    result = run("sb3_vgcrl.train", "--env", "FetchReach-v4", "-n", "10", "-f", str(tmp_path), check=False)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "--env FetchReach-v4: the env cannot be built and reset here (AssertionError in gymnasium_robotics" in result.stderr
+    assert "Traceback" not in result.stderr and "mujoco >= 4" in result.stderr
+    assert not list(tmp_path.rglob("*")), "no run folder"

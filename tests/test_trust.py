@@ -86,11 +86,42 @@ def test_sb3_eval_callback_and_evaluate_policy_get_intrinsic_returns(tmp_path):
     assert results.shape == (2, 2) and np.all(results != 0), "returns are intrinsic returns, never silent zeros"
 
     unattached = pendulum()
-    with pytest.warns(UserWarning, match=r"no discriminator is attached.*model.attach\(env\)"):
+    with pytest.raises(RuntimeError, match=r"no q is attached to this env.*model.attach\(env\) before evaluate_policy"):
         evaluate_policy(model, unattached, n_eval_episodes=1)
     model.attach(unattached)
     returns, _ = evaluate_policy(model, unattached, n_eval_episodes=2, return_episode_rewards=True)
     assert all(r != 0 for r in returns)
+
+
+@pytest.mark.parametrize("step_reward, raises_at", [("step", 1), ("episode", 20), ("off", None)])
+def test_an_env_without_q_never_reports_a_silent_zero(step_reward, raises_at):
+    env = pendulum(step_reward=step_reward)  # 20-step episodes
+    env.reset(seed=0)
+    for step in range(1, 21):
+        if step == raises_at:
+            with pytest.raises(RuntimeError, match=r"model.attach\(env\)"):
+                env.step(env.action_space.sample())
+            return
+        assert env.step(env.action_space.sample())[1] == 0.0
+    assert raises_at is None
+
+
+def test_the_env_checkers_on_the_wrapper():
+    """Gymnasium's check_env passes with the defaults; SB3's also asks every step's reward to equal
+    compute_reward, which step_reward="step" gives (wrapper docstring)."""
+    from gymnasium.utils.env_checker import check_env as gymnasium_check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    model = VGCRLSAC("MultiInputPolicy", LatentGoalWrapper(gym.make("PointMaze_UMaze-v3")), seed=0, **TINY)
+    for step_reward in ("step", "episode"):
+        env = LatentGoalWrapper(gym.make("PointMaze_UMaze-v3"), step_reward=step_reward)  # SB3 checks GoalEnvs' rewards
+        model.attach(env)
+        gymnasium_check_env(env, skip_render_check=True)
+        if step_reward == "step":
+            sb3_check_env(env, warn=False)
+        else:
+            with pytest.raises(AssertionError, match="compute_reward"):
+                sb3_check_env(env, warn=False)
 
 
 def test_the_readme_python_example_runs(tmp_path, monkeypatch):
