@@ -84,7 +84,8 @@ class LeanSAC(SAC):
         actor_parameters = [p for group in self.actor.optimizer.param_groups for p in group["params"] if p.requires_grad]
         for gradient_step in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            discounts = getattr(replay_data, "discounts", None)  # SB3 >= 2.7's n-step discounts
+            discounts = discounts if discounts is not None else self.gamma
             if self.use_sde:
                 self.actor.reset_noise()
             actions_pi, log_prob, actor_features = _action_log_prob(self.actor, replay_data.observations)
@@ -243,6 +244,12 @@ def _not_sb3(actor: Any, critic: Any, critic_target: Any) -> Optional[str]:
         for name in names:
             if getattr(type(module), name) is not getattr(base, name):
                 return f"{type(module).__qualname__}.{name} is not SB3's {base.__name__}.{name}"
+    # the internals the lean step reads, as this SB3 and torch have them
+    missing = [f"Actor.{a}" for a in ("latent_pi", "mu", "log_std", "action_dist", "use_sde") if not hasattr(actor, a)]
+    missing += [f"ContinuousCritic.{a}" for a in ("q_networks", "share_features_extractor") if not hasattr(critic, a)]
+    missing += [f"torch.{f}" for f in ("_foreach_mul_", "_foreach_add_") if not hasattr(th, f)]
+    if missing:
+        return f"this SB3/torch has no {', '.join(missing)}"
     return None
 
 

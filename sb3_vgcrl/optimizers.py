@@ -8,6 +8,7 @@ and settings when nothing else is in play, and ``optimizer.step()`` otherwise.
 """
 
 import inspect
+import sys
 from typing import Any, Dict, List, Optional, Tuple, TypeVar
 
 import torch as th
@@ -76,6 +77,29 @@ def step(optimizer: th.optim.Optimizer) -> None:
         )
 
 
+#: the keyword arguments :func:`step` gives torch's functional Adam
+_ADAM_ARGUMENTS = ("fused", "amsgrad", "beta1", "beta2", "lr", "weight_decay", "eps", "maximize")
+
+
+def _functional_adam_missing() -> Optional[str]:
+    """What this torch lacks of the private pieces :func:`step` relies on, or None."""
+    try:
+        accepted = inspect.signature(torch_adam.adam).parameters
+    except (AttributeError, TypeError, ValueError):
+        return "torch.optim.adam.adam"
+    missing = [f"adam({a}=...)" for a in _ADAM_ARGUMENTS if a not in accepted]
+    missing += [f"torch.optim.optimizer.{h}" for h in ("_global_optimizer_pre_hooks", "_global_optimizer_post_hooks")
+                if not hasattr(torch_optimizer, h)]
+    missing += [f"Optimizer().{h}" for h in ("_optimizer_step_pre_hooks", "_optimizer_step_post_hooks")
+                if not hasattr(th.optim.SGD([th.zeros(1, requires_grad=True)]), h)]
+    return ", ".join(missing) or None
+
+
+_MISSING = _functional_adam_missing()
+if _MISSING is not None:  # a torch whose internals moved: the library path, said once
+    print(f"sb3_vgcrl: torch {th.__version__} has no {_MISSING}; Adam steps through Optimizer.step()", file=sys.stderr)
+
+
 #: one parameter group, its parameters that have gradients, and their Adam states
 _Call = Tuple[Dict[str, Any], List[th.Tensor], List[Dict[str, th.Tensor]]]
 
@@ -83,7 +107,9 @@ _Call = Tuple[Dict[str, Any], List[th.Tensor], List[Dict[str, th.Tensor]]]
 def _functional_calls(optimizer: th.optim.Optimizer) -> Optional[List[_Call]]:
     """Per parameter group with gradients: (group, parameters, their states); ``None`` when only
     ``optimizer.step()`` does the right thing."""
-    if type(optimizer) is not th.optim.Adam or optimizer._optimizer_step_pre_hooks or optimizer._optimizer_step_post_hooks:
+    if _MISSING is not None or type(optimizer) is not th.optim.Adam:
+        return None
+    if optimizer._optimizer_step_pre_hooks or optimizer._optimizer_step_post_hooks:
         return None
     if torch_optimizer._global_optimizer_pre_hooks or torch_optimizer._global_optimizer_post_hooks:
         return None

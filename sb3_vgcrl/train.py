@@ -131,9 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", default=None, metavar="RUN_FOLDER",
                         help="continue this run in its folder from its newest intact model, with its own command")
     parser.add_argument("--device", default="auto", help="PyTorch device: auto, cpu, cuda, cuda:1, mps, ...")
-    parser.add_argument("--num-threads", type=int, default=-1,
-                        help="PyTorch CPU threads (-1: torch's default, one per core), as rl_zoo3's flag; on a 2-core "
-                             "machine 1 thread ran the default networks faster than 2 (benchmarks/results/README.md)")
+    parser.add_argument("--num-threads", type=int, default=1,
+                        help="PyTorch CPU threads (-1: torch's default, one per core), rl_zoo3's flag; default 1 (decision): "
+                             "SAC's small networks gain little from more, and two runs with torch's default on 2 cores "
+                             "took 4.4x as long as one (README, Threads)")
     parser.add_argument("--vec-env", default="dummy", choices=["dummy", "subproc"], help="VecEnv type")
     parser.add_argument("--progress", action="store_true", help="show a progress bar (tqdm, rich)")
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML in the same format")
@@ -164,6 +165,22 @@ def check_flags(args: argparse.Namespace) -> None:
         check_int("--num-threads", args.num_threads, minimum=1, message="must be an integer >= 1 (or -1: torch's default)")
     check_device(args.device)
     check_writable_folder("-f", pathlib.Path(args.log_folder))
+
+
+def busy_machine_warning(threads: int, load: Optional[float] = None, cores: Optional[int] = None) -> Optional[str]:
+    """A warning when the machine's cores are already busy (1-minute load average >= cores - 0.5), since
+    torch threads that compete for cores slow every process on them (README, Threads); else None."""
+    cores = cores if cores is not None else (os.cpu_count() or 1)
+    if load is None:
+        try:
+            load = os.getloadavg()[0]
+        except OSError:  # no load average on this system
+            return None
+    if load < cores - 0.5:
+        return None
+    return (f"warning: the machine is already busy (load {load:.1f} on {cores} cores); this run's {threads} torch "
+            f"thread{'s' if threads > 1 else ''} will compete for them and every process on them slows down "
+            f"(README, Threads: one thread per run, at most one run per core)")
 
 
 def check_device(device: str) -> None:
@@ -536,6 +553,9 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
     args, config, run, trained_agent, resuming = prepare(args, argv)
     if args.num_threads > 0:
         th.set_num_threads(args.num_threads)
+    busy = busy_machine_warning(th.get_num_threads())
+    if busy and args.verbose:
+        print(busy, file=sys.stderr)
     target_states, states_name = None, args.eval_target_states
     if states_name != "none" and args.eval_freq > 0:
         try:
@@ -602,8 +622,9 @@ def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.
         learn_kwargs["log_interval"] = args.log_interval
     if args.verbose:
         at = f" at step {model.num_timesteps}" if continuing else ""
+        threads = th.get_num_threads()
         print(f"{'Resuming' if args.resume else 'Training'} VGCRL-SAC on {args.env}{at} for {n_steps} steps, "
-              f"seed {args.seed}; logs in {run}")
+              f"seed {args.seed}, {threads} torch thread{'s' if threads > 1 else ''}; logs in {run}")
     start = time.time()
     try:
         model.learn(n_steps, **learn_kwargs)

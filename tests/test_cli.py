@@ -369,3 +369,14 @@ def test_an_env_that_cannot_be_built_here_is_refused_before_any_folder(tmp_path)
     assert "--env FetchReach-v4: the env cannot be built and reset here (AssertionError in gymnasium_robotics" in result.stderr
     assert "Traceback" not in result.stderr and "mujoco >= 4" in result.stderr
     assert not list(tmp_path.rglob("*")), "no run folder"
+
+
+def test_one_torch_thread_by_default_said_in_the_start_line(tmp_path):
+    from sb3_vgcrl.train import build_parser, busy_machine_warning
+
+    assert build_parser().parse_args(["--env", ENV]).num_threads == 1
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "120", "-f", str(tmp_path), "--eval-freq", "-1", *TINY)
+    assert f"Training VGCRL-SAC on {ENV} for 120 steps, seed" in result.stdout and ", 1 torch thread; logs in" in result.stdout
+    assert busy_machine_warning(1, load=0.9, cores=2) is None
+    warning = busy_machine_warning(2, load=2.1, cores=2)
+    assert warning is not None and "already busy (load 2.1 on 2 cores)" in warning and "2 torch threads" in warning

@@ -110,7 +110,7 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     assert f"Removed {stale.name}, left by a process that was killed" in result.stderr
     assert not stale.exists() and live.exists()
     assert f"Loaded the replay buffer from {folder / f'rl_model_replay_buffer_{step}_steps.pkl'}" in result.stdout
-    assert f"Resuming VGCRL-SAC on {ENV} at step {step} for {2500 - step} steps" in result.stdout
+    assert f"Resuming VGCRL-SAC on {ENV} at step {step} for {2500 - step} steps, seed 1, 1 torch thread" in result.stdout
     final = VGCRLSAC.load(folder / f"{ENV}.zip")
     assert final.num_timesteps == 2500, "the original budget"
     evaluations = np.load(folder / "evaluations.npz")

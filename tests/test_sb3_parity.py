@@ -139,3 +139,12 @@ def test_custom_objects_set_qs_learning_rate(tmp_path):
     assert [g["lr"] for g in loaded.disc_optimizer.param_groups] == [1e-5]
     kept = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu")
     assert [g["lr"] for g in kept.disc_optimizer.param_groups] == [3e-4] and np.isclose(kept.disc_learning_rate, 3e-4)
+
+
+def test_torch_internals_that_moved_take_the_library_path(monkeypatch):
+    assert optimizers._functional_adam_missing() is None, "this torch has what the functional step needs"
+    monkeypatch.setattr(optimizers, "_MISSING", "adam(fused=...)")  # as a torch without it would say
+    sac, lean = _pair(policy_kwargs=dict(net_arch=[32]))
+    for _ in _train_alike([sac, lean], calls=2):
+        _assert_same(sac, lean)
+    assert optimizers._functional_calls(lean.critic.optimizer) is None, "Optimizer.step() instead"
