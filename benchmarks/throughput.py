@@ -27,6 +27,7 @@ import warnings
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
@@ -51,12 +52,13 @@ def build(kind: str, args: argparse.Namespace, seed: int):
                   train_freq=1, gradient_steps=1, seed=seed, device="cpu")
     her = dict(n_sampled_goal=4, goal_selection_strategy="future")
     wrapper = dict(prior="uniform", latent_dim=len(args.goal_indices), goal_indices=args.goal_indices)
+    make = dict(max_episode_steps=args.max_episode_steps) if args.max_episode_steps else {}
     if kind == "sac":
-        env = FixedRewardWrapper(gym.make(args.env), **wrapper)
+        env = FixedRewardWrapper(gym.make(args.env, **make), **wrapper)
         return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, **common)
     if kind == "sac_dict":
-        return SAC("MultiInputPolicy", FixedRewardWrapper(gym.make(args.env), **wrapper), **common)
-    env = LatentGoalWrapper(gym.make(args.env), step_reward=args.step_reward, **wrapper)
+        return SAC("MultiInputPolicy", FixedRewardWrapper(gym.make(args.env, **make), **wrapper), **common)
+    env = LatentGoalWrapper(gym.make(args.env, **make), step_reward=args.step_reward, **wrapper)
     return VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std), spectral_norm=args.spectral_norm,
                     disc_gradient_steps=1, disc_batch_size=args.disc_batch_size, replay_buffer_kwargs=her, **common)
 
@@ -118,9 +120,13 @@ def main() -> None:
                         help="q's own batch per update (default: q trains on SAC's batch)")
     parser.add_argument("--step-reward", default="episode", choices=["episode", "step", "off"],
                         help="what VGCRL's env reports as reward (LatentGoalWrapper's step_reward)")
+    parser.add_argument("--max-episode-steps", type=int, default=None, help="episode length (default: the env's, 1000)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's, one per core)")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="write the result as JSON here")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
+    if args.threads:
+        th.set_num_threads(args.threads)
 
     rates = {kind: [] for kind in KINDS}
     parts = {kind: [] for kind in KINDS}
