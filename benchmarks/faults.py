@@ -15,6 +15,7 @@ must then leave no folder, exit 130 / 143), ``early`` (the first finished episod
 temporary file of a checkpoint is seen: a signal during a save).
 
     python benchmarks/faults.py --trials 4 --out benchmarks/results/faults.json
+    python benchmarks/faults.py --trials 10 --moments setup --out benchmarks/results/faults_setup.json
 """
 
 import argparse
@@ -167,15 +168,16 @@ def main() -> int:
     parser.add_argument("--min-delay", type=float, default=0.0, help="'training' moment: seconds after the 3rd episode")
     parser.add_argument("--max-delay", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--moments", nargs="+", default=list(MOMENTS), choices=MOMENTS, help="moments to try (all by default)")
     parser.add_argument("--out", type=pathlib.Path, default=None)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
         results = [trial(signame, moment, index, args, pathlib.Path(tmp))
-                   for index in range(args.trials) for moment in MOMENTS for signame in SIGNALS]
+                   for index in range(args.trials) for moment in args.moments for signame in SIGNALS]
     survived = sum(r["survived"] for r in results)
     summary = {f"{s} {m}": f"{sum(r['survived'] for r in results if r['signal'] == s and r['moment'] == m)}/"
                            f"{sum(1 for r in results if r['signal'] == s and r['moment'] == m)}"
-               for s in SIGNALS for m in MOMENTS}
+               for s in SIGNALS for m in args.moments}
     print(f"survived {survived}/{len(results)}")
     if args.out is not None:
         report = {"meta": run_metadata(), "settings": vars(args) | {"out": str(args.out)},

@@ -12,6 +12,7 @@ paper's full grid, and ``halfcheetah_small.yml``, which fits 2 CPU cores)::
     latent_dims: [2]               # |G|
     variants: [learned+pher, learned+pher+sn, fixed+pher]   # names of VARIANTS, or a mapping name -> hyperparameters
     seeds: [0, 1]
+    env_variants: {Ant-v4: [learned+pher+sn]}   # optional: an env's own variants instead of ``variants``
     n_timesteps: 100000
     hyperparams: {learning_starts: 5000}   # over each env's entry, for every trial
     eval_freq: 10000
@@ -32,7 +33,6 @@ the same command (not ``Tuner.restore``) continues it, on this machine or a clus
 
 import argparse
 import ctypes
-import itertools
 import json
 import os
 import pathlib
@@ -87,7 +87,7 @@ VARIANTS: Dict[str, Dict[str, Any]] = {
 GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "envs": list, "latent_dims": list, "variants": (list, dict), "seeds": list, "n_timesteps": (int, float),
     "hyperparams": dict, "eval_freq": int, "eval_episodes": int, "save_freq": int, "eval_target_states": str,
-    "eval_lgr_targets": int,
+    "eval_lgr_targets": int, "env_variants": dict,
 }
 METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", *REFERENCE_KEYS)
 
@@ -126,16 +126,26 @@ def load_grid(path: pathlib.Path) -> Dict[str, Any]:
             raise UserError(f"{path}: unknown variant(s) {unknown}; allowed: {', '.join(VARIANTS)}, or a mapping "
                             f"name -> hyperparameters")
         grid["variants"] = {name: VARIANTS[name] for name in grid["variants"]}
+    for env_id, names in grid.get("env_variants", {}).items():
+        if env_id not in grid["envs"]:
+            raise UserError(f"{path}: env_variants: {env_id!r} is not one of the grid's envs {grid['envs']}")
+        unknown = [name for name in names if name not in grid["variants"] and name not in VARIANTS] \
+            if isinstance(names, list) else names
+        if unknown:
+            raise UserError(f"{path}: env_variants: {env_id}: {unknown!r} must be a list of the grid's variants or of "
+                            f"{', '.join(VARIANTS)}")
     for seed in grid["seeds"]:
         check_int(f"{path}: seeds", seed, minimum=0)
     return grid
 
 
 def trials_of(grid: Dict[str, Any]) -> List[Dict[str, Any]]:
-    """One trial per env x goal size x variant x seed: its name and the train command's arguments."""
+    """One trial per env x goal size x variant x seed (the env's own list of ``env_variants`` where it has one):
+    its name and the train command's arguments."""
     trials = []
-    for env_id, latent_dim, (variant, overrides), seed in itertools.product(
-            grid["envs"], grid["latent_dims"], grid["variants"].items(), grid["seeds"]):
+    for env_id, latent_dim, (variant, overrides), seed in (
+            (env_id, latent_dim, variant, seed) for env_id in grid["envs"] for latent_dim in grid["latent_dims"]
+            for variant in _variants_of(grid, env_id) for seed in grid["seeds"]):
         hyperparams = {**grid.get("hyperparams", {}), **overrides}
         if latent_dim is not None:
             hyperparams["latent_dim"] = latent_dim
@@ -155,6 +165,13 @@ def trials_of(grid: Dict[str, Any]) -> List[Dict[str, Any]]:
         trials.append({"name": name, "env": env_id, "latent_dim": latent_dim, "variant": variant, "seed": seed,
                        "argv": argv})
     return trials
+
+
+def _variants_of(grid: Dict[str, Any], env_id: str) -> List[Tuple[str, Dict[str, Any]]]:
+    names = grid.get("env_variants", {}).get(env_id)
+    if names is None:
+        return list(grid["variants"].items())
+    return [(name, grid["variants"].get(name, VARIANTS.get(name, {}))) for name in names]
 
 
 def check_trials(trials: List[Dict[str, Any]]) -> None:

@@ -13,6 +13,7 @@ from stable_baselines3 import SAC
 
 from sb3_vgcrl.envs.layouts import velocity_layout
 from sb3_vgcrl.experts import (
+    TOLERANCES,
     VELOCITY_LAYOUTS,
     TargetStates,
     available_target_states,
@@ -178,20 +179,46 @@ def test_unknown_env_layout():
         make_task_env("Hopper-v4")
 
 
-@pytest.mark.parametrize("env_id, n_states", [(f"{name}-{version}", n) for version in ("v4", "v5")
-                                               for name, n in (("HalfCheetah", 42), ("Ant", 294), ("Humanoid", 294))])
-def test_shipped_sets(env_id, n_states):
-    assert env_id in available_target_states()
+@pytest.mark.parametrize("env_id", available_target_states())
+def test_every_shipped_state_is_at_its_target(env_id):
+    """Read from the stored observations, not from the metadata: each state's own velocity is within
+    0.15 m/s (x) / 0.3 m/s (x-y) of its target; every target of the grid is kept or listed as dropped."""
     states = load_target_states(env_id)
-    assert states.observations.shape == (n_states, *gym.make(env_id).observation_space.shape), "the env's own observations"
-    assert states.metadata["velocity_obs_indices"] == list(velocity_layout(env_id).obs_indices)
-    for key in ("expert_budget_timesteps", "mean_tracking_error", "tracking_error_per_target", "velocity_obs_indices"):
-        assert key in states.metadata
+    layout = velocity_layout(env_id)
+    n_axes = len(layout.obs_indices)
+    assert states.metadata["format_version"] == 2
+    assert states.observations.shape[1:] == gym.make(env_id).observation_space.shape, "the env's own observations"
+    assert states.metadata["velocity_obs_indices"] == list(layout.obs_indices)
+    errors = state_velocity_errors(states.observations, states.target_velocity, layout.obs_indices)
+    assert errors.max() <= TOLERANCES[n_axes] + 1e-6, f"{(errors > TOLERANCES[n_axes]).sum()} states off their targets"
+    kept, counts = np.unique(states.target_velocity, axis=0, return_counts=True)
+    assert set(counts) == {6}
+    report = states.metadata["collection"]
+    dropped = {tuple(t) for t in report["dropped_targets"]}
+    grid = {tuple(t) for t in target_velocities(n_axes)}
+    assert {tuple(t) for t in kept} | dropped == grid and not dropped & {tuple(t) for t in kept}
+    assert report["targets_kept"] == len(kept) and report["tolerance"] == TOLERANCES[n_axes]
+    for key in ("expert_budget_timesteps", "expert_train_seconds", "tracking_error_per_target", "reference_scores"):
+        assert states.metadata[key] is not None, key
+    # the stored reference rollouts give the scores the metadata records
+    scores = states.reference_scores()
+    for key, value in states.metadata["reference_scores"].items():
+        assert scores[key] == pytest.approx(value, rel=1e-6)
+
+
+@pytest.mark.parametrize("env_id", ["HalfCheetah-v4", "HalfCheetah-v5"])
+def test_the_cheetah_sets_cover_the_paper_grid_and_the_expert_beats_standing_still(env_id):
+    states = load_target_states(env_id)
+    assert len(np.unique(states.target_velocity, axis=0)) == 7, "all of {-2, -1, -0.5, 0, 0.5, 1, 2}"
+    scores = states.reference_scores()
+    assert scores["LGR_v_expert"] < 0.3 * scores["LGR_v_zero"], scores
+    # standing still: the zero-action cheetah's velocity at the end is ~0, so its LGR_v is ~ mean |v*|
+    assert scores["LGR_v_zero"] == pytest.approx(np.abs(states.observations[:, 8]).mean(), abs=0.05)
 
 
 def test_target_states_for_an_env():
     assert target_states_for("WindyPointMass2D-v0") is None, "no set is shipped for it: LGR is skipped"
-    assert target_states_for("Ant-v4").observations.shape[0] == 294
+    assert target_states_for("HalfCheetah-v4").observations.shape[0] == 42
     assert target_states_for("Ant-v4", "HalfCheetah-v4").observations.shape[0] == 42
     with pytest.raises(ValueError, match=r"env: no velocity layout for 'WindyPointMass2D-v0'"):
         target_states_for("WindyPointMass2D-v0", "Ant-v4")

@@ -14,7 +14,7 @@ import yaml
 import sb3_vgcrl
 from sb3_vgcrl import VGCRLSAC
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.sweep import VARIANTS, load_grid, trials_of
+from sb3_vgcrl.sweep import VARIANTS, check_trials, load_grid, trials_of
 from sb3_vgcrl.table import paper_table, variant_of
 from tests.test_cli import ENV, run
 
@@ -96,3 +96,16 @@ def test_the_shipped_grids_name_their_trials_by_their_settings():
     for name, hyperparams in VARIANTS.items():
         assert variant_of(hyperparams) == name, "table reads back the variant a sweep ran"
     assert paper_table()[(2, "learned+pher+sn", "HalfCheetah")] == {"F": 2.724, "LGR_v": 1.074, "LGR_z": 0.009}
+
+
+def test_the_seeds_grid_has_its_twelve_trials_and_env_variants_are_checked(tmp_path):
+    grid = load_grid(pathlib.Path(sb3_vgcrl.__file__).parent / "data" / "grids" / "seeds_200k.yml")
+    names = sorted(t["name"] for t in trials_of(grid))
+    assert len(names) == 12 and all(t["argv"][t["argv"].index("-n") + 1] == "200000" for t in trials_of(grid))
+    assert [n for n in names if n.startswith("Ant")] == [f"Ant-v4_G2_learned+pher+sn_s{s}" for s in range(3)]
+    assert sum(n.startswith("HalfCheetah-v4_G2_") for n in names) == 9
+    check_trials(trials_of(grid))
+    with pytest.raises(UserError, match=r"env_variants: 'Hopper-v5' is not one of the grid's envs"):
+        load_grid(write_grid(tmp_path, env_variants={"Hopper-v5": ["learned+pher"]}))
+    with pytest.raises(UserError, match=r"env_variants: WindyPointMass2D-v0: \['nope'\] must be a list"):
+        load_grid(write_grid(tmp_path, env_variants={ENV: ["nope"]}))
