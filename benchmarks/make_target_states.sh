@@ -15,7 +15,11 @@ for robot in ${robots[@]}; do
   python -m sb3_vgcrl.experts train --env "$robot-v4" -n "${steps[$robot]}" --learning-starts 5000 -o "$expert"
   cp "experts/$robot-v4.json" "benchmarks/results/experts/$robot-v4.json"
   for version in v4 v5; do
-    python -m sb3_vgcrl.experts collect --env "$robot-$version" --model "$expert" \
-      -o "sb3_vgcrl/data/target_states_$robot-$version.npz"
+    set_file="sb3_vgcrl/data/target_states_$robot-$version.npz"
+    if ! python -m sb3_vgcrl.experts collect --env "$robot-$version" --model "$expert" -o "$set_file"; then
+      # no target reached: ship no set (LGR is then skipped for this env) rather than states off their targets
+      rm -f "$set_file"
+      echo "$robot-$version: no target-state set" >&2
+    fi
   done
 done
