@@ -17,6 +17,7 @@ import types
 import typing
 from typing import Any, Dict, Optional, Tuple, Union
 
+import torch as th
 import yaml
 from stable_baselines3.common.utils import LinearSchedule
 
@@ -118,13 +119,51 @@ def parse_value(text: str) -> Any:
     return yaml.safe_load(text)
 
 
+#: torch classes rl-zoo's files name in ``policy_kwargs`` (``activation_fn=nn.Tanh``), read through this
+#: table, never ``eval``: the name is kept as written (config.yml stays YAML) and made a class for the model.
+TORCH_NAMES: Dict[str, type] = {
+    **{f"nn.{name}": getattr(th.nn, name) for name in (
+        "ReLU", "Tanh", "ELU", "LeakyReLU", "SiLU", "GELU", "Sigmoid", "Softplus", "Mish", "SELU", "ReLU6", "Hardtanh",
+        "Identity")},
+    **{f"th.optim.{name}": getattr(th.optim, name) for name in ("Adam", "AdamW", "RMSprop", "SGD")},
+}
+_ALIASES = {"torch.nn.": "nn.", "th.nn.": "nn.", "torch.optim.": "th.optim.", "optim.": "th.optim."}
+
+
+def torch_name(text: str) -> Optional[str]:
+    """The :data:`TORCH_NAMES` key a dotted name stands for (``torch.nn.Tanh`` -> ``nn.Tanh``), else None."""
+    for alias, canonical in _ALIASES.items():
+        if text.startswith(alias):
+            text = canonical + text[len(alias):]
+            break
+    return text if text in TORCH_NAMES else None
+
+
+def _literal(node: ast.AST) -> Any:
+    """A literal, a nested ``dict(k=...)`` call, or a dotted torch name from :data:`TORCH_NAMES` (as its name)."""
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
+        return {kw.arg: _literal(kw.value) for kw in node.keywords if kw.arg is not None}
+    if isinstance(node, ast.Attribute):
+        dotted = ast.unparse(node)
+        name = torch_name(dotted)
+        if name is None:
+            raise ValueError(f"{dotted} is not a name this package reads; allowed: {', '.join(TORCH_NAMES)}")
+        return name
+    if isinstance(node, (ast.List, ast.Tuple)):
+        return [_literal(element) for element in node.elts]
+    if isinstance(node, ast.Dict):
+        return {ast.literal_eval(k): _literal(v) for k, v in zip(node.keys, node.values) if k is not None}
+    return ast.literal_eval(node)
+
+
 def parse_dict_literal(text: str) -> Dict[str, Any]:
-    """``"dict(net_arch=[64, 64], family='gmm')"`` -> a dict, literals only (nothing is executed)."""
+    """``"dict(net_arch=[64, 64], activation_fn=nn.Tanh)"`` -> a dict of literals, nested ``dict(...)`` calls and
+    the torch names of :data:`TORCH_NAMES` (kept as names); nothing is executed."""
     try:
         node = ast.parse(text.strip(), mode="eval").body
         if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args):
             raise ValueError("not a dict(...) call with keyword arguments")
-        return {kw.arg: ast.literal_eval(kw.value) for kw in node.keywords if kw.arg is not None}
+        return _literal(node)
     except (SyntaxError, ValueError) as error:
         raise HyperparamError(f"cannot parse {text!r} as dict(key=literal, ...): {error}") from None
 
@@ -304,6 +343,14 @@ def model_arguments(model_hyperparams: Dict[str, Any]) -> Dict[str, Any]:
             arguments[key] = LinearSchedule(initial, 0.0, 1.0)
     if isinstance(arguments.get("train_freq"), list):
         arguments["train_freq"] = tuple(arguments["train_freq"])
+    policy_kwargs = arguments.get("policy_kwargs") or {}
+    for key in ("activation_fn", "optimizer_class"):
+        if isinstance(policy_kwargs.get(key), str):
+            name = torch_name(policy_kwargs[key])
+            if name is None:
+                raise HyperparamError(f"policy_kwargs.{key}: {policy_kwargs[key]!r} is not a name this package reads; "
+                                      f"allowed: {', '.join(TORCH_NAMES)}")
+            policy_kwargs[key] = TORCH_NAMES[name]
     return arguments
 
 
@@ -344,6 +391,10 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
             raise ValueError(f"ent_coef: must be a number > 0, 'auto' or 'auto_<initial value > 0>', got {ent_coef!r}")
     elif ent_coef is not None:
         check_number("ent_coef", ent_coef, minimum=0.0, strict_minimum=True)
+    for key in ("activation_fn", "optimizer_class"):
+        value = (h.get("policy_kwargs") or {}).get(key)
+        if value is not None and (not isinstance(value, str) or torch_name(value) is None):
+            raise ValueError(f"policy_kwargs.{key}: {value!r} is not a name this package reads; allowed: {', '.join(TORCH_NAMES)}")
     net_arch = (h.get("policy_kwargs") or {}).get("net_arch")
     if net_arch is not None:
         layers = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]

@@ -127,3 +127,27 @@ def test_a_run_saved_before_the_restructuring_loads_and_acts_as_it_did(capsys):
     np.testing.assert_allclose(trained.model.predict(obs, deterministic=True)[0], expected["action"], rtol=1e-5, atol=1e-6)
     assert evaluate.main(["-f", str(logs), "--env", "WindyPointMass2D-v0", "--n-episodes", "2", "--device", "cpu"]) == 0
     assert "WindyPointMass2D-v0" in capsys.readouterr().out
+
+
+def test_rl_zoo_torch_names_in_policy_kwargs_go_through_a_fixed_table():
+    """rl-zoo writes ``policy_kwargs: "dict(activation_fn=nn.Tanh)"``; the name is kept in the config (YAML) and
+    becomes the class for the model; anything outside the table is refused, nothing is evaluated."""
+    import torch as th
+
+    from sb3_vgcrl import VGCRLSAC
+    from sb3_vgcrl.hyperparams import RunConfig, check_ranges
+    from tests.helpers import pendulum
+
+    config = RunConfig.from_hyperparams({"policy_kwargs": "dict(activation_fn=nn.Tanh, net_arch=dict(pi=[16], qf=[8]), "
+                                                          "optimizer_class=th.optim.RMSprop)", "learning_starts": 50})
+    assert config.model["policy_kwargs"]["activation_fn"] == "nn.Tanh", "the config keeps the name"
+    arguments = config.model_arguments()
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), **arguments)
+    assert any(isinstance(m, th.nn.Tanh) for m in model.actor.modules()) and type(model.actor.optimizer) is th.optim.RMSprop
+    model.learn(80)
+    mapping = RunConfig.from_hyperparams({"policy_kwargs": {"activation_fn": "torch.nn.ELU"}})
+    assert mapping.model_arguments()["policy_kwargs"]["activation_fn"] is th.nn.ELU
+    with pytest.raises(ValueError, match=r"os.system is not a name this package reads; allowed: nn.ReLU"):
+        RunConfig.from_hyperparams({"policy_kwargs": "dict(activation_fn=os.system)"})
+    with pytest.raises(ValueError, match=r"policy_kwargs.activation_fn: 'nn.Nope' is not a name"):
+        check_ranges({"policy_kwargs": {"activation_fn": "nn.Nope"}})
