@@ -11,7 +11,8 @@ import signal
 import sys
 from typing import Any, Callable, List, Optional
 
-from sb3_vgcrl.runs import TrainedRun, load_run
+from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.runs import TrainedRun, checkpoint_step, load_run, run_folder
 
 COMMANDS = {
     "train": "train VGCRL-SAC from the hyperparameter file",
@@ -31,12 +32,34 @@ def add_run_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
     parser.add_argument("--load-best", action="store_true", help="load best_model.zip")
     parser.add_argument("--load-checkpoint", type=int, default=None, help="load rl_model_<N>_steps.zip")
+    parser.add_argument("--load-last-checkpoint", action="store_true", help="load the run's newest checkpoint (rl_zoo3's flag)")
+    parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register more envs")
     parser.add_argument("--device", default="cpu")
+
+
+def import_gym_packages(modules: List[str]) -> None:
+    """Import the modules of ``--gym-packages`` (they register their envs).
+
+    :raises UserError: one that cannot be imported, with the reason."""
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise UserError(f"--gym-packages: cannot import {module!r}: {error}") from None
 
 
 def load_run_from_flags(args: argparse.Namespace) -> TrainedRun:
     """The :class:`~sb3_vgcrl.runs.TrainedRun` that :func:`add_run_flags`' flags name."""
-    return load_run(args.folder, args.env, args.exp_id, args.load_best, args.load_checkpoint, args.device)
+    import_gym_packages(args.gym_packages)
+    checkpoint = args.load_checkpoint
+    if args.load_last_checkpoint:
+        if checkpoint is not None or args.load_best:
+            raise UserError("--load-last-checkpoint: give one of --load-best, --load-checkpoint, --load-last-checkpoint")
+        steps = [checkpoint_step(p) for p in run_folder(args.folder, args.env, args.exp_id).glob("rl_model_*_steps.zip")]
+        if not any(s is not None for s in steps):
+            raise UserError(f"--load-last-checkpoint: the run of {args.env} has no checkpoint (rl_model_<N>_steps.zip)")
+        checkpoint = max(s for s in steps if s is not None)
+    return load_run(args.folder, args.env, args.exp_id, args.load_best, checkpoint, args.device)
 
 
 class Interrupted(BaseException):

@@ -39,7 +39,6 @@ any folder is made.
 import argparse
 import contextlib
 import functools
-import importlib
 import os
 import pathlib
 import shutil
@@ -61,7 +60,7 @@ import sb3_vgcrl  # noqa: F401  (registers our envs)
 from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
 from sb3_vgcrl.checks import UserError, check_int
-from sb3_vgcrl.cli import Interrupted, exit_on_user_error, raise_interrupted
+from sb3_vgcrl.cli import Interrupted, exit_on_user_error, import_gym_packages, raise_interrupted
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.experts import target_states_for
@@ -136,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "SAC's small networks gain little from more, and two runs with torch's default on 2 cores "
                              "took 4.4x as long as one (README, Threads)")
     parser.add_argument("--vec-env", default="dummy", choices=["dummy", "subproc"], help="VecEnv type")
-    parser.add_argument("--progress", action="store_true", help="show a progress bar (tqdm, rich)")
+    parser.add_argument("-P", "--progress", action="store_true", help="show a progress bar (tqdm, rich)")
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML in the same format")
     parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register more envs")
     parser.add_argument("--log-interval", type=int, default=-1, help="episodes between logs (-1: SB3's default)")
@@ -206,11 +205,7 @@ def check_writable_folder(flag: str, folder: pathlib.Path) -> None:
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
     """Everything checked before an env is built: env id, entry, keys, types, values."""
-    for module in args.gym_packages:
-        try:
-            importlib.import_module(module)
-        except ImportError as error:
-            raise UserError(f"--gym-packages: cannot import {module!r}: {error}") from None
+    import_gym_packages(args.gym_packages)
 
     if args.env not in gym.registry:
         raise UserError(f"--env: unknown environment id {args.env!r}{close_matches(args.env, gym.registry)}")

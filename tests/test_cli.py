@@ -380,3 +380,17 @@ def test_one_torch_thread_by_default_said_in_the_start_line(tmp_path):
     assert busy_machine_warning(1, load=0.9, cores=2) is None
     warning = busy_machine_warning(2, load=2.1, cores=2)
     assert warning is not None and "already busy (load 2.1 on 2 cores)" in warning and "2 torch threads" in warning
+
+
+def test_rl_zoo_flags_load_last_checkpoint_gym_packages_and_P(trained, tmp_path):
+    out = tmp_path / "m.json"
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--load-last-checkpoint", "--gym-packages", "json",
+        "--n-episodes", "2", "--json", str(out))
+    assert json.loads(out.read_text())["settings"]["model"].endswith("rl_model_400_steps.zip")
+    bad = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(trained), "--gym-packages", "no_such_module_xyz", check=False)
+    assert bad.returncode == 2 and "--gym-packages: cannot import 'no_such_module_xyz'" in bad.stderr
+    both = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(trained), "--load-best", "--load-last-checkpoint", check=False)
+    assert both.returncode == 2 and "give one of --load-best, --load-checkpoint, --load-last-checkpoint" in both.stderr
+    from sb3_vgcrl.train import build_parser
+
+    assert build_parser().parse_args(["--env", ENV, "-P"]).progress
