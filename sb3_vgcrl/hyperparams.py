@@ -102,7 +102,7 @@ def _key_table() -> Dict[str, Tuple[Tuple[type, ...], str]]:
 #: (LatentGoalWrapper argument), "run" (the train command).
 KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = _key_table()
 _DICT_KEYS = tuple(key for key, (allowed, _) in KEYS.items() if dict in allowed)
-_SCHEDULE_KEYS = ("learning_rate",)
+_SCHEDULE_KEYS = ("learning_rate", "disc_learning_rate")
 
 
 #: a user error in a hyperparameter file or override (kept as a name; it is :class:`UserError`)

@@ -32,7 +32,7 @@ from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
 
 from sb3_vgcrl.atomic import atomic_open, with_suffix
@@ -94,7 +94,8 @@ class VGCRLSAC(LeanSAC):
     :param posterior: q's parameterisation: a :class:`~sb3_vgcrl.PosteriorConfig`, a dict of
         its fields (e.g. ``dict(family="gaussian", std="learned", mapping="mlp")``) or a family name.
     :param spectral_norm: Lipschitz scale c of every layer of q (0 = no spectral normalisation).
-    :param disc_learning_rate: Adam learning rate of q.
+    :param disc_learning_rate: Adam learning rate of q: a number, or a schedule of the remaining progress
+        (1 -> 0) as SB3's ``learning_rate`` takes (rl-zoo's ``lin_3e-4`` in the YAML), set before every ``train()``.
     :param disc_batch_size: ``None`` (default): q trains on the real ``(z, g')`` pairs of the
         transitions each SAC gradient step samples (its batch is SAC's ``batch_size``), reusing
         the forward pass of q that computes their rewards. An integer: q samples batches of
@@ -117,7 +118,7 @@ class VGCRLSAC(LeanSAC):
         env: Union[GymEnv, str, None],
         posterior: Union[None, str, Dict[str, Any], PosteriorConfig] = None,
         spectral_norm: float = 0.0,
-        disc_learning_rate: float = 3e-4,
+        disc_learning_rate: Union[float, Schedule] = 3e-4,
         disc_batch_size: Optional[int] = None,
         disc_gradient_steps: int = 1,
         replay_buffer_class: Optional[Type[PosteriorHerReplayBuffer]] = None,
@@ -128,7 +129,12 @@ class VGCRLSAC(LeanSAC):
         # Checks that need no env come first, so bad input fails before anything is built.
         self.posterior = PosteriorConfig.from_any(posterior)
         self.spectral_norm = check_spectral_norm(spectral_norm)
-        self.disc_learning_rate = check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict_minimum=True)
+        if callable(disc_learning_rate):
+            check_number("disc_learning_rate (its value at the start)", float(disc_learning_rate(1.0)), minimum=0.0,
+                         strict_minimum=True)
+            self.disc_learning_rate: Union[float, Schedule] = disc_learning_rate
+        else:
+            self.disc_learning_rate = check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict_minimum=True)
         self.disc_batch_size = None if disc_batch_size is None else check_int("disc_batch_size", disc_batch_size, minimum=1)
         self.disc_gradient_steps = check_int("disc_gradient_steps", disc_gradient_steps, minimum=0)
         check_sac_options(kwargs.get("n_steps", 1), kwargs.get("optimize_memory_usage", False))
@@ -179,7 +185,8 @@ class VGCRLSAC(LeanSAC):
         parameters = list(self.discriminator.parameters())
         # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
         fused = self.device.type in ("cpu", "cuda")
-        self.disc_optimizer = th.optim.Adam(parameters, lr=self.disc_learning_rate, fused=fused or None) if parameters else None
+        self.disc_optimizer = th.optim.Adam(parameters, lr=self.current_disc_learning_rate(), fused=fused or None) \
+            if parameters else None
         self.replay_buffer.attach(self.discriminator, self.prior)
         self.attach(self.env)
 
@@ -239,10 +246,23 @@ class VGCRLSAC(LeanSAC):
         """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
         return self.disc_batch_size is None and self.disc_gradient_steps > 0
 
+    def current_disc_learning_rate(self) -> float:
+        """q's learning rate now: ``disc_learning_rate``, or its schedule at the current remaining progress."""
+        rate = self.disc_learning_rate
+        return float(rate(self._current_progress_remaining)) if callable(rate) else float(rate)
+
+    def _set_disc_learning_rate(self) -> None:
+        if self.disc_optimizer is not None:
+            for group in self.disc_optimizer.param_groups:
+                group["lr"] = self.current_disc_learning_rate()
+
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SAC's update, with q's steps taken by the trainer at each sampled batch (see the module docstring)."""
         if not self._ready_to_train():
             return
+        if callable(self.disc_learning_rate):
+            self._set_disc_learning_rate()
+            self.logger.record("train/disc_learning_rate", self.current_disc_learning_rate())
         trainer = self.disc_trainer
         if getattr(trainer, "model", None) is not self:
             trainer.init_callback(self)  # train() called outside learn()
@@ -340,9 +360,7 @@ class VGCRLSAC(LeanSAC):
         state would restore the saved rate, and ``load(..., custom_objects={"disc_learning_rate": ...})``
         means an override, as ``learning_rate`` is for the policy)."""
         super().set_parameters(load_path_or_dict, exact_match, device)
-        if self.disc_optimizer is not None:
-            for group in self.disc_optimizer.param_groups:
-                group["lr"] = self.disc_learning_rate
+        self._set_disc_learning_rate()
 
     def _excluded_save_params(self) -> List[str]:
         return super()._excluded_save_params() + [

@@ -148,3 +148,22 @@ def test_torch_internals_that_moved_take_the_library_path(monkeypatch):
     for _ in _train_alike([sac, lean], calls=2):
         _assert_same(sac, lean)
     assert optimizers._functional_calls(lean.critic.optimizer) is None, "Optimizer.step() instead"
+
+
+def test_qs_learning_rate_takes_rl_zoos_linear_schedule(tmp_path):
+    from sb3_vgcrl.hyperparams import RunConfig
+
+    arguments = RunConfig.from_hyperparams({"disc_learning_rate": "lin_1e-3", **TINY_SAC}).model_arguments()
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **arguments)
+    assert model.disc_optimizer.param_groups[0]["lr"] == pytest.approx(1e-3), "the schedule's start"
+    model.learn(200)
+    model._current_progress_remaining = 0.25  # as SB3 sets it before each train() call
+    model.train(gradient_steps=1, batch_size=32)
+    assert model.disc_optimizer.param_groups[0]["lr"] == pytest.approx(2.5e-4)
+    assert model.logger.name_to_value["train/disc_learning_rate"] == pytest.approx(2.5e-4)
+    model.save(tmp_path / "m")
+    loaded = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu")
+    assert callable(loaded.disc_learning_rate)
+    assert loaded.disc_optimizer.param_groups[0]["lr"] == pytest.approx(loaded.current_disc_learning_rate())
+    with pytest.raises(ValueError, match="disc_learning_rate"):
+        RunConfig.from_hyperparams({"disc_learning_rate": "lin_x"})
