@@ -14,7 +14,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.hyperparams import RunConfig
+from sb3_vgcrl.hyperparams import RunConfig, parse_key_values
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -81,6 +81,12 @@ def _origin(error: BaseException) -> str:
     while tb is not None and tb.tb_next is not None:
         tb = tb.tb_next
     return tb.tb_frame.f_globals.get("__name__", "?") if tb is not None else "?"
+
+
+def eval_env_config(config: RunConfig, eval_env_kwargs: Optional[List[str]]) -> RunConfig:
+    """The eval env's config: ``config`` with ``--eval-env-kwargs`` (``KEY:VALUE`` pairs) over its env_kwargs."""
+    extra = parse_key_values(eval_env_kwargs, "--eval-env-kwargs")
+    return dataclasses.replace(config, env_kwargs={**config.env_kwargs, **extra}) if extra else config
 
 
 CHECKPOINT_PREFIX = "rl_model"
@@ -247,8 +253,9 @@ class TrainedRun:
 
     def eval_env(self, n_envs: int = 1, seed: Optional[int] = None) -> Any:
         """The run's eval VecEnv as ``train`` builds it (Monitor, seeds; the saved VecNormalize statistics,
-        not training, when it was trained with ``normalize``)."""
-        venv = make_vec_envs(self.env_id, self.config, n_envs, seed, None, "dummy")
+        not training, when it was trained with ``normalize``), with the run's ``--eval-env-kwargs``."""
+        config = eval_env_config(self.config, self.recorded_flags().get("eval_env_kwargs"))
+        venv = make_vec_envs(self.env_id, config, n_envs, seed, None, "dummy")
         path = self.folder / self.env_id / "vecnormalize.pkl"
         if path.is_file():
             venv = VecNormalize.load(str(path), venv)

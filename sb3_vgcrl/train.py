@@ -82,6 +82,7 @@ from sb3_vgcrl.runs import (
     CHECKPOINT_PREFIX,
     EVAL_SEED_OFFSET,
     RunNotFound,
+    eval_env_config,
     load_run_config,
     make_vec_envs,
     model_data,
@@ -126,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="checkpoint buffers to keep, newest first (0: all); each is the buffer's filled part")
     parser.add_argument("-params", "--hyperparams", nargs="+", metavar="KEY:VALUE", help="overwrite hyperparameters")
     parser.add_argument("--env-kwargs", nargs="+", metavar="KEY:VALUE", help="extra keyword arguments for gym.make")
+    parser.add_argument("--eval-env-kwargs", nargs="+", metavar="KEY:VALUE",
+                        help="keyword arguments for the eval env's gym.make, over --env-kwargs (rl_zoo3's flag)")
+    parser.add_argument("--truncate-last-trajectory", type=_bool_flag, default=True, metavar="true|false",
+                        help="-i with a replay buffer: cut its unfinished last episode when it is loaded (rl_zoo3's flag)")
     parser.add_argument("-i", "--trained-agent", default="", help="continue training from this .zip (a new run)")
     parser.add_argument("--resume", default=None, metavar="RUN_FOLDER",
                         help="continue this run in its folder from its newest intact model, with its own command")
@@ -144,6 +149,14 @@ def build_parser() -> argparse.ArgumentParser:
                              "parallel runs sharing a log folder never collide")
     parser.add_argument("--verbose", type=int, default=1, help="0 quiet, 1 info")
     return parser
+
+
+def _bool_flag(text: str) -> bool:
+    if text.lower() in ("true", "1", "yes"):
+        return True
+    if text.lower() in ("false", "0", "no"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
 def check_flags(args: argparse.Namespace) -> None:
@@ -363,7 +376,7 @@ def load_to_continue(args: argparse.Namespace, config: RunConfig, env: Any, trai
     except ValueError as error:  # SB3: the env's spaces differ from the model's
         raise UserError(f"-i: {trained_agent} does not fit --env {args.env}: {error}") from None
     if buffer_path.is_file():
-        model.load_replay_buffer(buffer_path)
+        model.load_replay_buffer(buffer_path, truncate_last_traj=getattr(args, "truncate_last_trajectory", True))
         assert model.replay_buffer is not None
         saved_at = model.replay_buffer.saved_at_timestep
         if saved_at is not None and saved_at != model.num_timesteps:
@@ -385,6 +398,7 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                 save_vecnormalize=True, verbose=args.verbose,
                                                 keep_replay_buffers=args.keep_replay_buffers))
     if args.eval_freq > 0:
+        config = eval_env_config(config, getattr(args, "eval_env_kwargs", None))
         eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
         extra_metrics = None
         # LGR needs target states; coverage needs positions (a maze, or an env with torso-position keys).

@@ -394,3 +394,18 @@ def test_rl_zoo_flags_load_last_checkpoint_gym_packages_and_P(trained, tmp_path)
     from sb3_vgcrl.train import build_parser
 
     assert build_parser().parse_args(["--env", ENV, "-P"]).progress
+
+
+def test_eval_env_kwargs_shape_the_evaluations_and_evaluate_reproduces_them(tmp_path):
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "300", "-f", str(tmp_path), "--eval-freq", "300", "--eval-episodes", "2",
+        "--eval-env-kwargs", "max_episode_steps:30", "--truncate-last-trajectory", "false", "--save-freq", "300",
+        "--verbose", "0", *TINY)
+    folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
+    evaluations = np.load(folder / "evaluations.npz")
+    assert (evaluations["ep_lengths"] == 30).all(), "the eval env's own episode length"
+    assert yaml.safe_load((folder / ENV / "args.yml").read_text())["truncate_last_trajectory"] is False
+    out = tmp_path / "m.json"
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--load-checkpoint", "300", "--json", str(out))
+    assert json.loads(out.read_text())["F"] == pytest.approx(float(evaluations["F"][-1]), rel=1e-6)
+    bad = run("sb3_vgcrl.train", "--env", ENV, "--truncate-last-trajectory", "maybe", "-f", str(tmp_path), check=False)
+    assert bad.returncode == 2 and "expected true or false, got 'maybe'" in bad.stderr
