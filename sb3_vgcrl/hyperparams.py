@@ -10,12 +10,13 @@ import collections.abc
 import copy
 import dataclasses
 import difflib
+import importlib
 import importlib.resources
 import inspect
 import pathlib
 import types
 import typing
-from typing import Any, Dict, Optional, Tuple, Union
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import torch as th
 import yaml
@@ -45,9 +46,13 @@ _NOT_KEYS = {
 RUN_KEYS: Dict[str, Tuple[type, ...]] = {
     "n_timesteps": _number,  # floats such as 1e6 are read as integers
     "n_envs": (int,),
-    "normalize": (bool,),
+    "normalize": (bool, dict, str),  # rl-zoo's "dict(norm_obs=True, norm_reward=False)" too
     "env_kwargs": (dict, str),
+    "env_wrapper": (str, list, dict),  # rl-zoo's: "module.Class", a list of them, or {"module.Class": kwargs}
+    "callback": (str, list, dict),  # the same forms, SB3 callbacks added to train's
 }
+#: VecNormalize's options that ``normalize: dict(...)`` may set (the policy's observation is normalised; q reads raw goals)
+NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
 
 
 def yaml_types(annotation: Any) -> Tuple[type, ...]:
@@ -245,7 +250,7 @@ def check(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
         if key not in KEYS:
             raise HyperparamError(f"{where}: unknown hyperparameter {key!r}{close_matches(key, KEYS)}")
         types, _ = KEYS[key]
-        if key in _DICT_KEYS and isinstance(value, str):
+        if (key in _DICT_KEYS or key == "normalize") and isinstance(value, str) and value.strip().startswith("dict("):
             value = parse_dict_literal(value)
         value = _as_number(key, value, types)
         if key in _SCHEDULE_KEYS and isinstance(value, str) and parse_schedule(value) is None:
@@ -276,15 +281,20 @@ class RunConfig:
     :param buffer: PosteriorHerReplayBuffer's (``replay_buffer_kwargs``).
     :param wrapper: LatentGoalWrapper's.
     :param env_kwargs: ``gym.make``'s.
+    :param normalize: VecNormalize of the policy's observation: False, True, or its options (:data:`NORMALIZE_KEYS`).
+    :param env_wrapper: rl-zoo's env wrappers (``"module.Class"``, lists, ``{name: kwargs}``), applied to the env
+        inside the LatentGoalWrapper; ``callback``: SB3 callbacks in the same forms, added to train's.
     """
 
     n_timesteps: Optional[int] = None
     n_envs: int = 1
-    normalize: bool = False
+    normalize: Union[bool, Dict[str, Any]] = False
     env_kwargs: Dict[str, Any] = dataclasses.field(default_factory=dict)
     model: Dict[str, Any] = dataclasses.field(default_factory=dict)
     buffer: Dict[str, Any] = dataclasses.field(default_factory=dict)
     wrapper: Dict[str, Any] = dataclasses.field(default_factory=dict)
+    env_wrapper: Any = None
+    callback: Any = None
 
     @classmethod
     def from_hyperparams(cls, hyperparams: Dict[str, Any], where: str = "hyperparameters") -> "RunConfig":
@@ -297,11 +307,14 @@ class RunConfig:
         n_timesteps = run.get("n_timesteps")
         return cls(n_timesteps=None if n_timesteps is None else int(n_timesteps), n_envs=run.get("n_envs", 1),
                    normalize=run.get("normalize", False), env_kwargs=dict(run.get("env_kwargs", {})),
-                   model=groups["model"], buffer=groups["buffer"], wrapper=groups["wrapper"])
+                   model=groups["model"], buffer=groups["buffer"], wrapper=groups["wrapper"],
+                   env_wrapper=run.get("env_wrapper"), callback=run.get("callback"))
 
     def hyperparams(self) -> Dict[str, Any]:
         """The flat mapping, keys sorted, as config.yml records it (it reads back to an equal config)."""
         run: Dict[str, Any] = {"n_envs": self.n_envs, "normalize": self.normalize, "env_kwargs": dict(self.env_kwargs)}
+        run.update({key: value for key, value in (("env_wrapper", self.env_wrapper), ("callback", self.callback))
+                    if value is not None})
         if self.n_timesteps is not None:
             run["n_timesteps"] = self.n_timesteps
         return dict(sorted({**self.model, **self.buffer, **self.wrapper, **run}.items()))
@@ -354,6 +367,35 @@ def model_arguments(model_hyperparams: Dict[str, Any]) -> Dict[str, Any]:
     return arguments
 
 
+def class_specs(key: str, value: Any) -> List[Tuple[str, Dict[str, Any]]]:
+    """rl-zoo's ``env_wrapper`` / ``callback`` value as ``[("module.Class", kwargs), ...]``: a name, a list of
+    names or one-entry mappings, or a mapping of names to kwargs.
+
+    :raises ValueError: any other shape, naming the key."""
+    items = value if isinstance(value, list) else [value]
+    specs: List[Tuple[str, Dict[str, Any]]] = []
+    for item in items:
+        if isinstance(item, str) and "." in item:
+            specs.append((item, {}))
+        elif isinstance(item, dict) and all(isinstance(k, str) and "." in k and isinstance(v, (dict, type(None)))
+                                            for k, v in item.items()):
+            specs += [(name, dict(kwargs or {})) for name, kwargs in item.items()]
+        else:
+            raise ValueError(f"{key}: each entry must be 'module.Class' or {{'module.Class': {{kwargs}}}}, got {item!r}")
+    return specs
+
+
+def load_class(name: str, what: str) -> type:
+    """``"package.module.Class"`` (or ``package.module:Class``) imported, as rl-zoo's ``get_class_by_name``.
+
+    :raises UserError: a module or class that cannot be found, naming ``what``."""
+    module_name, _, class_name = name.replace(":", ".").rpartition(".")
+    try:
+        return getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError, ValueError) as error:
+        raise UserError(f"{what}: cannot load {name!r}: {error}") from None
+
+
 def check_ranges(hyperparams: Dict[str, Any]) -> None:
     """Value ranges of checked hyperparameters (types are :func:`check`'s); the rest (q's
     choices, P-HER options, dims) is checked by the wrapper and the model as they are built.
@@ -366,6 +408,15 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
             check_int(key, h[key], minimum=1)
     if "learning_starts" in h:
         check_int("learning_starts", h["learning_starts"], minimum=0)
+    if isinstance(h.get("normalize"), dict):
+        unknown = sorted(set(h["normalize"]) - set(NORMALIZE_KEYS))
+        if unknown:
+            raise ValueError(f"normalize: unknown VecNormalize option(s) {unknown}; allowed: {', '.join(NORMALIZE_KEYS)}")
+    elif isinstance(h.get("normalize"), str):
+        raise ValueError(f"normalize: must be true, false or dict(norm_obs=..., norm_reward=...), got {h['normalize']!r}")
+    for key in ("env_wrapper", "callback"):
+        if key in h:
+            class_specs(key, h[key])
     if "stats_window_size" in h:
         check_int("stats_window_size", h["stats_window_size"], minimum=1)
     check_sac_options(h.get("n_steps", 1), h.get("optimize_memory_usage", False))

@@ -6,7 +6,7 @@ import pathlib
 import re
 import signal
 import zipfile
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import gymnasium as gym
 import yaml
@@ -14,7 +14,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.hyperparams import RunConfig, parse_key_values
+from sb3_vgcrl.hyperparams import RunConfig, class_specs, load_class, parse_key_values
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -49,6 +49,8 @@ def evaluation_folders(path: pathlib.Path) -> List[pathlib.Path]:
 def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> LatentGoalWrapper:
     """``gym.make(env_id, **env_kwargs)`` in a LatentGoalWrapper, both as ``config`` says."""
     env = gym.make(env_id, **{**config.env_kwargs, **make_kwargs})
+    for name, kwargs in class_specs("env_wrapper", config.env_wrapper) if config.env_wrapper else []:
+        env = load_class(name, "env_wrapper")(env, **kwargs)  # rl-zoo's env_wrapper, on the env inside the latent wrapper
     return LatentGoalWrapper(env, **config.wrapper)
 
 
@@ -69,6 +71,8 @@ def probe_env(env_id: str, config: RunConfig) -> None:
             env.reset(seed=0)
         finally:
             env.close()
+    except UserError:
+        raise  # already one line (an env_wrapper that does not import, say)
     except Exception as error:
         hint = next((h for family, h in _ENV_HINTS.items() if env_id.startswith(family)), None)
         raise UserError(f"--env {env_id}: the env cannot be built and reset here ({type(error).__name__} in "
@@ -114,9 +118,12 @@ def make_vec_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[in
             signal.signal(signal.SIGINT, previous)
 
 
-def normalized(venv, training: bool):
-    """VecNormalize of the policy's observation only: q and the rewards read the raw goal features."""
-    return VecNormalize(venv, training=training, norm_obs=True, norm_reward=False, norm_obs_keys=["observation"])
+def normalized(venv, training: bool, options: Union[bool, Dict[str, Any]] = True):
+    """VecNormalize of the policy's observation only: q and the rewards read the raw goal features.
+
+    :param options: ``normalize``'s value: True, or VecNormalize's options (``norm_obs``, ``norm_reward``, ...)."""
+    kwargs = {"norm_obs": True, "norm_reward": False, **(options if isinstance(options, dict) else {})}
+    return VecNormalize(venv, training=training, norm_obs_keys=["observation"], **kwargs)
 
 
 def checkpoint_step(model_path: pathlib.Path) -> Optional[int]:

@@ -68,8 +68,10 @@ from sb3_vgcrl.hyperparams import (
     RunConfig,
     check,
     check_ranges,
+    class_specs,
     close_matches,
     entry_for,
+    load_class,
     parse_key_values,
     read_file,
     uses_default_entry,
@@ -349,7 +351,7 @@ def build_env_and_model(args: argparse.Namespace, config: RunConfig, run: pathli
         raise UserError(f"--env: {args.env} has a {type(env.action_space).__name__} action space; SAC needs a "
                         f"continuous (Box) one")
     if config.normalize:
-        env = normalized(env, training=True)
+        env = normalized(env, training=True, options=config.normalize)
     model_kwargs = config.model_arguments()
     policy = model_kwargs.pop("policy", "MultiInputPolicy")
     try:
@@ -369,7 +371,7 @@ def load_to_continue(args: argparse.Namespace, config: RunConfig, env: Any, trai
             env = VecNormalize.load(str(vecnormalize_path), env)
             env.training = True
         else:
-            env = normalized(env, training=True)
+            env = normalized(env, training=True, options=config.normalize)
     try:
         model = VGCRLSAC.load(trained_agent, env=env, device=args.device, tensorboard_log=tensorboard_log,
                               verbose=args.verbose)
@@ -409,12 +411,14 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                               n_targets=args.eval_lgr_targets, seed=seed,
                                               normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
         if isinstance(env, VecNormalize):
-            eval_env = normalized(eval_env, training=False)
+            eval_env = normalized(eval_env, training=False, options=config.normalize)
         callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
                                                eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
                                                best_model_save_path=str(run), deterministic=True,
                                                verbose=args.verbose, extra_metrics=extra_metrics,
                                                eval_seed=seed + EVAL_SEED_OFFSET))
+    for name, kwargs in class_specs("callback", config.callback) if config.callback else []:
+        callbacks.append(load_class(name, "callback")(**kwargs))  # rl-zoo's callback key
     return callbacks
 
 
@@ -533,6 +537,8 @@ def prepare(args: argparse.Namespace, argv: List[str]) -> Tuple[argparse.Namespa
     else:
         config = resolve_config(args)
     probe_env(args.env, config)
+    for name, _ in class_specs("callback", config.callback) if config.callback else []:
+        load_class(name, "callback")  # a name that does not import fails here, before any folder
     if args.seed < 0:
         args.seed = int(np.random.randint(2**31 - 1))  # recorded in args.yml: a resumed run reuses it
     return args, config, next_run_folder(args.log_folder, args.env, args.uuid), trained_agent, False

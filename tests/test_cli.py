@@ -409,3 +409,22 @@ def test_eval_env_kwargs_shape_the_evaluations_and_evaluate_reproduces_them(tmp_
     assert json.loads(out.read_text())["F"] == pytest.approx(float(evaluations["F"][-1]), rel=1e-6)
     bad = run("sb3_vgcrl.train", "--env", ENV, "--truncate-last-trajectory", "maybe", "-f", str(tmp_path), check=False)
     assert bad.returncode == 2 and "expected true or false, got 'maybe'" in bad.stderr
+
+
+def test_rl_zoo_yaml_normalize_dict_env_wrapper_and_callback(tmp_path):
+    params = ["normalize:dict(norm_obs=True, norm_reward=False)",
+              "env_wrapper:{gymnasium.wrappers.TimeLimit: {max_episode_steps: 40}}",
+              "callback:{stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes: {max_episodes: 4}}"]
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "1000", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
+        *TINY, *params)
+    folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
+    lengths = [int(line.split(",")[1]) for line in (folder / "0.monitor.csv").read_text().splitlines()[2:]]
+    assert lengths and set(lengths) == {40}, "the env wrapper's time limit"
+    assert VGCRLSAC.load(folder / f"{ENV}.zip").num_timesteps == 160, "the callback stopped training after 4 episodes"
+    assert (folder / ENV / "vecnormalize.pkl").is_file()
+    config = yaml.safe_load((folder / ENV / "config.yml").read_text())
+    assert config["normalize"] == {"norm_obs": True, "norm_reward": False} and "env_wrapper" in config
+    bad = run("sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "bad"), *TINY, "callback:no_such.Module", check=False)
+    assert bad.returncode == 2 and "callback: cannot load 'no_such.Module'" in bad.stderr and not (tmp_path / "bad").exists()
+    shape = run("sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "bad"), *TINY, "normalize:dict(norm_x=True)", check=False)
+    assert shape.returncode == 2 and "normalize: unknown VecNormalize option(s) ['norm_x']" in shape.stderr
