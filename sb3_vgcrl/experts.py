@@ -456,6 +456,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     collect_p.add_argument("--tolerance", type=float, default=None,
                            help="m/s a kept state's own velocity may be off its target (default 0.15 for x, 0.3 for x-y)")
     collect_p.add_argument("--episodes-per-target", type=int, default=5)
+    collect_p.add_argument("--min-targets", type=int, default=2,
+                           help="write no set that keeps fewer targets (one target at rest scores a motionless agent perfect)")
     args = parser.parse_args(argv)
 
     if args.command == "train":
@@ -476,9 +478,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     started = time.time()
     data, report = collect_target_states(args.env, model, args.states_per_target, args.episode_steps, args.seed,
                                          args.tolerance, args.episodes_per_target)
-    if not len(data["observations"]):
-        print(f"error: no target of {args.env} has {args.states_per_target} states within {report['tolerance']} m/s: "
-              f"nothing written", file=sys.stderr)
+    if report["targets_kept"] < args.min_targets:
+        print(f"error: {report['targets_kept']} target(s) of {args.env} have {args.states_per_target} states within "
+              f"{report['tolerance']} m/s, fewer than --min-targets {args.min_targets}: nothing written", file=sys.stderr)
         return 1
     kept = np.unique(data["target_velocity"], axis=0)
     data.update(reference_rollouts(args.env, model, kept, args.episode_steps, args.seed))
