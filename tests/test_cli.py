@@ -384,7 +384,7 @@ def test_one_torch_thread_by_default_said_in_the_start_line(tmp_path):
 
 def test_rl_zoo_flags_load_last_checkpoint_gym_packages_and_P(trained, tmp_path):
     out = tmp_path / "m.json"
-    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--load-last-checkpoint", "--gym-packages", "json",
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--load-last-checkpoint", "--gym-packages", "json",
         "--n-episodes", "2", "--json", str(out))
     assert json.loads(out.read_text())["settings"]["model"].endswith("rl_model_400_steps.zip")
     bad = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(trained), "--gym-packages", "no_such_module_xyz", check=False)

@@ -223,4 +223,4 @@ def test_target_states_for_an_env():
     assert target_states_for("HalfCheetah-v4").observations.shape[0] == 42
     assert target_states_for("Ant-v4", "HalfCheetah-v4").observations.shape[0] == 42
     with pytest.raises(ValueError, match=r"env: no velocity layout for 'WindyPointMass2D-v0'"):
-        target_states_for("WindyPointMass2D-v0", "Ant-v4")
+        target_states_for("WindyPointMass2D-v0", "HalfCheetah-v4")
