@@ -50,10 +50,10 @@ def latents_to_run(args: argparse.Namespace, prior, rng: np.random.Generator) ->
             raise ValueError(f"--z: expected comma-separated numbers, got {args.z!r}") from None
         if z.shape != (prior.dim,):
             raise ValueError(f"--z: the latent has {prior.dim} dimensions, got {len(z)} values")
-        if not prior.discrete and not prior.contains(z):
-            raise ValueError(f"--z: {args.z} is outside the prior's support, {prior.support_text}")
         if prior.discrete:
             raise ValueError("--z: the prior is categorical; use --skill")
+        if not prior.contains(z):
+            raise ValueError(f"--z: {args.z} is outside the prior's support, {prior.support_text}")
         return [z] * args.n_episodes
     if args.skill is not None:
         if not prior.discrete:

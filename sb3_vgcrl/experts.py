@@ -154,13 +154,14 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     """
     folder, out = checkpoint_folder(out), with_suffix(out, "zip")
     env = Monitor(make_task_env(env_id))
-    progress = folder / "progress.json"
-    newest = folder / json.loads(progress.read_text())["checkpoint"] if progress.is_file() else None
-    if newest is not None and newest.is_file():
+    progress_file = folder / "progress.json"
+    progress = json.loads(progress_file.read_text()) if progress_file.is_file() else None
+    newest = folder / progress["checkpoint"] if progress is not None else None
+    if progress is not None and newest is not None and newest.is_file():
         model = LeanSAC.load(newest, env=env, device="cpu")
         step = checkpoint_step(newest)
         model.load_replay_buffer(folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl")
-        seconds_before = float(json.loads(progress.read_text())["seconds"])
+        seconds_before = float(progress["seconds"])
         if verbose:
             print(f"expert: continuing {newest} ({model.num_timesteps} of {n_timesteps} steps)")
     else:
@@ -190,10 +191,14 @@ def state_velocity_errors(observations: np.ndarray, targets: np.ndarray, velocit
     return np.linalg.norm(observations[:, list(velocity_indices)] - targets, axis=1)
 
 
+def _model_obs_dim(env_id: str, model: Any) -> int:
+    """How many env observation entries ``model`` (an expert) reads: its input less the target."""
+    return int(model.observation_space.shape[0]) - len(velocity_layout(env_id).info_keys)
+
+
 def _expert_env(env_id: str, model: Any, **kwargs: Any) -> TargetVelocityWrapper:
     """The task env whose expert observation has the width ``model`` reads (an expert of either version)."""
-    n_axes = len(velocity_layout(env_id).info_keys)
-    return make_task_env(env_id, obs_dim=int(model.observation_space.shape[0]) - n_axes, **kwargs)
+    return make_task_env(env_id, obs_dim=_model_obs_dim(env_id, model), **kwargs)
 
 
 def collect_target_states(env_id: str, model: Any, states_per_target: int = STATES_PER_TARGET, episode_steps: int = 1000,
@@ -226,6 +231,7 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
         steady_obs: List[np.ndarray] = []
         steady_pos: List[List[float]] = []
         steady_err: List[np.ndarray] = []
+        state_error_parts: List[np.ndarray] = []  # ||s[velocity] - v*|| of each steady state, per episode
         n_qualifying, episodes = 0, 0
         while episodes < episodes_per_target and n_qualifying < enough:
             obs, _ = env.reset(seed=seed + 1000 * index + episodes, options={"target_velocity": target})
@@ -240,17 +246,14 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
             steady_pos += [p for _, p, _ in steady]
             steady_err += [e for _, _, e in steady]
             if steady:
-                found = state_velocity_errors(np.array([o for o, _, _ in steady]), np.tile(target, (len(steady), 1)),
-                                              layout.obs_indices)
+                found = state_velocity_errors(np.array([o for o, _, _ in steady], dtype=np.float32),
+                                              np.tile(target, (len(steady), 1)), layout.obs_indices)
+                state_error_parts.append(found)
                 n_qualifying += int((found <= tolerance).sum())
             episodes += 1
         key = ",".join(f"{v:g}" for v in target)
-        if steady_obs:
-            all_obs = np.array(steady_obs, dtype=np.float32)
-            state_errors = state_velocity_errors(all_obs, np.tile(target, (len(all_obs), 1)), layout.obs_indices)
-            qualifying = np.flatnonzero(state_errors <= tolerance)
-        else:
-            state_errors, qualifying = np.zeros(0), np.zeros(0, dtype=int)
+        state_errors = np.concatenate(state_error_parts) if state_error_parts else np.zeros(0)
+        qualifying = np.flatnonzero(state_errors <= tolerance)
         report = {"episodes": episodes, "steady_states": len(steady_obs), "qualifying_states": int(len(qualifying)),
                   "steady_tracking_error": np.mean(steady_err, axis=0).round(4).tolist() if steady_err else None}
         if len(qualifying) < states_per_target:
@@ -465,8 +468,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                                       save_freq=args.save_freq, learning_starts=args.learning_starts)
         meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
-                "expert_obs_dim": int(model.observation_space.shape[0]) - len(  # type: ignore[index]
-                    velocity_layout(args.env).info_keys)}
+                "expert_obs_dim": _model_obs_dim(args.env, model)}
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
         print(f"expert: {args.out} ({args.n_timesteps} steps, {seconds:.0f} s)")

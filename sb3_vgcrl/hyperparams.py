@@ -133,6 +133,8 @@ TORCH_NAMES: Dict[str, type] = {
     **{f"th.optim.{name}": getattr(th.optim, name) for name in ("Adam", "AdamW", "RMSprop", "SGD")},
 }
 _ALIASES = {"torch.nn.": "nn.", "th.nn.": "nn.", "torch.optim.": "th.optim.", "optim.": "th.optim."}
+#: the policy_kwargs that take a torch name
+_TORCH_NAME_KEYS = ("activation_fn", "optimizer_class")
 
 
 def torch_name(text: str) -> Optional[str]:
@@ -142,6 +144,16 @@ def torch_name(text: str) -> Optional[str]:
             text = canonical + text[len(alias):]
             break
     return text if text in TORCH_NAMES else None
+
+
+def torch_class(key: str, value: Any) -> type:
+    """The class of a ``policy_kwargs`` torch name (``"nn.Tanh"``; :data:`TORCH_NAMES`).
+
+    :raises UserError: any other value, naming ``policy_kwargs.<key>`` and the allowed names."""
+    name = torch_name(value) if isinstance(value, str) else None
+    if name is None:
+        raise HyperparamError(f"policy_kwargs.{key}: {value!r} is not a name this package reads; allowed: {', '.join(TORCH_NAMES)}")
+    return TORCH_NAMES[name]
 
 
 def _literal(node: ast.AST) -> Any:
@@ -357,13 +369,9 @@ def model_arguments(model_hyperparams: Dict[str, Any]) -> Dict[str, Any]:
     if isinstance(arguments.get("train_freq"), list):
         arguments["train_freq"] = tuple(arguments["train_freq"])
     policy_kwargs = arguments.get("policy_kwargs") or {}
-    for key in ("activation_fn", "optimizer_class"):
+    for key in _TORCH_NAME_KEYS:
         if isinstance(policy_kwargs.get(key), str):
-            name = torch_name(policy_kwargs[key])
-            if name is None:
-                raise HyperparamError(f"policy_kwargs.{key}: {policy_kwargs[key]!r} is not a name this package reads; "
-                                      f"allowed: {', '.join(TORCH_NAMES)}")
-            policy_kwargs[key] = TORCH_NAMES[name]
+            policy_kwargs[key] = torch_class(key, policy_kwargs[key])
     return arguments
 
 
@@ -383,6 +391,11 @@ def class_specs(key: str, value: Any) -> List[Tuple[str, Dict[str, Any]]]:
         else:
             raise ValueError(f"{key}: each entry must be 'module.Class' or {{'module.Class': {{kwargs}}}}, got {item!r}")
     return specs
+
+
+def load_classes(key: str, value: Any) -> List[Tuple[type, Dict[str, Any]]]:
+    """rl-zoo's ``env_wrapper`` / ``callback`` value (None: none) as imported classes with their kwargs."""
+    return [(load_class(name, key), kwargs) for name, kwargs in class_specs(key, value)] if value else []
 
 
 def load_class(name: str, what: str) -> type:
@@ -442,10 +455,10 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
             raise ValueError(f"ent_coef: must be a number > 0, 'auto' or 'auto_<initial value > 0>', got {ent_coef!r}")
     elif ent_coef is not None:
         check_number("ent_coef", ent_coef, minimum=0.0, strict_minimum=True)
-    for key in ("activation_fn", "optimizer_class"):
+    for key in _TORCH_NAME_KEYS:
         value = (h.get("policy_kwargs") or {}).get(key)
-        if value is not None and (not isinstance(value, str) or torch_name(value) is None):
-            raise ValueError(f"policy_kwargs.{key}: {value!r} is not a name this package reads; allowed: {', '.join(TORCH_NAMES)}")
+        if value is not None:
+            torch_class(key, value)
     net_arch = (h.get("policy_kwargs") or {}).get("net_arch")
     if net_arch is not None:
         layers = list(net_arch.values()) if isinstance(net_arch, dict) else [net_arch]

@@ -14,7 +14,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.hyperparams import RunConfig, class_specs, load_class, parse_key_values
+from sb3_vgcrl.hyperparams import RunConfig, load_classes, parse_key_values
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -49,8 +49,8 @@ def evaluation_folders(path: pathlib.Path) -> List[pathlib.Path]:
 def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> LatentGoalWrapper:
     """``gym.make(env_id, **env_kwargs)`` in a LatentGoalWrapper, both as ``config`` says."""
     env = gym.make(env_id, **{**config.env_kwargs, **make_kwargs})
-    for name, kwargs in class_specs("env_wrapper", config.env_wrapper) if config.env_wrapper else []:
-        env = load_class(name, "env_wrapper")(env, **kwargs)  # rl-zoo's env_wrapper, on the env inside the latent wrapper
+    for wrapper_class, kwargs in load_classes("env_wrapper", config.env_wrapper):
+        env = wrapper_class(env, **kwargs)  # rl-zoo's env_wrapper, on the env inside the latent wrapper
     return LatentGoalWrapper(env, **config.wrapper)
 
 

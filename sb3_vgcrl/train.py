@@ -68,10 +68,9 @@ from sb3_vgcrl.hyperparams import (
     RunConfig,
     check,
     check_ranges,
-    class_specs,
     close_matches,
     entry_for,
-    load_class,
+    load_classes,
     parse_key_values,
     read_file,
     uses_default_entry,
@@ -417,8 +416,7 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                best_model_save_path=str(run), deterministic=True,
                                                verbose=args.verbose, extra_metrics=extra_metrics,
                                                eval_seed=seed + EVAL_SEED_OFFSET))
-    for name, kwargs in class_specs("callback", config.callback) if config.callback else []:
-        callbacks.append(load_class(name, "callback")(**kwargs))  # rl-zoo's callback key
+    callbacks += [callback_class(**kwargs) for callback_class, kwargs in load_classes("callback", config.callback)]
     return callbacks
 
 
@@ -537,8 +535,7 @@ def prepare(args: argparse.Namespace, argv: List[str]) -> Tuple[argparse.Namespa
     else:
         config = resolve_config(args)
     probe_env(args.env, config)
-    for name, _ in class_specs("callback", config.callback) if config.callback else []:
-        load_class(name, "callback")  # a name that does not import fails here, before any folder
+    load_classes("callback", config.callback)  # a name that does not import fails here, before any folder
     if args.seed < 0:
         args.seed = int(np.random.randint(2**31 - 1))  # recorded in args.yml: a resumed run reuses it
     return args, config, next_run_folder(args.log_folder, args.env, args.uuid), trained_agent, False

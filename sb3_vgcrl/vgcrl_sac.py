@@ -33,6 +33,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
 
 from sb3_vgcrl.atomic import atomic_open, with_suffix
@@ -253,8 +254,7 @@ class VGCRLSAC(LeanSAC):
 
     def _set_disc_learning_rate(self) -> None:
         if self.disc_optimizer is not None:
-            for group in self.disc_optimizer.param_groups:
-                group["lr"] = self.current_disc_learning_rate()
+            update_learning_rate(self.disc_optimizer, self.current_disc_learning_rate())
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SAC's update, with q's steps taken by the trainer at each sampled batch (see the module docstring)."""
