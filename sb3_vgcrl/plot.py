@@ -6,7 +6,8 @@
 
 ``curves``: each argument is a group of runs (a folder or a quoted glob, optionally
 ``label=``; a folder above run folders, such as a sweep's trial, stands for the runs below it);
-a group's runs are seeds: the plot shows their mean and +- one std.
+a group's runs are seeds: the plot shows their mean and +- one std, or with ``--aggregate iqm`` their
+interquartile mean and its 95 % stratified-bootstrap interval (rliable, :mod:`sb3_vgcrl.aggregate`).
 ``skills``: torso x-y trajectories (point-mass positions, or the first two goal features,
 for other envs) of the deterministic policy, coloured by z, for a sweep of latents.
 """
@@ -36,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     curves.add_argument("--metrics", nargs="+", default=["F"], choices=["F", "LGR_z", "LGR_v", "coverage", "coverage_fine"])
     curves.add_argument("-o", "--out", required=True)
     curves.add_argument("--title", default="")
+    curves.add_argument("--aggregate", choices=["mean", "iqm"], default="mean",
+                        help="over a group's runs: mean and +- one std (default), or IQM and its 95%% bootstrap interval")
     skills = sub.add_parser("skills", help="trajectories coloured by z for a sweep of latents")
     add_run_flags(skills)
     skills.add_argument("--sweep", type=int, default=8, help="number of latents (all skills if categorical)")
@@ -85,7 +88,8 @@ def main(argv: Optional[List[str]] = None) -> int:
 def plot(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "curves":
-        out = plot_metric_curves(parse_groups(args.groups), args.out, args.metrics, args.title)
+        out = plot_metric_curves(parse_groups(args.groups), args.out, args.metrics, args.title,
+                                 aggregate=args.aggregate)
     else:
         out = skills(args)
     print(f"plot: {out}")

@@ -9,6 +9,7 @@ import yaml
 from stable_baselines3.common.monitor import LoadMonitorResultsError
 from stable_baselines3.common.results_plotter import load_results
 
+from sb3_vgcrl.aggregate import iqm_curve_interval
 from sb3_vgcrl.atomic import atomic_open
 
 matplotlib.use("Agg")  # files only, no screen; before pyplot is imported
@@ -79,13 +80,16 @@ def _group_evaluations(runs: Sequence[pathlib.Path], metric: str):
 
 
 def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, metrics: Sequence[str] = ("F",),
-                       title: str = "") -> pathlib.Path:
-    """One panel per metric; per group the mean over its runs (seeds) and, with several, a band of
-    +- one standard deviation, against env steps. The F panel has a dashed ``log K`` line for
-    groups with a categorical prior (the most F can be).
+                       title: str = "", aggregate: str = "mean") -> pathlib.Path:
+    """One panel per metric; per group, against env steps, the mean over its runs (seeds) and, with
+    several, a band of +- one standard deviation (``aggregate="mean"``), or their IQM and its 95 %
+    stratified-bootstrap interval (``"iqm"``). The F panel has a dashed ``log K`` line for groups with a
+    categorical prior (the most F can be).
 
     :raises ValueError: when no run has evaluations of any requested metric.
     """
+    if aggregate not in ("mean", "iqm"):
+        raise ValueError(f"aggregate: {aggregate!r} is not one of 'mean', 'iqm'")
     fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
     drew = False
     for ax, metric in zip(axes[0], metrics):
@@ -94,11 +98,17 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
             steps, values = _group_evaluations(folders, metric)
             if steps is None:
                 continue
-            mean = np.nanmean(values, axis=0)
-            (line,) = ax.plot(steps, mean, label=f"{label} ({len(values)} run{'s' if len(values) > 1 else ''})")
-            if len(values) > 1:
+            runs = f"{len(values)} run{'s' if len(values) > 1 else ''}"
+            if aggregate == "iqm":
+                centre, (low, high) = iqm_curve_interval(values) if len(values) > 1 else (values[0], (None, None))
+                (line,) = ax.plot(steps, centre, label=f"{label} (IQM, {runs})")
+            else:
+                centre = np.nanmean(values, axis=0)
                 spread = np.nanstd(values, axis=0)
-                ax.fill_between(steps, mean - spread, mean + spread, color=line.get_color(), alpha=0.2)
+                low, high = centre - spread, centre + spread
+                (line,) = ax.plot(steps, centre, label=f"{label} ({runs})")
+            if len(values) > 1:
+                ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
             drew = True
             if metric == "F":
                 configs = [r / c.name / "config.yml" for r in folders for c in r.iterdir() if (r / c.name / "config.yml").is_file()]
@@ -113,7 +123,8 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
     if not drew:
         plt.close(fig)
         raise ValueError(f"no evaluations of {', '.join(metrics)} in the given runs")
-    fig.suptitle(title)
+    band = "95% bootstrap interval of the IQM" if aggregate == "iqm" else "band: +- one std"
+    fig.suptitle(f"{title} ({band})" if title else band)
     return _save(fig, out)
 
 

@@ -29,6 +29,12 @@ again continues every unfinished trial from its newest intact checkpoint and rep
 
 Decision: the grid's state lives in the trials' run folders, not in Tune's experiment state, so that
 the same command (not ``Tuner.restore``) continues it, on this machine or a cluster sharing the folder.
+
+``--publish DIR`` copies each trial, as it finishes, into ``DIR``: ``evaluations_<trial>.npz`` and a slim copy
+of its run folder (``DIR/<trial>/vgcrl_sac/<Env>_1``: the final model without replay buffer or checkpoints,
+``evaluations.npz``, monitor files, ``<Env>/`` with args and config), enough for ``table DIR``, ``plot`` and
+``enjoy``/``evaluate``. A trial published there counts as finished and is not run again, so a grid whose log
+folder is lost (a fresh machine) but whose ``DIR`` is committed continues with the trials that are not.
 """
 
 import argparse
@@ -37,6 +43,7 @@ import json
 import os
 import pathlib
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -56,7 +63,7 @@ else:
     _RAY_MISSING = None
 
 from sb3_vgcrl import train
-from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.callbacks import intrinsic_objective_of
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
@@ -189,6 +196,41 @@ def run_folder_of(log_root: pathlib.Path, trial: Dict[str, Any]) -> pathlib.Path
     return log_root / trial["name"] / ALGO / f"{trial['env']}_1"
 
 
+#: a run folder's files that ``--publish`` copies (globs; ``{env}``: the env id)
+PUBLISHED_FILES = ("{env}.zip", "evaluations.npz", "*.monitor.csv", "{env}/*.yml", "{env}/*.txt", "{env}/*.pkl")
+
+
+def finished_steps(run: pathlib.Path, env_id: str) -> int:
+    """The env steps of a run's final model ``<Env>.zip`` (0 without one, or a damaged one)."""
+    model = run / f"{env_id}.zip"
+    try:
+        return int(model_data(model)["num_timesteps"]) if model.is_file() else 0
+    except UserError:
+        return 0
+
+
+def publish_trial(log_root: pathlib.Path, publish_root: pathlib.Path, trial: Dict[str, Any],
+                  n_timesteps: int) -> bool:
+    """Copy a finished trial (see ``--publish``) unless it is published already. Each file appears
+    complete (copied to a temporary name, then renamed) and the model last, so a published model
+    means a complete copy. :return: whether the trial is published now."""
+    target = run_folder_of(publish_root, trial)
+    if finished_steps(target, trial["env"]) >= n_timesteps:
+        return True
+    run = run_folder_of(log_root, trial)
+    if finished_steps(run, trial["env"]) < n_timesteps:
+        return False
+    model = run / f"{trial['env']}.zip"
+    copies = sorted({(path, target / path.relative_to(run))
+                     for pattern in PUBLISHED_FILES for path in run.glob(pattern.format(env=trial["env"]))})
+    if (run / "evaluations.npz").is_file():
+        copies.insert(0, (run / "evaluations.npz", publish_root / f"evaluations_{trial['name']}.npz"))
+    for source, copy in sorted(copies, key=lambda pair: pair[0] == model):  # the model last
+        with atomic_path(copy) as tmp:
+            shutil.copyfile(source, tmp)
+    return True
+
+
 def evaluation_rows(run: pathlib.Path) -> List[Dict[str, float]]:
     """``evaluations.npz`` as one dict per evaluation: timesteps and :data:`METRICS` (missing: NaN)."""
     path = run / "evaluations.npz"
@@ -219,6 +261,7 @@ def run_trial(config: Dict[str, Any]) -> None:
     """Tune's function trainable: run (or resume) one trial's train command and report its evaluations."""
     trial, log_root = config["trial"], pathlib.Path(config["log_root"])
     run = run_folder_of(log_root, trial)
+    publish_root = pathlib.Path(config["publish_root"]) if config.get("publish_root") else None
     if (run / trial["env"] / "args.yml").is_file():
         argv = ["--resume", str(run), "--verbose", "0"]
     else:
@@ -250,6 +293,8 @@ def run_trial(config: Dict[str, Any]) -> None:
                 process.wait()
     if process.returncode != 0:
         raise RuntimeError(f"trial {trial['name']}: train exited {process.returncode}; see {log}")
+    if publish_root is not None:
+        publish_trial(log_root, publish_root, trial, config["n_timesteps"])
     if reported == 0:
         tune.report({"timesteps": 0, "trial": trial["name"]})
 
@@ -264,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all cores)")
     parser.add_argument("--max-concurrent", type=int, default=None, help="trials at once (default: as CPUs allow)")
     parser.add_argument("--poll", type=float, default=5.0, help="seconds between reads of a trial's evaluations")
+    parser.add_argument("--publish", type=pathlib.Path, default=None, metavar="DIR",
+                        help="copy each finished trial's slim run folder and evaluations to DIR; trials published "
+                             "there are not run again (see above)")
     parser.add_argument("--list", action="store_true", help="print the trials and exit")
     return parser
 
@@ -286,36 +334,45 @@ def sweep(argv: Optional[List[str]] = None) -> int:
     with atomic_open(log_root / "grid.yml", "w") as file:
         yaml.safe_dump({**grid, "trials": [t["name"] for t in trials]}, file, sort_keys=False)
 
-    ray.init(address=args.address, num_cpus=args.num_cpus if args.address is None else None,
-             include_dashboard=False, log_to_driver=False, configure_logging=False)
-    print(f"Grid {grid['name']}: {len(trials)} trials on Ray ({ray.cluster_resources().get('CPU', 0):.0f} CPUs, "
-          f"{args.cpus_per_trial} per trial); runs in {log_root}", flush=True)
-    tuner = tune.Tuner(
-        tune.with_resources(run_trial, {"cpu": args.cpus_per_trial}),
-        param_space={"trial": tune.grid_search(trials), "log_root": str(log_root), "poll_s": args.poll,
-                     "cpus_per_trial": args.cpus_per_trial},
-        tune_config=tune.TuneConfig(max_concurrent_trials=args.max_concurrent,
-                                    trial_name_creator=lambda t: t.config["trial"]["name"],
-                                    trial_dirname_creator=lambda t: t.config["trial"]["name"]),
-        run_config=tune.RunConfig(name=grid["name"], storage_path=str(log_root / "_tune"), verbose=1,
-                                  failure_config=tune.FailureConfig(max_failures=0)),
-    )
-    results = tuner.fit()
+    publish_root = args.publish.resolve() if args.publish is not None else None
+    published = {t["name"] for t in trials
+                 if publish_root is not None and publish_trial(log_root, publish_root, t, grid["n_timesteps"])}
+    to_run = [t for t in trials if t["name"] not in published]
+    n_errors = 0
+    if published:
+        print(f"Grid {grid['name']}: {len(published)} trial(s) published in {publish_root} already, not run again")
+    if to_run:
+        ray.init(address=args.address, num_cpus=args.num_cpus if args.address is None else None,
+                 include_dashboard=False, log_to_driver=False, configure_logging=False)
+        print(f"Grid {grid['name']}: {len(to_run)} trials on Ray ({ray.cluster_resources().get('CPU', 0):.0f} CPUs, "
+              f"{args.cpus_per_trial} per trial); runs in {log_root}", flush=True)
+        tuner = tune.Tuner(
+            tune.with_resources(run_trial, {"cpu": args.cpus_per_trial}),
+            param_space={"trial": tune.grid_search(to_run), "log_root": str(log_root), "poll_s": args.poll,
+                         "cpus_per_trial": args.cpus_per_trial, "n_timesteps": grid["n_timesteps"],
+                         "publish_root": str(publish_root) if publish_root is not None else None},
+            tune_config=tune.TuneConfig(max_concurrent_trials=args.max_concurrent,
+                                        trial_name_creator=lambda t: t.config["trial"]["name"],
+                                        trial_dirname_creator=lambda t: t.config["trial"]["name"]),
+            run_config=tune.RunConfig(name=grid["name"], storage_path=str(log_root / "_tune"), verbose=1,
+                                      failure_config=tune.FailureConfig(max_failures=0)),
+        )
+        n_errors = tuner.fit().num_errors
     summary, n_finished = [], 0
     for trial in trials:
-        run = run_folder_of(log_root, trial)
+        run = run_folder_of(publish_root if trial["name"] in published else log_root, trial)  # type: ignore[arg-type]
         rows = evaluation_rows(run)
-        model = run / f"{trial['env']}.zip"
-        steps = int(model_data(model)["num_timesteps"]) if model.is_file() else 0
+        steps = finished_steps(run, trial["env"])
         n_finished += steps >= grid["n_timesteps"]
         summary.append({"trial": trial["name"], "num_timesteps": steps, **(rows[-1] if rows else {"timesteps": 0})})
     with atomic_open(log_root / "summary.json", "w") as file:
         json.dump(summary, file, indent=1)
-    print(f"Grid {grid['name']}: {n_finished}/{len(trials)} trials finished ({results.num_errors} failed); summary "
-          f"in {log_root / 'summary.json'}; table: python -m sb3_vgcrl.table {log_root}")
+    where = publish_root if publish_root is not None else log_root
+    print(f"Grid {grid['name']}: {n_finished}/{len(trials)} trials finished ({n_errors} failed); summary "
+          f"in {log_root / 'summary.json'}; table: python -m sb3_vgcrl.table {where}")
     if n_finished < len(trials):
         print(f"Continue the others with the same command: python -m sb3_vgcrl.sweep {' '.join(argv or sys.argv[1:])}")
-    return 0 if n_finished == len(trials) and results.num_errors == 0 else 1
+    return 0 if n_finished == len(trials) and n_errors == 0 else 1
 
 
 def main(argv: Optional[List[str]] = None) -> int:

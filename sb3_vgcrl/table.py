@@ -8,7 +8,9 @@ glob. A run's cell is read off its ``<Env>/config.yml``: the goal size |G| (``la
 (q's family and std, P-HER on when ``n_sampled_goal > 0``, SN on when ``spectral_norm > 0``, named as in
 :data:`sb3_vgcrl.sweep.VARIANTS`) and the env; its values are those of its last evaluation
 (``evaluations.npz``: F in nats per step, LGR_v(s), LGR(z)). A cell shows the mean +- std over its runs
-(seeds) and, in brackets, the paper's value (``sb3_vgcrl/data/table5.csv``, the appendix's Table 5).
+(seeds) and, in brackets, the paper's value (``sb3_vgcrl/data/table5.csv``, the appendix's Table 5), then
+the interquartile mean over the runs with its 95 % stratified-bootstrap interval (rliable; see
+:mod:`sb3_vgcrl.aggregate`; with one run, no interval).
 The last two columns are the target-state set's reference scores on the same targets (mean over the
 cell's runs): LGR_v(s) and LGR(z) of a zero-action policy and of the set's expert (LGR(z) through each
 run's own q), so that a cell reads against standing still and against the expert.
@@ -28,6 +30,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 import yaml
 
+from sb3_vgcrl.aggregate import iqm_interval, mean_std
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.cli import exit_on_user_error
@@ -107,9 +110,8 @@ def summary_rows(runs: List[Run]) -> List[Dict[str, object]]:
         reference = paper.get((latent_dim, variant, env_id.split("-v")[0]))
         for metric in TABLE_METRICS:
             values = np.array([r.values[metric] for r in members], dtype=float)
-            finite = values[np.isfinite(values)]
-            row[f"{metric}_mean"] = float(finite.mean()) if len(finite) else float("nan")
-            row[f"{metric}_std"] = float(finite.std()) if len(finite) > 1 else float("nan")
+            row[f"{metric}_mean"], row[f"{metric}_std"] = mean_std(values)
+            row[f"{metric}_iqm"], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"] = iqm_interval(values)
             row[f"paper_{metric}"] = reference[metric] if reference else float("nan")
         for key in REFERENCE_KEYS:
             values = np.array([r.values[key] for r in members], dtype=float)
@@ -125,6 +127,11 @@ def _cell(row: Dict[str, object], metric: str) -> str:
     return text + ("" if np.isnan(paper) else f" ({paper:.3f})")
 
 
+def _iqm(row: Dict[str, object], metric: str) -> str:
+    iqm, low, high = (float(row[f"{metric}_{key}"]) for key in ("iqm", "ci_low", "ci_high"))  # type: ignore[arg-type]
+    return "-" if np.isnan(iqm) else f"{iqm:.3f}" + ("" if np.isnan(low) else f" [{low:.3f}, {high:.3f}]")
+
+
 def _pair(row: Dict[str, object], metric: str) -> str:
     values = [float(row[f"{metric}_{who}"]) for who in ("zero", "expert")]  # type: ignore[arg-type]
     return " / ".join("-" if np.isnan(v) else f"{v:.3f}" for v in values)
@@ -132,11 +139,14 @@ def _pair(row: Dict[str, object], metric: str) -> str:
 
 def markdown(rows: List[Dict[str, object]]) -> str:
     lines = ["| G | variant | env | runs | steps | F (paper) | LGR_v(s) (paper) | LGR(z) (paper) "
+             "| F IQM [95% CI] | LGR_v(s) IQM [95% CI] | LGR(z) IQM [95% CI] "
              "| LGR_v(s) zero-action / expert | LGR(z) zero-action / expert |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "|" + " --- |" * 13]
     for row in rows:
         lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['n_runs']} | {row['timesteps']} | "
-                     + " | ".join(_cell(row, m) for m in TABLE_METRICS) + f" | {_pair(row, 'LGR_v')} | {_pair(row, 'LGR_z')} |")
+                     + " | ".join(_cell(row, m) for m in TABLE_METRICS) + " | "
+                     + " | ".join(_iqm(row, m) for m in TABLE_METRICS)
+                     + f" | {_pair(row, 'LGR_v')} | {_pair(row, 'LGR_z')} |")
     return "\n".join(lines) + "\n"
 
 

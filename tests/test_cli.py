@@ -225,6 +225,9 @@ def test_plot_curves_and_skills(trained, tmp_path):
     # c: a folder above the run folders (as a sweep's trial folder) stands for the runs below it
     run("sb3_vgcrl.plot", "curves", f"a={runs}/{ENV}_1", f"b={runs}/{ENV}_*", f"c={trained}", "-o", str(curves))
     assert curves.stat().st_size > 5000
+    iqm = tmp_path / "iqm.png"
+    run("sb3_vgcrl.plot", "curves", f"b={runs}/{ENV}_*", "-o", str(iqm), "--aggregate", "iqm", "--metrics", "F", "LGR_z")
+    assert iqm.stat().st_size > 5000
     skills = tmp_path / "skills.png"
     run("sb3_vgcrl.plot", "skills", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--sweep", "4",
         "--episode-steps", "30", "-o", str(skills))

@@ -1,7 +1,9 @@
 """Sweeps on local Ray Tune through the CLI, stopped and continued, and the Table 5 layout (issue 11)."""
 
+import csv
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -31,8 +33,9 @@ def write_grid(folder, **changes):
     return path
 
 
-def sweep_command(grid, logs):
-    return [sys.executable, "-m", "sb3_vgcrl.sweep", str(grid), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5"]
+def sweep_command(grid, logs, *flags):
+    return [sys.executable, "-m", "sb3_vgcrl.sweep", str(grid), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5",
+            *flags]
 
 
 def run_folders(logs):
@@ -40,8 +43,9 @@ def run_folders(logs):
 
 
 def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(tmp_path):
-    grid, logs = write_grid(tmp_path), tmp_path / "logs"
-    driver = subprocess.Popen(sweep_command(grid, logs), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    grid, logs, published = write_grid(tmp_path), tmp_path / "logs", tmp_path / "results"
+    command = sweep_command(grid, logs, "--publish", str(published))
+    driver = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                               env={**os.environ, "PYTHONWARNINGS": "ignore"}, start_new_session=True)
     deadline = time.time() + 240
     while time.time() < deadline and not (len(run_folders(logs)) == 2
@@ -56,7 +60,8 @@ def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(t
                      for f in run_folders(logs)}
     assert all(0 < step < BUDGET for step in steps_at_stop.values()), steps_at_stop
 
-    result = subprocess.run(sweep_command(grid, logs), capture_output=True, text=True, timeout=600,
+    assert not published.exists(), "nothing is published before a trial finishes"
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600,
                             env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "Grid tiny: 2/2 trials finished" in result.stdout
@@ -67,10 +72,28 @@ def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(t
         log = (folder.parent.parent / "train.log").read_text()
         assert "--resume" in log, "the second command continued the run, not a new one"
 
-    table = run("sb3_vgcrl.table", str(logs / "tiny"), "-o", str(tmp_path / "t5"))
+    for folder in run_folders(logs):  # --publish: the slim copy, without replay buffer or checkpoints
+        copy = published / folder.relative_to(logs / "tiny")
+        assert sorted(p.name for p in copy.iterdir()) == sorted([ENV, f"{ENV}.zip", "0.monitor.csv", "evaluations.npz"])
+        assert (copy / ENV / "config.yml").read_text() == (folder / ENV / "config.yml").read_text()
+        assert VGCRLSAC.load(copy / f"{ENV}.zip").num_timesteps == BUDGET
+        np.testing.assert_array_equal(np.load(published / f"evaluations_{folder.parent.parent.name}.npz")["results"],
+                                      np.load(folder / "evaluations.npz")["results"])
+
+    shutil.rmtree(logs)  # a fresh machine with the published results committed: nothing runs again
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "2 trial(s) published in" in result.stdout and "Grid tiny: 2/2 trials finished" in result.stdout
+    assert "trials on Ray" not in result.stdout and not run_folders(logs)
+
+    table = run("sb3_vgcrl.table", str(published), "-o", str(tmp_path / "t5"))
     lines = [line for line in table.stdout.splitlines() if line.startswith("| 2 | learned+pher")]
     assert len(lines) == 2 and all(f"| {ENV} | 1 | {BUDGET} |" in line for line in lines)
     assert (tmp_path / "t5.md").is_file() and (tmp_path / "t5.csv").read_text().startswith("G,variant,env,n_runs")
+    assert "| F IQM [95% CI] |" in table.stdout, "IQM beside mean +- std (one seed a cell here: no interval)"
+    rows = list(csv.DictReader((tmp_path / "t5.csv").open()))
+    assert all(float(r["F_iqm"]) == pytest.approx(float(r["F_mean"])) and r["F_ci_low"] == "nan" for r in rows)
 
 
 def test_grid_files_are_checked_before_ray_starts(tmp_path):

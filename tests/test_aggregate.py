@@ -1,0 +1,46 @@
+"""IQM and its stratified-bootstrap interval over seeds (issue 23, item 3): equal to rliable's own call."""
+
+import numpy as np
+import pytest
+from rliable import library, metrics
+
+from sb3_vgcrl.aggregate import BOOTSTRAP_REPS, iqm_curve_interval, iqm_interval, mean_std
+
+
+def rliable_iqm(scores, seed):
+    """rliable's documented call (its README): scores (runs, tasks), IQM over all of them."""
+    np.random.seed(seed)  # rliable 1.2 resamples from NumPy's global generator
+    points, intervals = library.get_interval_estimates(
+        {"x": scores}, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=BOOTSTRAP_REPS,
+        random_state=np.random.RandomState(seed))
+    return points["x"], intervals["x"]
+
+
+def test_iqm_interval_equals_rliable_and_is_the_same_each_time():
+    values = np.array([0.3, 2.1, 2.4, 2.5, 2.6, 2.9, 3.0, 9.0])
+    point, interval = rliable_iqm(values[:, None], seed=0)
+    np.random.seed(123)
+    outside = np.random.get_state()[1].copy()
+    result = iqm_interval(values)
+    np.testing.assert_array_equal(np.random.get_state()[1], outside), "the caller's NumPy generator is left as it was"
+    assert result == pytest.approx((point[0], interval[0, 0], interval[1, 0]), abs=0.0)
+    assert iqm_interval(values) == result
+    assert result[0] == pytest.approx(np.mean(np.sort(values)[2:6])), "the IQM drops a quarter at each end"
+    assert result[1] < result[0] < result[2]
+
+
+def test_iqm_curve_interval_per_step_equals_rliables_iqm():
+    values = np.random.default_rng(0).normal(size=(5, 7))
+    iqm, interval = iqm_curve_interval(values)
+    assert iqm.shape == (7,) and interval.shape == (2, 7)
+    np.testing.assert_allclose(iqm, [metrics.aggregate_iqm(values[:, step]) for step in range(7)])
+    assert np.all(interval[0] <= iqm) and np.all(iqm <= interval[1])
+
+
+def test_few_or_missing_runs():
+    assert np.isnan(iqm_interval(np.array([np.nan]))).all()
+    iqm, low, high = iqm_interval(np.array([1.5, np.nan]))
+    assert iqm == 1.5 and np.isnan(low) and np.isnan(high), "one finite run: no interval"
+    assert mean_std(np.array([1.0, 3.0, np.nan])) == (2.0, 1.0)
+    mean, std = mean_std(np.array([4.0]))
+    assert mean == 4.0 and np.isnan(std)
