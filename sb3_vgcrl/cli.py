@@ -21,6 +21,7 @@ COMMANDS = {
     "plot": "learning curves and skill trajectories (PNG)",
     "experts": "target states for LGR from a velocity-conditioned expert",
     "sweep": "a grid of train runs on Ray Tune (Table 5 and smaller)",
+    "tune": "a hyperparameter search on Ray Tune: Optuna samples, ASHA stops early",
     "table": "the Table 5 layout from finished runs, the paper's values beside",
 }
 

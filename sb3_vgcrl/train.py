@@ -93,6 +93,7 @@ from sb3_vgcrl.runs import (
     run_folder,
     saved_with,
 )
+from sb3_vgcrl.tracking import TrackingCallback, add_tracking_flags, check_tracking, finish_tracking
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
 
 try:
@@ -149,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="append a UUID to the run folder (<Env>_<N>_<uuid>), as rl_zoo3 does, so that "
                              "parallel runs sharing a log folder never collide")
     parser.add_argument("--verbose", type=int, default=1, help="0 quiet, 1 info")
+    add_tracking_flags(parser)
     return parser
 
 
@@ -178,6 +180,7 @@ def check_flags(args: argparse.Namespace) -> None:
         check_int("--num-threads", args.num_threads, minimum=1, message="must be an integer >= 1 (or -1: torch's default)")
     check_device(args.device)
     check_writable_folder("-f", pathlib.Path(args.log_folder))
+    check_tracking(args)
 
 
 def busy_machine_warning(threads: int, load: Optional[float] = None, cores: Optional[int] = None) -> Optional[str]:
@@ -417,6 +420,8 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                verbose=args.verbose, extra_metrics=extra_metrics,
                                                eval_seed=seed + EVAL_SEED_OFFSET))
     callbacks += [callback_class(**kwargs) for callback_class, kwargs in load_classes("callback", config.callback)]
+    if getattr(args, "track", False):
+        callbacks.append(TrackingCallback(run, args.env, args, config.hyperparams()))
     return callbacks
 
 
@@ -645,12 +650,15 @@ def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.
         model.save(failed)
         print(f"error: training stopped at step {model.num_timesteps}: {error}. The run's checkpoints and best "
               f"model are untouched; the failing state is in {failed}", file=sys.stderr)
+        finish_tracking(callbacks)
         return 1
     except BaseException:
         save_run(model, env, run, args)  # a crash still leaves a loadable model
+        finish_tracking(callbacks)
         raise
     model_path = save_run(model, env, run, args)
     plot = plot_learning_curve([run], run / "learning_curve.png", title=args.env)
+    finish_tracking(callbacks)
     if args.verbose:
         stopped = f"Stopped by {signal.Signals(stop.signum).name}" if stop.signum else "Done"
         print(f"{stopped} at step {model.num_timesteps} after {time.time() - start:.0f} s")
