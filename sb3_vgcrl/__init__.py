@@ -2,10 +2,10 @@
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer, IntrinsicEvalCallback
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, intrinsic_reward
+from sb3_vgcrl.discriminator import Discriminator, LipschitzLinear, Posterior, PosteriorConfig, intrinsic_reward
 from sb3_vgcrl.envs import WindyPointMassEnv, register_envs
 from sb3_vgcrl.lean_sac import LeanSAC
-from sb3_vgcrl.priors import Prior, UniformBoxPrior, UniformCategoricalPrior, make_prior
+from sb3_vgcrl.priors import Prior, StandardNormalPrior, UniformBoxPrior, UniformCategoricalPrior, make_prior
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -20,9 +20,12 @@ __all__ = [
     "IntrinsicEvalCallback",
     "LatentGoalWrapper",
     "LeanSAC",
+    "LipschitzLinear",
+    "Posterior",
     "PosteriorConfig",
     "PosteriorHerReplayBuffer",
     "Prior",
+    "StandardNormalPrior",
     "UniformBoxPrior",
     "UniformCategoricalPrior",
     "WindyPointMassEnv",

@@ -14,7 +14,7 @@ from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_vgcrl.checks import check_choice, check_int
-from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward, repeat_rows
+from sb3_vgcrl.discriminator import Posterior, intrinsic_reward, repeat_rows
 from sb3_vgcrl.priors import Prior
 
 RELABEL_LATENTS = ("sample", "mode")
@@ -73,7 +73,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         self.relabel_latent = relabel_latent
         if not relabel:
             self.her_ratio = 0.0
-        self.discriminator: Optional[Discriminator] = None
+        self.discriminator: Optional[Posterior] = None
         self.prior: Optional[Prior] = None
         self._discriminator_step: Optional[Callable[[Optional[th.Tensor], th.Tensor], None]] = None
         self._share_batch = False
@@ -123,7 +123,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         fresh one (fancy indexing or computed), so a second copy is work thrown away on the hot path."""
         return super().to_torch(array, copy=copy)
 
-    def attach(self, discriminator: Discriminator, prior: Prior) -> None:
+    def attach(self, discriminator: Posterior, prior: Prior) -> None:
         """Use ``discriminator`` and ``prior`` for relabelling and rewards."""
         self.discriminator = discriminator
         self.prior = prior

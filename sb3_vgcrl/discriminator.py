@@ -12,11 +12,13 @@ gaussian, learned ``N(mu(g), diag(sigma(g))^2)``, log sigma clipped
 gaussian, full    ``N(mu(g), L(g) L(g)^T)``, L lower-triangular, diag clipped
 gmm               K diagonal Gaussians (means, stds, mixture logits)
 categorical       ``OneHotCategorical(logits(g))`` (DIAYN)
+your own          a :class:`Posterior` subclass (``family=MyQ`` or ``"package.module:MyQ"``)
 ================  =====================================================
 """
 
 import contextlib
 import dataclasses
+import importlib
 import math
 from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 
@@ -50,7 +52,9 @@ _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # as torch's Normal.log_prob c
 class PosteriorConfig:
     """How q(z | g) is parameterised. Every field can be given in the ``posterior`` dict.
 
-    :param family: ``"gaussian"``, ``"gmm"`` or ``"categorical"``.
+    :param family: ``"gaussian"``, ``"gmm"`` or ``"categorical"``; or your own q: a :class:`Posterior`
+        subclass, or its name ``"package.module:Class"`` (YAML). Its other keys are then the class's
+        keyword arguments (:attr:`kwargs`), and the fields below do not apply.
     :param std: Gaussian only: ``"fixed"`` (``fixed_log_std``), ``"learned"`` (diagonal
         head) or ``"full"`` (Cholesky factor). GMM components always learn a diagonal std.
     :param fixed_log_std: log sigma0 of the fixed-std Gaussian, nats (0 -> sigma0 = 1).
@@ -65,7 +69,7 @@ class PosteriorConfig:
         GCRL (appendix B).
     """
 
-    family: str = "gaussian"
+    family: Any = "gaussian"
     std: str = "learned"
     fixed_log_std: float = 0.0
     mapping: str = "mlp"
@@ -74,18 +78,22 @@ class PosteriorConfig:
     log_std_min: float = math.log(0.3)
     log_std_max: float = math.log(10.0)
     tanh: Optional[bool] = None
+    #: your own q's keyword arguments (a custom ``family`` only)
+    kwargs: Dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
-    def from_any(cls, value: Union[None, str, Dict[str, Any], "PosteriorConfig"]) -> "PosteriorConfig":
-        """Accept a config, a dict of its fields, a family name, or None (defaults)."""
+    def from_any(cls, value: Union[None, str, type, Dict[str, Any], "PosteriorConfig"]) -> "PosteriorConfig":
+        """Accept a config, a dict of its fields, a family name or class, or None (defaults)."""
         if value is None:
             return cls()
         if isinstance(value, PosteriorConfig):
             return dataclasses.replace(value)
-        if isinstance(value, str):
+        if isinstance(value, (str, type)):
             value = {"family": value}
         if not isinstance(value, dict):
             raise ValueError(f"posterior: expected a dict of {cls.field_names()}, got {value!r}")
+        if is_custom_family(value.get("family")):
+            return cls(family=value["family"], kwargs={k: v for k, v in value.items() if k != "family"})
         unknown = sorted(set(value) - set(cls.field_names()))
         if unknown:
             raise ValueError(f"posterior: unknown key(s) {unknown}; allowed: {', '.join(cls.field_names())}")
@@ -95,11 +103,34 @@ class PosteriorConfig:
 
     @classmethod
     def field_names(cls) -> Tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(cls))
+        return tuple(f.name for f in dataclasses.fields(cls) if f.name != "kwargs")
+
+    @property
+    def custom(self) -> bool:
+        """Whether ``family`` names your own q (a class) rather than a built-in family."""
+        return is_custom_family(self.family)
+
+    def custom_class(self) -> type:
+        """Your own q's class (imported when ``family`` is its name).
+
+        :raises ValueError: it cannot be imported, or is not a :class:`Posterior` subclass."""
+        family = self.family
+        if isinstance(family, str):
+            module_name, _, class_name = family.replace(":", ".").rpartition(".")
+            try:
+                family = getattr(importlib.import_module(module_name), class_name)
+            except (ImportError, AttributeError, ValueError) as error:
+                raise ValueError(f"posterior.family: cannot load {self.family!r}: {error}") from None
+        if not (isinstance(family, type) and issubclass(family, Posterior)):
+            raise ValueError(f"posterior.family: {self.family!r} is not a subclass of sb3_vgcrl.Posterior; allowed: "
+                             f"{', '.join(FAMILIES)}, or a Posterior subclass (or its 'package.module:Class' name)")
+        return family
 
     def validate(self, prior: Prior, goal_dim: int) -> None:
         """All checks. :raises ValueError: naming the field, the value and what is allowed."""
         self.check_choices(prior)
+        if self.custom:
+            return
         if self.mapping == "identity" and goal_dim != prior.dim:
             raise ValueError(
                 f"posterior.mapping: 'identity' needs the latent size to equal the goal-feature size, "
@@ -108,6 +139,9 @@ class PosteriorConfig:
 
     def check_choices(self, prior: Prior) -> None:
         """The checks that need no goal-feature size (the train command runs them before any env exists)."""
+        if self.custom:
+            self.custom_class()
+            return
         check_choice("posterior.family", self.family, FAMILIES)
         check_choice("posterior.mapping", self.mapping, MAPPINGS)
         if self.family == "gaussian":
@@ -129,6 +163,15 @@ class PosteriorConfig:
             raise ValueError(f"posterior.hidden_sizes: need at least one positive size, got {self.hidden_sizes}")
         if self.tanh and prior.discrete:
             raise ValueError("posterior.tanh: a categorical posterior has no tanh; allowed: None or False")
+        if self.tanh and not prior.bounded:
+            raise ValueError(f"posterior.tanh: tanh maps z into (-1, 1), but the {prior.name!r} prior's support is "
+                             f"{prior.support_text}; allowed: None or False")
+
+
+def is_custom_family(family: Any) -> bool:
+    """A class, or a ``"package.module:Class"`` / dotted name, rather than a built-in family's name."""
+    return isinstance(family, type) or (isinstance(family, str) and family not in FAMILIES
+                                        and (":" in family or "." in family))
 
 
 def check_spectral_norm(c: Any) -> float:
@@ -137,6 +180,93 @@ def check_spectral_norm(c: Any) -> float:
         return check_number("spectral_norm", c, minimum=0.0)
     except ValueError:
         raise ValueError(f"spectral_norm: the Lipschitz scale c must be a finite number >= 0 (0 = off), got {c!r}") from None
+
+
+class Posterior(nn.Module):
+    """What every q(z | g) is to the rest of the package, and the base class of your own.
+
+    Implement :meth:`log_prob`, :meth:`sample` and :meth:`mode` on batches (shapes below), and take
+    ``(goal_dim, prior, lipschitz, **kwargs)`` in ``__init__`` (the ``posterior`` dict's other keys
+    are the kwargs)::
+
+        class MyQ(Posterior):
+            def __init__(self, goal_dim, prior, lipschitz=0.0, hidden=64):
+                super().__init__(goal_dim, prior, lipschitz)
+                self.net = nn.Sequential(nn.Linear(goal_dim, hidden), nn.ReLU(), nn.Linear(hidden, prior.dim))
+            def log_prob(self, z, g): return Independent(Normal(self.net(g), 1.0), 1).log_prob(z)
+            def sample(self, g): return Normal(self.net(g), 1.0).sample()
+            def mode(self, g): return self.net(g)
+
+        model = VGCRLSAC("MultiInputPolicy", env, posterior=dict(family=MyQ, hidden=32))
+        # YAML: posterior: {family: "my_package.my_module:MyQ", hidden: 32}
+
+    What each part needs of it:
+
+    - the reward (wrapper, buffer) and q's update: ``log_prob(z, g)``, ``(batch,)`` in nats, with
+      gradient to q's parameters (q is trained by Adam at ``disc_learning_rate`` on ``-log_prob``);
+      it must be finite for every z the prior draws (under the box prior, also on the box's edge);
+    - P-HER's relabelling (``relabel_latent="sample"``) and ``relabel_latent="mode"``: ``sample(g)``
+      and ``mode(g)``, ``(batch, G)``, values in the prior's support;
+    - the metrics (LGR(z), LGR_v(s), ``latent_for``): ``mode(g)``;
+    - spectral norm: ``lipschitz`` is ``spectral_norm``'s c (0: off); apply it to your layers (e.g.
+      :class:`LipschitzLinear`, or ``torch.nn.utils.parametrizations.spectral_norm``) or refuse c > 0;
+    - save and load: the state dict (parameters and buffers) is saved in the model's zip and loaded
+      into a q built again from the same ``posterior`` dict; a class given as an object must be
+      importable by its module and name when the model is loaded.
+
+    The built-in :class:`Discriminator` overrides the ``*_from`` methods below to evaluate q's network
+    once per batch for several uses; here they simply call the three above.
+    """
+
+    _device_anchor: th.Tensor
+
+    def __init__(self, goal_dim: int, prior: Prior, lipschitz: float = 0.0):
+        super().__init__()
+        self.goal_dim = int(goal_dim)
+        self.latent_dim = prior.dim
+        self.lipschitz = float(lipschitz)
+        # Empty buffer that follows .to(device): a q may have no parameters (identity, fixed std).
+        self.register_buffer("_device_anchor", th.zeros(0), persistent=False)
+
+    @property
+    def device(self) -> th.device:
+        return self._device_anchor.device
+
+    def log_prob(self, z: th.Tensor, g: th.Tensor) -> th.Tensor:
+        """:param z: ``(batch, G)`` (one-hot for categorical). :param g: ``(batch, goal_dim)``.
+        :return: ``log q(z | g)`` in nats, ``(batch,)``."""
+        raise NotImplementedError
+
+    def sample(self, g: th.Tensor) -> th.Tensor:
+        """One z per row of ``g``, ``(batch, G)``, in the prior's support."""
+        raise NotImplementedError
+
+    def mode(self, g: th.Tensor) -> th.Tensor:
+        """The deterministic latent of each row of ``g``, ``(batch, G)``."""
+        raise NotImplementedError
+
+    def params(self, g: th.Tensor) -> Dict[str, th.Tensor]:
+        """What the ``*_from`` methods read for a batch ``g``; here ``{"g": g}``."""
+        return {"g": g}
+
+    def training_params(self, g: th.Tensor) -> Dict[str, th.Tensor]:
+        """:meth:`params` for q's own update."""
+        return self.params(g)
+
+    def log_prob_from(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
+        return self.log_prob(z, params["g"])
+
+    def sample_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:
+        with th.no_grad():
+            return self.sample(params["g"])
+
+    def mode_from(self, params: Dict[str, th.Tensor]) -> th.Tensor:
+        return self.mode(params["g"])
+
+    @contextlib.contextmanager
+    def weights_reused(self) -> Iterator[None]:
+        """A batch's evaluations may share computed weights inside this context (see :class:`Discriminator`)."""
+        yield
 
 
 class LipschitzLinear(nn.Module):
@@ -228,8 +358,8 @@ class LipschitzLinear(nn.Module):
         return f"in_features={in_features}, out_features={out_features}, lipschitz={self.lipschitz}"
 
 
-class Discriminator(nn.Module):
-    """q(z | g) over batches.
+class Discriminator(Posterior):
+    """The built-in families of q(z | g) over batches.
 
     :param goal_dim: size of the goal features g.
     :param prior: the prior p(z); fixes the latent size and discreteness.
@@ -237,20 +367,18 @@ class Discriminator(nn.Module):
     :param lipschitz: spectral-norm scale c of every linear layer; 0 turns SN off.
     """
 
-    # registered buffers (not saved): the module's device, and the indices below L's diagonal
-    _device_anchor: th.Tensor
+    # registered buffers (not saved): the indices below L's diagonal
     _tril_rows: th.Tensor
     _tril_cols: th.Tensor
 
     def __init__(self, goal_dim: int, prior: Prior, config: PosteriorConfig, lipschitz: float = 0.0):
-        super().__init__()
         check_spectral_norm(lipschitz)
         config.validate(prior, goal_dim)
-        self.goal_dim = int(goal_dim)
-        self.latent_dim = prior.dim
+        if config.custom:
+            raise ValueError("posterior.family: your own q is built by make_posterior, not by Discriminator")
+        super().__init__(goal_dim, prior, lipschitz)
         self.config = config
-        self.lipschitz = float(lipschitz)
-        self.use_tanh = (not prior.discrete) if config.tanh is None else bool(config.tanh)
+        self.use_tanh = (not prior.discrete and prior.bounded) if config.tanh is None else bool(config.tanh)
 
         family, mapping, G = config.family, config.mapping, prior.dim
         K = config.n_components
@@ -286,15 +414,9 @@ class Discriminator(nn.Module):
             self.linear_mean = self._linear(self.goal_dim, n_mean)
         #: the spectrally normalised layers (what ``training_params`` switches to training mode)
         self._lipschitz_layers: List[LipschitzLinear] = [m for m in self.modules() if isinstance(m, LipschitzLinear)]
-        # Empty buffer that follows .to(device): the identity/fixed-std q has no parameters.
-        self.register_buffer("_device_anchor", th.zeros(0), persistent=False)
         if G > 1:
             self.register_buffer("_tril_rows", th.tril_indices(G, G, offset=-1)[0], persistent=False)
             self.register_buffer("_tril_cols", th.tril_indices(G, G, offset=-1)[1], persistent=False)
-
-    @property
-    def device(self) -> th.device:
-        return self._device_anchor.device
 
     def _linear(self, n_in: int, n_out: int) -> nn.Module:
         return LipschitzLinear(n_in, n_out, self.lipschitz) if self.lipschitz > 0 else nn.Linear(n_in, n_out)
@@ -472,6 +594,18 @@ class Discriminator(nn.Module):
         return self._scale_tril(params).pow(2).sum(-1).sqrt()
 
 
+def make_posterior(goal_dim: int, prior: Prior, config: PosteriorConfig, lipschitz: float = 0.0) -> Posterior:
+    """q for a goal-feature size, a prior and a config: the built-in :class:`Discriminator`, or your own
+    class (``config.family``) built as ``cls(goal_dim, prior, lipschitz, **config.kwargs)``."""
+    if not config.custom:
+        return Discriminator(goal_dim, prior, config, lipschitz)
+    check_spectral_norm(lipschitz)
+    q = config.custom_class()(goal_dim, prior, lipschitz, **config.kwargs)
+    if not isinstance(q, Posterior):
+        raise ValueError(f"posterior.family: {config.family!r} built {type(q).__name__}, not a Posterior")
+    return q
+
+
 def _fill_below_diagonal(matrix: th.Tensor, rows: th.Tensor, cols: th.Tensor, values: th.Tensor) -> th.Tensor:
     """Return ``matrix`` with ``values`` ``(batch, n)`` written below the diagonal (differentiable)."""
     lower = th.zeros_like(matrix)
@@ -488,7 +622,7 @@ def repeat_rows(params: Dict[str, th.Tensor], n: int) -> Dict[str, th.Tensor]:
 
 
 def intrinsic_reward(
-    discriminator: Discriminator,
+    discriminator: Posterior,
     prior: Prior,
     z: th.Tensor,
     g_next: Optional[th.Tensor] = None,

@@ -25,7 +25,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_vgcrl.callbacks import intrinsic_objective_of
-from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
+from sb3_vgcrl.discriminator import Posterior, intrinsic_reward
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.hyperparams import RunConfig
 from sb3_vgcrl.priors import Prior
@@ -102,11 +102,11 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
     return Rollouts(np.asarray(latents, dtype=np.float32), goals, observations, positions, maze)
 
 
-def _torch(x: np.ndarray, discriminator: Discriminator) -> th.Tensor:
+def _torch(x: np.ndarray, discriminator: Posterior) -> th.Tensor:
     return th.as_tensor(x, dtype=th.float32, device=discriminator.device)
 
 
-def intrinsic_objective(rollouts: Rollouts, discriminator: Discriminator, prior: Prior) -> float:
+def intrinsic_objective(rollouts: Rollouts, discriminator: Posterior, prior: Prior) -> float:
     """F in nats: the mean of ``log q(z | g_t) - log p(z)`` over all steps of all episodes."""
     total, count = 0.0, 0
     with th.no_grad():
@@ -127,13 +127,13 @@ def _rms(difference: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.square(difference), axis=-1))
 
 
-def target_latents(discriminator: Discriminator, target_goals: np.ndarray) -> np.ndarray:
+def target_latents(discriminator: Posterior, target_goals: np.ndarray) -> np.ndarray:
     """z* = mode q(z | g(s*)) for each target, ``(n, G)``."""
     with th.no_grad():
         return discriminator.mode(_torch(target_goals, discriminator)).cpu().numpy()
 
 
-def latent_goal_reaching(rollouts: Rollouts, discriminator: Discriminator, last_fraction: float = LAST_FRACTION) -> float:
+def latent_goal_reaching(rollouts: Rollouts, discriminator: Posterior, last_fraction: float = LAST_FRACTION) -> float:
     """LGR(z) for rollouts run on z* = ``rollouts.latents`` (``last_fraction=1`` for episodes already cut to their last steps)."""
     errors = []
     with th.no_grad():
@@ -179,7 +179,7 @@ def _distinct_bins(rollouts: Rollouts, bins_of: Callable[[np.ndarray], np.ndarra
     return int(len(np.unique(np.concatenate([bins_of(p) for p in positions]), axis=0)))
 
 
-def evaluate_metrics(policy: Any, discriminator: Discriminator, prior: Prior, make_env: Callable[[], LatentGoalWrapper],
+def evaluate_metrics(policy: Any, discriminator: Posterior, prior: Prior, make_env: Callable[[], LatentGoalWrapper],
                      n_episodes: int = 10, target_goals: Optional[np.ndarray] = None,
                      target_observations: Optional[np.ndarray] = None, velocity_indices: Optional[Sequence[int]] = None,
                      max_steps: Optional[int] = None, seed: int = 0, batch_envs: int = 32,

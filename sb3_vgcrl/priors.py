@@ -1,4 +1,5 @@
-"""Priors p(z) over the latent goal: uniform on the box ``[-1, 1]^G`` or categorical over K skills.
+"""Priors p(z) over the latent goal: uniform on the box ``[-1, 1]^G``, categorical over K skills, or the
+standard normal on R^G (LSD's and METRA's prior).
 
 A prior is a small, picklable object: it is saved inside the model's zip and
 rebuilt without an env. ``sample`` and ``log_prob`` work on torch tensors;
@@ -6,13 +7,13 @@ rebuilt without an env. ``sample`` and ``log_prob`` work on torch tensors;
 """
 
 import math
-from typing import List, Union
+from typing import List, Tuple, Union
 
 import numpy as np
 import torch as th
-from torch.distributions import Independent, OneHotCategorical, Uniform
+from torch.distributions import Independent, Normal, OneHotCategorical, Uniform
 
-PRIOR_NAMES = ("uniform", "categorical")
+PRIOR_NAMES = ("uniform", "categorical", "normal")
 
 
 class Prior:
@@ -20,6 +21,10 @@ class Prior:
 
     name: str = ""
     discrete: bool = False
+    #: the support is bounded (the box: q squashes with tanh by default)
+    bounded: bool = True
+    #: the bounds of every coordinate of z (the wrapper's ``desired_goal`` space)
+    latent_bounds: Tuple[float, float] = (-1.0, 1.0)
 
     def __init__(self, dim: int):
         self.dim = int(dim)
@@ -34,8 +39,8 @@ class Prior:
     def log_prob(self, z: th.Tensor) -> th.Tensor:
         """:param z: shape ``(batch, dim)``. :return: ``log p(z)`` in nats, shape ``(batch,)``.
 
-        Both priors are uniform, so this is the constant ``log_prob_constant``
-        (the support is not checked: relabelled or clamped z sit on its edge).
+        The uniform priors give the constant ``log_prob_constant`` (the support is not checked:
+        relabelled or clamped z sit on its edge); the normal prior overrides this.
         """
         return th.full(z.shape[:-1], self.log_prob_constant, dtype=z.dtype, device=z.device)
 
@@ -48,10 +53,12 @@ class Prior:
         raise NotImplementedError
 
     def contains(self, z: np.ndarray) -> bool:
-        """Whether the latent ``z`` ``(dim,)`` lies in the prior's support (torch.distributions' check)."""
+        """Whether the latent ``z`` ``(dim,)`` is finite and lies in the prior's support (torch.distributions'
+        check, whose ``real`` lets infinities pass)."""
         value = th.as_tensor(np.asarray(z, dtype=np.float32))
         support = self.distribution().support
-        return value.shape == (self.dim,) and support is not None and bool(support.check(value).all())
+        return (value.shape == (self.dim,) and bool(th.isfinite(value).all()) and support is not None
+                and bool(support.check(value).all()))
 
     @property
     def support_text(self) -> str:
@@ -91,6 +98,8 @@ class UniformCategoricalPrior(Prior):
 
     name = "categorical"
     discrete = True
+    bounded = True
+    latent_bounds = (0.0, 1.0)
 
     def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
         return OneHotCategorical(logits=th.zeros(self.dim, device=device))
@@ -109,8 +118,36 @@ class UniformCategoricalPrior(Prior):
         return f"one-hot vectors of {self.dim} classes"
 
 
+class StandardNormalPrior(Prior):
+    """The standard normal ``N(0, I)`` on R^G: ``log p(z) = -|z|^2 / 2 - G log sqrt(2 pi)``, exact per z.
+    q's default is then the plain (untanhed) Gaussian, whose support is R^G too."""
+
+    name = "normal"
+    bounded = False
+    latent_bounds = (-math.inf, math.inf)
+
+    def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
+        zeros = th.zeros(self.dim, device=device)
+        return Independent(Normal(zeros, th.ones_like(zeros)), 1)
+
+    def log_prob(self, z: th.Tensor) -> th.Tensor:
+        return -0.5 * (z**2).sum(-1) - self.dim * math.log(math.sqrt(2 * math.pi))
+
+    @property
+    def log_prob_constant(self) -> float:
+        raise ValueError("the normal prior's log p(z) depends on z; call log_prob(z)")
+
+    def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
+        return rng.standard_normal(self.dim).astype(np.float32)
+
+    @property
+    def support_text(self) -> str:
+        return f"R^{self.dim} (any finite vector)"
+
+
 def make_prior(name: str, dim: int) -> Prior:
-    """Build a prior by name: ``"uniform"`` (box ``[-1,1]^dim``) or ``"categorical"`` (K = dim).
+    """Build a prior by name: ``"uniform"`` (box ``[-1,1]^dim``), ``"categorical"`` (K = dim) or
+    ``"normal"`` (standard normal on R^dim).
 
     :raises ValueError: unknown name, ``dim < 1`` for the box, ``K < 2`` for the categorical.
     """
@@ -119,25 +156,27 @@ def make_prior(name: str, dim: int) -> Prior:
     if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)):
         raise ValueError(f"latent_dim: must be an integer, got {dim!r}")
     name = name.lower()
-    if name == "uniform":
+    if name in ("uniform", "normal"):
         if dim < 1:
-            raise ValueError(f"latent_dim: the uniform prior needs G >= 1, got {dim}")
-        return UniformBoxPrior(int(dim))
+            raise ValueError(f"latent_dim: the {name} prior needs G >= 1, got {dim}")
+        return UniformBoxPrior(int(dim)) if name == "uniform" else StandardNormalPrior(int(dim))
     if dim < 2:
         raise ValueError(f"latent_dim: the categorical prior needs K >= 2 classes, got {dim}")
     return UniformCategoricalPrior(int(dim))
 
 
 def sweep_latents(prior: Prior, n: int) -> List[np.ndarray]:
-    """A grid of latents: every skill (categorical), or n latents spread over the box."""
+    """A grid of latents: every skill (categorical), or n latents spread over the box (radius 0.8) or, for
+    the normal prior, over its unit circle (radius 1: one standard deviation)."""
     if prior.discrete:
         return list(np.eye(prior.dim, dtype=np.float32))
     if n < 1:
         raise ValueError(f"--sweep: need N >= 1, got {n}")
     latents = np.zeros((n, prior.dim), dtype=np.float32)
+    radius = 0.8 if prior.bounded else 1.0
     if prior.dim == 1:
-        latents[:, 0] = np.linspace(-0.8, 0.8, n)
+        latents[:, 0] = np.linspace(-radius, radius, n)
     else:
         angles = 2 * np.pi * np.arange(n) / n
-        latents[:, 0], latents[:, 1] = 0.8 * np.cos(angles), 0.8 * np.sin(angles)
+        latents[:, 0], latents[:, 1] = radius * np.cos(angles), radius * np.sin(angles)
     return list(latents.round(6))  # no 1e-17 crumbs in labels

@@ -29,6 +29,11 @@ from stable_baselines3.common.logger import KVWriter
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 
+try:  # the [track] extra
+    import wandb
+except ImportError:
+    wandb = None  # type: ignore[assignment]
+
 #: the run's files sent to W&B when it ends (globs below the run folder; ``{env}``: the env id)
 TRACKED_FILES = ("{env}.zip", "evaluations.npz", "learning_curve.png", "{env}/*.yml", "{env}/command.txt")
 RUN_ID_FILE = "wandb_run_id.txt"
@@ -47,13 +52,9 @@ def check_tracking(args: argparse.Namespace) -> None:
 
     :raises UserError: one line saying how to install it.
     """
-    if not getattr(args, "track", False):
-        return
-    try:
-        import wandb  # noqa: F401
-    except ImportError:
+    if getattr(args, "track", False) and wandb is None:
         raise UserError("--track: needs Weights & Biases; install it with pip install -e \".[track]\" "
-                        "(or pip install wandb)") from None
+                        "(or pip install wandb)")
 
 
 class WandbOutputFormat(KVWriter):
@@ -85,8 +86,6 @@ class TrackingCallback(BaseCallback):
         self.run: Optional[Any] = None
 
     def _on_training_start(self) -> None:
-        import wandb
-
         id_file = self.run_folder / self.env_id / RUN_ID_FILE
         run_id = id_file.read_text().strip() if id_file.is_file() else uuid.uuid4().hex[:8]
         with atomic_open(id_file, "w") as file:

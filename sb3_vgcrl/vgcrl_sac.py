@@ -40,7 +40,7 @@ from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import DiscriminatorTrainer
 from sb3_vgcrl.checks import check_int, check_number
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig, check_spectral_norm
+from sb3_vgcrl.discriminator import Posterior, PosteriorConfig, check_spectral_norm, make_posterior
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.priors import Prior
 
@@ -109,7 +109,7 @@ class VGCRLSAC(LeanSAC):
     :param kwargs: every other argument is SAC's.
     """
 
-    discriminator: Discriminator
+    discriminator: Posterior
     disc_optimizer: Optional[th.optim.Optimizer]
     replay_buffer: Optional[PosteriorHerReplayBuffer]
 
@@ -180,7 +180,7 @@ class VGCRLSAC(LeanSAC):
         super()._setup_model()
         # Built after SAC's setup, which seeds torch: q's weights follow ``seed`` and the
         # policy's are those plain SAC builds with the same seed.
-        self.discriminator = Discriminator(goal_dim, self.prior, self.posterior, self.spectral_norm).to(self.device)
+        self.discriminator = make_posterior(goal_dim, self.prior, self.posterior, self.spectral_norm).to(self.device)
         # Eval mode outside its own updates: spectral norm's power iteration runs only when q trains.
         self.discriminator.eval()
         parameters = list(self.discriminator.parameters())

@@ -7,7 +7,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
+from sb3_vgcrl.discriminator import Posterior, intrinsic_reward
 from sb3_vgcrl.envs.layouts import RESET_INFO_FALLBACKS
 from sb3_vgcrl.priors import Prior, make_prior
 
@@ -45,7 +45,8 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         Fetch, ...: a ``Dict`` of ``observation``, ``achieved_goal``, ``desired_goal``). Of a GoalEnv the
         policy sees ``observation`` only (the env's own goal is dropped unless ``keep_env_goal``), and
         g is its ``achieved_goal`` (the maze's x-y) unless ``goal_indices`` or ``goal_info_keys`` say otherwise.
-    :param prior: ``"uniform"`` (box ``[-1,1]^G``), ``"categorical"``, or a :class:`Prior`.
+    :param prior: ``"uniform"`` (box ``[-1,1]^G``), ``"categorical"``, ``"normal"`` (standard normal on
+        R^G), or a :class:`Prior`.
     :param latent_dim: G for the box prior, K for the categorical one.
     :param goal_indices: indices of the (policy's) observation that form g; default: all of it (a GoalEnv's
         ``achieved_goal``).
@@ -128,10 +129,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             source = self.env_goal_space if self.env_goal_space is not None and self.goal_indices is None else obs_space
             goal_low = source.low if self.goal_indices is None else source.low[self.goal_indices]
             goal_high = source.high if self.goal_indices is None else source.high[self.goal_indices]
-        if self.prior.discrete:
-            z_space = spaces.Box(0.0, 1.0, (self.prior.dim,), dtype=np.float32)
-        else:
-            z_space = spaces.Box(-1.0, 1.0, (self.prior.dim,), dtype=np.float32)
+        z_space = spaces.Box(*self.prior.latent_bounds, (self.prior.dim,), dtype=np.float32)
         self._dict_space = spaces.Dict(
             {
                 "observation": obs_space,
@@ -144,7 +142,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"step_reward: unknown value {step_reward!r}; allowed: {', '.join(STEP_REWARDS)}")
         self.step_reward = step_reward
         self._episode_goals: List[np.ndarray] = []
-        self.discriminator: Optional[Discriminator] = None
+        self.discriminator: Optional[Posterior] = None
         self.latent = np.zeros(self.prior.dim, dtype=np.float32)
         self._env_return = 0.0
 
@@ -152,7 +150,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def goal_dim(self) -> int:
         return int(self._dict_space["achieved_goal"].shape[0])  # type: ignore[index]
 
-    def attach_discriminator(self, discriminator: Optional[Discriminator]) -> None:
+    def attach_discriminator(self, discriminator: Optional[Posterior]) -> None:
         """Use ``discriminator`` for rewards from now on (``None`` detaches)."""
         self.discriminator = discriminator
 
