@@ -6,6 +6,7 @@ from sb3_vgcrl.discriminator import Discriminator, LipschitzLinear, Posterior, P
 from sb3_vgcrl.envs import WindyPointMassEnv, register_envs
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.priors import Prior, StandardNormalPrior, UniformBoxPrior, UniformCategoricalPrior, make_prior
+from sb3_vgcrl.skills import SkillEnv
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -25,6 +26,7 @@ __all__ = [
     "PosteriorConfig",
     "PosteriorHerReplayBuffer",
     "Prior",
+    "SkillEnv",
     "StandardNormalPrior",
     "UniformBoxPrior",
     "UniformCategoricalPrior",

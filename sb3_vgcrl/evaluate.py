@@ -11,19 +11,27 @@ model agree. Coverage and LGR come from rollouts seeded with ``--seed``. LGR use
 by default the set shipped for ``--env`` when there is one, else LGR is not computed. Below the
 row, the set's reference scores on the same targets: a zero-action policy's and the expert's (LGR(z)
 through this model's q), so that a number reads against standing still and against the expert.
+
+``--goals FILE`` instead reaches goals you give: one row of goal features g* per goal (``.npy``, or a
+text file of comma- or space-separated rows; the units q reads: a maze's x-y, velocity entries, ...),
+one deterministic episode each on z* = mode q(z | g*) (``model.latent_for``); it prints z*, the distance
+``|g - g*|`` at the end and its mean over the last 10 % of steps, per goal and on average.
 """
 
 import argparse
 import json
 import pathlib
 import sys
-from typing import List, Optional
+from typing import Any, List, Optional
+
+import numpy as np
 
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.experts import target_states_for
-from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics
+from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics, reach_goals
+from sb3_vgcrl.runs import NormalizedPolicy
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,7 +47,47 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--episode-steps", type=int, default=None, help="cap on steps per episode")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the metrics and settings here")
+    parser.add_argument("--goals", default=None, metavar="FILE", help="reach these goals instead (see above)")
     return parser
+
+
+def read_goals(path: str, goal_dim: int) -> np.ndarray:
+    """``--goals``: ``(n, goal_dim)`` finite goal features. :raises UserError: naming the file and the shape."""
+    try:
+        goals = np.load(path) if path.endswith(".npy") else np.loadtxt(path, delimiter="," if path.endswith(".csv") else None,
+                                                                        ndmin=2)
+    except (OSError, ValueError) as error:
+        raise UserError(f"--goals: cannot read {path}: {error}") from None
+    goals = np.asarray(goals, dtype=np.float32).reshape(-1, goals.shape[-1]) if np.ndim(goals) else goals
+    if np.ndim(goals) != 2 or goals.shape[1] != goal_dim or len(goals) == 0 or not np.isfinite(goals).all():
+        raise UserError(f"--goals: {path} must hold rows of {goal_dim} finite goal features, got shape {np.shape(goals)}")
+    return goals
+
+
+def evaluate_goals(args: argparse.Namespace, trained: Any) -> int:
+    model = trained.model
+    goals = read_goals(args.goals, model.discriminator.goal_dim)
+    normalizer = trained.observation_normalizer()
+    policy = model if normalizer is None else NormalizedPolicy(model, normalizer.normalize_obs)
+    reached = reach_goals(model, trained.make_env, goals, seed=args.seed, max_steps=args.episode_steps, policy=policy)
+    print(f"{'goal g*':<24} {'z*':<24} {'|g - g*| end':>13} {'last 10 %':>10} {'steps':>6}")
+    for row in range(len(goals)):
+        print(f"{np.array2string(goals[row], precision=3, separator=','):<24} "
+              f"{np.array2string(reached.latents[row], precision=3, separator=','):<24} "
+              f"{reached.final_distance[row]:>13.3f} {reached.last_distance[row]:>10.3f} {reached.steps[row]:>6}")
+    print(f"{'mean over ' + str(len(goals)) + ' goals':<49} {reached.final_distance.mean():>13.3f} "
+          f"{reached.last_distance.mean():>10.3f}")
+    if args.json:
+        rows = [{"goal": goals[i].tolist(), "latent": reached.latents[i].tolist(),
+                 "final_distance": float(reached.final_distance[i]), "last_distance": float(reached.last_distance[i]),
+                 "steps": int(reached.steps[i])} for i in range(len(goals))]
+        with atomic_open(args.json, "w") as file:
+            json.dump({"goals": rows, "mean_final_distance": float(reached.final_distance.mean()),
+                       "mean_last_distance": float(reached.last_distance.mean()),
+                       "settings": {"env": args.env, "model": str(trained.model_path), "goals_file": args.goals,
+                                    "episode_steps": args.episode_steps, "seed": args.seed}}, file, indent=2)
+            file.write("\n")
+    return 0
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -51,6 +99,8 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
     if args.json is not None and pathlib.Path(args.json).is_dir():
         raise UserError(f"--json: {args.json} is a folder; give the path of a file to write (e.g. {args.json}/metrics.json)")
     trained = load_run_from_flags(args)
+    if args.goals is not None:
+        return evaluate_goals(args, trained)
     target_states = target_states_for(args.env, args.target_states)
     name = args.target_states or (args.env if target_states is not None else None)
     model, model_path = trained.model, trained.model_path

@@ -152,6 +152,35 @@ def velocity_goal_reaching(rollouts: Rollouts, target_observations: np.ndarray, 
     return float(np.mean(errors))
 
 
+@dataclasses.dataclass
+class GoalReaching:
+    """Episodes run on z* = mode q(z | g*) for goals a user gives (goal features g*, ``(n, goal_dim)``).
+
+    ``final_distance`` and ``last_distance``: the Euclidean distance ``|g_t - g*|`` in goal-feature units
+    at the last step, and its mean over the last 10 % of steps (the steps LGR reads), ``(n,)``.
+    """
+
+    goals: np.ndarray
+    latents: np.ndarray
+    final_distance: np.ndarray
+    last_distance: np.ndarray
+    steps: np.ndarray
+
+
+def reach_goals(model: Any, make_env: Callable[[], LatentGoalWrapper], goals: np.ndarray, seed: int = 0,
+                max_steps: Optional[int] = None, policy: Any = None,
+                last_fraction: float = LAST_FRACTION) -> GoalReaching:
+    """One deterministic episode per goal on ``model.latent_for(goal)`` (``policy``: the model, or its
+    observation-normalised wrapper)."""
+    goals = np.asarray(goals, dtype=np.float32).reshape(-1, model.discriminator.goal_dim)
+    latents = model.latent_for(goals)
+    result = rollout(model if policy is None else policy, make_env, latents, seed=seed, max_steps=max_steps)
+    distances = [np.linalg.norm(g - goal, axis=-1) for g, goal in zip(result.goals, goals)]
+    return GoalReaching(goals, latents, np.array([d[-1] for d in distances]),
+                        np.array([last_steps(d, last_fraction).mean() for d in distances]),
+                        np.array([len(d) for d in distances]))
+
+
 #: bins per maze cell side for ``coverage_fine``
 FINE_BINS_PER_CELL = 4
 

@@ -29,6 +29,7 @@ import pathlib
 import warnings
 from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
@@ -190,6 +191,23 @@ class VGCRLSAC(LeanSAC):
             if parameters else None
         self.replay_buffer.attach(self.discriminator, self.prior)
         self.attach(self.env)
+
+    def latent_for(self, goal: Any) -> np.ndarray:
+        """The skill that reaches a goal: ``z* = mode q(z | g*)`` (what LGR(z) and LGR_v(s) run).
+
+        :param goal: goal features g* (what q reads: a maze's x-y, the velocity entries, ...), shape
+            ``(goal_dim,)`` or a batch ``(n, goal_dim)``.
+        :return: z*, float32, ``(G,)`` or ``(n, G)`` (one-hot for the categorical prior).
+        :raises ValueError: a goal whose last dimension is not ``goal_dim``, or not finite.
+        """
+        g = np.asarray(goal, dtype=np.float32)
+        if g.ndim not in (1, 2) or g.shape[-1] != self.discriminator.goal_dim or not np.isfinite(g).all():
+            raise ValueError(f"goal: expected finite goal features of shape ({self.discriminator.goal_dim},) or "
+                             f"(n, {self.discriminator.goal_dim}), got shape {g.shape}")
+        with th.no_grad():
+            z = self.discriminator.mode(th.as_tensor(g.reshape(-1, g.shape[-1]), device=self.device))
+        z_numpy = z.cpu().numpy().astype(np.float32)
+        return z_numpy[0] if g.ndim == 1 else z_numpy
 
     def attach(self, env: Optional[GymEnv]) -> None:
         """Give ``env`` (a LatentGoalWrapper env or a VecEnv of them) this model's q for its
