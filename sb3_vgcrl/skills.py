@@ -50,8 +50,8 @@ class SkillEnv(gym.Env):
         else:
             high = check_number("skill_bound", skill_bound, minimum=0.0, strict_minimum=True)
             low = -high
-        self.action_space = spaces.Box(low, high, (prior.dim,), dtype=np.float32)
-        self.observation_space = env.observation_space["observation"]
+        self.action_space: spaces.Box = spaces.Box(low, high, (prior.dim,), dtype=np.float32)
+        self.observation_space = env.observation_space["observation"]  # type: ignore[index]
         self._obs: Optional[Dict[str, np.ndarray]] = None
 
     @classmethod
@@ -74,7 +74,7 @@ class SkillEnv(gym.Env):
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None) -> Tuple[np.ndarray, Dict[str, Any]]:
         super().reset(seed=seed)
         # a fixed latent until the first skill step sets one: drawing it would use the env's random numbers
-        placeholder = self.latent_of(np.zeros(self.action_space.shape, dtype=np.float32))
+        placeholder = self.latent_of(np.zeros(self.model.prior.dim, dtype=np.float32))
         self._obs, info = self.env.reset(seed=seed, options={**(options or {}), "latent": placeholder})
         return self._obs["observation"], info
 
@@ -83,7 +83,8 @@ class SkillEnv(gym.Env):
         z = self.latent_of(action)
         self.env.latent = z.copy()  # the skill for the next k steps (the wrapper puts it in every observation)
         obs = {**self._obs, "desired_goal": z}
-        total, terminated, truncated, info = 0.0, False, False, {}
+        total, terminated, truncated = 0.0, False, False
+        info: Dict[str, Any] = {}
         for _ in range(self.skill_steps):
             policy_obs = self.normalize_obs(obs) if self.normalize_obs is not None else obs
             action_low, _ = self.model.predict(policy_obs, deterministic=True)

@@ -1,5 +1,8 @@
 """The envs users run (issue 10): Gymnasium-Robotics GoalEnvs and mazes, MuJoCo v5, the default entry."""
 
+import pathlib
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -7,7 +10,7 @@ import torch as th
 import yaml
 from gymnasium.utils.env_checker import check_env
 
-from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper, intrinsic_reward
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper, SkillEnv, intrinsic_reward
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import Rollouts, coverage, fine_coverage
 from tests.test_cli import run
@@ -95,6 +98,18 @@ def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
     run("sb3_vgcrl.plot", "skills", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--sweep", "4",
         "--episode-steps", "30", "-o", str(out))
     assert out.stat().st_size > 5000
+    # reaching a given x-y with the trained skills: the README's example, on this run and a tiny budget
+    reached = run("sb3_vgcrl.enjoy", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--goal", "1.0,-1.0",
+                  "--n-episodes", "1", "-n", "40")
+    assert "goal g* = [ 1.,-1.]: z* = mode q(z | g*)" in reached.stdout and 0 <= float(reached.stdout.split()[-1]) < 10
+    readme = (pathlib.Path(__file__).resolve().parents[1] / "README.md").read_text()
+    code = re.search(r"### Skills for goals\n\n```python\n(.*?)```", readme, re.S).group(1)
+    short = (code.replace('"logs"', repr(str(tmp_path))).replace("PointMaze_Medium-v3", "PointMaze_UMaze-v3")
+             .replace(".learn(20_000)", ".learn(40)"))
+    assert short.count("\n") == code.count("\n") and ".learn(40)" in short
+    namespace: dict = {}
+    exec(compile(short, "README.md", "exec"), namespace)
+    assert namespace["z"].shape == (2,) and isinstance(namespace["env"], SkillEnv)
 
 
 def test_an_ant_maze_and_a_v5_locomotion_env_train_through_the_cli(tmp_path):
