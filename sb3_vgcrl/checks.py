@@ -6,9 +6,12 @@ They raise :class:`ValueError` before anything long starts; the commands report 
 """
 
 import math
+import os
+import pathlib
 from typing import Any, Iterable, Optional
 
 import numpy as np
+import torch as th
 
 
 class UserError(ValueError):
@@ -51,3 +54,40 @@ def check_choice(name: str, value: Any, allowed: Iterable[str]) -> str:
     if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name}: unknown value {value!r}; allowed: {', '.join(allowed)}")
     return value
+
+
+def busy_machine_warning(threads: int, load: Optional[float] = None, cores: Optional[int] = None) -> Optional[str]:
+    """A warning when the machine's cores are already busy (1-minute load average >= cores - 0.5), since
+    torch threads that compete for cores slow every process on them (README, Threads); else None."""
+    cores = cores if cores is not None else (os.cpu_count() or 1)
+    if load is None:
+        try:
+            load = os.getloadavg()[0]
+        except OSError:  # no load average on this system
+            return None
+    if load < cores - 0.5:
+        return None
+    return (f"warning: the machine is already busy (load {load:.1f} on {cores} cores); this run's {threads} torch "
+            f"thread{'s' if threads > 1 else ''} will compete for them and every process on them slows down "
+            f"(README, Threads: one thread per run, at most one run per core)")
+
+
+def check_device(device: str) -> None:
+    """A device string torch can parse (SB3 falls back to the CPU where CUDA is missing)."""
+    if device == "auto":
+        return
+    try:
+        th.device(device)
+    except (RuntimeError, ValueError):
+        raise UserError(f"--device: unknown device {device!r}; allowed: auto, cpu, cuda, cuda:<index>, mps") from None
+
+
+def check_writable_folder(flag: str, folder: pathlib.Path) -> None:
+    """``folder`` is (or can be made as) a folder this process can write in."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UserError(f"{flag}: {existing} is a file, not a folder (cannot make {folder})")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"{flag}: cannot write in {existing} (permission denied)")

@@ -37,7 +37,6 @@ any folder is made.
 """
 
 import argparse
-import contextlib
 import functools
 import os
 import pathlib
@@ -47,19 +46,18 @@ import sys
 import threading
 import time
 import uuid
-from typing import Any, Dict, Iterator, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 import yaml
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 import sb3_vgcrl  # noqa: F401  (registers our envs)
 from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
-from sb3_vgcrl.checks import UserError, check_int
+from sb3_vgcrl.checks import UserError, busy_machine_warning, check_device, check_int, check_writable_folder
 from sb3_vgcrl.cli import Interrupted, exit_on_user_error, import_gym_packages, raise_interrupted
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.envs import layouts
@@ -93,17 +91,12 @@ from sb3_vgcrl.runs import (
     run_folder,
     saved_with,
 )
+from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal, lock_run_folder, stop_signals_held
 from sb3_vgcrl.tracking import TrackingCallback, add_tracking_flags, check_tracking, finish_tracking
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
 
-try:
-    import fcntl
-except ImportError:  # Windows: no run-folder lock
-    fcntl = None  # type: ignore[assignment]
-
 #: flags that may be given beside --resume (the rest comes from the run's args.yml)
 RESUME_FLAGS = ("resume", "device", "num_threads", "verbose", "progress")
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -181,43 +174,6 @@ def check_flags(args: argparse.Namespace) -> None:
     check_device(args.device)
     check_writable_folder("-f", pathlib.Path(args.log_folder))
     check_tracking(args)
-
-
-def busy_machine_warning(threads: int, load: Optional[float] = None, cores: Optional[int] = None) -> Optional[str]:
-    """A warning when the machine's cores are already busy (1-minute load average >= cores - 0.5), since
-    torch threads that compete for cores slow every process on them (README, Threads); else None."""
-    cores = cores if cores is not None else (os.cpu_count() or 1)
-    if load is None:
-        try:
-            load = os.getloadavg()[0]
-        except OSError:  # no load average on this system
-            return None
-    if load < cores - 0.5:
-        return None
-    return (f"warning: the machine is already busy (load {load:.1f} on {cores} cores); this run's {threads} torch "
-            f"thread{'s' if threads > 1 else ''} will compete for them and every process on them slows down "
-            f"(README, Threads: one thread per run, at most one run per core)")
-
-
-def check_device(device: str) -> None:
-    """A device string torch can parse (SB3 falls back to the CPU where CUDA is missing)."""
-    if device == "auto":
-        return
-    try:
-        th.device(device)
-    except (RuntimeError, ValueError):
-        raise UserError(f"--device: unknown device {device!r}; allowed: auto, cpu, cuda, cuda:<index>, mps") from None
-
-
-def check_writable_folder(flag: str, folder: pathlib.Path) -> None:
-    """``folder`` is (or can be made as) a folder this process can write in."""
-    existing = folder
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise UserError(f"{flag}: {existing} is a file, not a folder (cannot make {folder})")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise UserError(f"{flag}: cannot write in {existing} (permission denied)")
 
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
@@ -425,30 +381,6 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
     return callbacks
 
 
-class StopOnSignal(BaseCallback):
-    """Stops ``learn()`` at the next env step after SIGINT or SIGTERM, and keeps later signals from
-    interrupting the save that follows (:attr:`signum`: the first one's number, else None).
-
-    SB3 stops before it stores the transition of that step: the buffer holds ``num_timesteps - n_envs``
-    transitions, and its unfinished episodes are cut when it is loaded (HER's ``truncate_last_traj``)."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.signum: Optional[int] = None
-
-    def handle(self, signum: int, frame: Any) -> None:
-        name = signal.Signals(signum).name
-        if self.signum is None:
-            self.signum = signum
-            print(f"\n{name}: finishing this step, then saving; wait for it (another signal does not "
-                  f"interrupt the save)", file=sys.stderr)
-        else:
-            print(f"{name}: still saving; wait", file=sys.stderr)
-
-    def _on_step(self) -> bool:
-        return self.signum is None
-
-
 def write_run_files(run: pathlib.Path, args: argparse.Namespace, config: RunConfig, argv: List[str]) -> None:
     config_dir = run / args.env
     config_dir.mkdir(parents=True, exist_ok=True)
@@ -456,23 +388,6 @@ def write_run_files(run: pathlib.Path, args: argparse.Namespace, config: RunConf
     atomic_text(config_dir / "args.yml", yaml.safe_dump(dict(sorted(vars(args).items())), sort_keys=False))
     if not args.resume:
         atomic_text(config_dir / "command.txt", " ".join(["python -m sb3_vgcrl.train", *argv]) + "\n")
-
-
-_held_locks: List[Any] = []
-
-
-def lock_run_folder(run: pathlib.Path) -> None:
-    """Hold ``<run>/.lock`` (flock) until this process exits: a second train in the same folder (two
-    ``--resume``, an orphaned sweep trial) is refused instead of writing over the first."""
-    if fcntl is None:
-        return
-    lock = open(run / ".lock", "a")
-    try:
-        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        lock.close()
-        raise UserError(f"--resume: {run} is in use by another train process; wait for it or stop it") from None
-    _held_locks.append(lock)
 
 
 def make_run_folder(run: pathlib.Path, args: argparse.Namespace, config: RunConfig, argv: List[str]) -> None:
@@ -488,20 +403,6 @@ def make_run_folder(run: pathlib.Path, args: argparse.Namespace, config: RunConf
         raise UserError(f"-f: cannot make the run folder {run}: {error.strerror}") from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-
-
-@contextlib.contextmanager
-def stop_signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back during the block (in the main thread; elsewhere they never arrive):
-    one that comes meanwhile is delivered when the block ends."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def save_run(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.Namespace) -> pathlib.Path:

@@ -1,0 +1,75 @@
+"""How a long run stops, and the lock that makes a run folder one process's: the stop signals, the callback
+that stops ``learn()`` at the next step so that the run can save, and the run folder's lock (used by ``train``)."""
+
+import contextlib
+import pathlib
+import signal
+import sys
+import threading
+from typing import Any, Iterator, List, Optional
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_vgcrl.checks import UserError
+
+try:
+    import fcntl
+except ImportError:  # Windows: no run-folder lock
+    fcntl = None  # type: ignore[assignment]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopOnSignal(BaseCallback):
+    """Stops ``learn()`` at the next env step after SIGINT or SIGTERM, and keeps later signals from
+    interrupting the save that follows (:attr:`signum`: the first one's number, else None).
+
+    SB3 stops before it stores the transition of that step: the buffer holds ``num_timesteps - n_envs``
+    transitions, and its unfinished episodes are cut when it is loaded (HER's ``truncate_last_traj``)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signum: Optional[int] = None
+
+    def handle(self, signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if self.signum is None:
+            self.signum = signum
+            print(f"\n{name}: finishing this step, then saving; wait for it (another signal does not "
+                  f"interrupt the save)", file=sys.stderr)
+        else:
+            print(f"{name}: still saving; wait", file=sys.stderr)
+
+    def _on_step(self) -> bool:
+        return self.signum is None
+
+
+_held_locks: List[Any] = []
+
+
+def lock_run_folder(run: pathlib.Path) -> None:
+    """Hold ``<run>/.lock`` (flock) until this process exits: a second train in the same folder (two
+    ``--resume``, an orphaned sweep trial) is refused instead of writing over the first."""
+    if fcntl is None:
+        return
+    lock = open(run / ".lock", "a")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        raise UserError(f"--resume: {run} is in use by another train process; wait for it or stop it") from None
+    _held_locks.append(lock)
+
+
+@contextlib.contextmanager
+def stop_signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back during the block (in the main thread; elsewhere they never arrive):
+    one that comes meanwhile is delivered when the block ends."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
