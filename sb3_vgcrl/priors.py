@@ -10,7 +10,9 @@ import math
 from typing import List, Tuple, Union
 
 import numpy as np
+import scipy.stats
 import torch as th
+from scipy.stats import qmc
 from torch.distributions import Independent, Normal, OneHotCategorical, Uniform
 
 PRIOR_NAMES = ("uniform", "categorical", "normal")
@@ -180,3 +182,18 @@ def sweep_latents(prior: Prior, n: int) -> List[np.ndarray]:
         angles = 2 * np.pi * np.arange(n) / n
         latents[:, 0], latents[:, 1] = radius * np.cos(angles), radius * np.sin(angles)
     return list(latents.round(6))  # no 1e-17 crumbs in labels
+
+
+def spread_latents(prior: Prior, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` latents spread evenly over the prior (not drawn from it), ``(n, dim)`` float32: a scrambled
+    Halton sequence (``scipy.stats.qmc``, seeded) mapped through the prior's quantiles: onto the box, or
+    through the normal's inverse CDF; for the categorical prior, the skills in turn. Coverage counts of
+    METRA and LSD use latents spread so."""
+    if n < 1:
+        raise ValueError(f"n: need n >= 1 latents, got {n}")
+    if prior.discrete:
+        return np.eye(prior.dim, dtype=np.float32)[np.arange(n) % prior.dim]
+    points = qmc.Halton(d=prior.dim, scramble=True, seed=seed).random(n)
+    if prior.bounded:
+        return (2.0 * points - 1.0).astype(np.float32)
+    return scipy.stats.norm.ppf(np.clip(points, 1e-6, 1 - 1e-6)).astype(np.float32)

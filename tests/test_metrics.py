@@ -84,3 +84,17 @@ def test_coverage_counts_unit_cells_of_the_torso():
     rollouts = Rollouts(np.zeros((2, 2)), [], [], [np.array([[0.2, 0.3], [0.7, 0.9], [1.5, 0.1]]),
                                                   np.array([[-0.5, 0.0]])])
     assert coverage(rollouts) == 3
+
+
+def test_spread_latents_cover_each_prior_evenly_and_reproducibly():
+    from sb3_vgcrl.priors import make_prior, spread_latents
+
+    box = spread_latents(make_prior("uniform", 2), 48, seed=0)
+    assert box.shape == (48, 2) and box.dtype == np.float32 and np.all(np.abs(box) <= 1)
+    np.testing.assert_array_equal(box, spread_latents(make_prior("uniform", 2), 48, seed=0))
+    counts = np.histogram2d(box[:, 0], box[:, 1], bins=4, range=[[-1, 1], [-1, 1]])[0]
+    assert counts.min() >= 2 and counts.max() <= 5, "every quarter-of-a-side cell of the box holds 2 to 5 of 48"
+    normal = spread_latents(make_prior("normal", 3), 64)
+    assert abs(normal.mean()) < 0.1 and 0.8 < normal.std() < 1.2
+    skills = spread_latents(make_prior("categorical", 4), 6)
+    np.testing.assert_array_equal(skills.argmax(1), [0, 1, 2, 3, 0, 1])

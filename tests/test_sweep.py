@@ -119,6 +119,9 @@ def test_the_shipped_grids_name_their_trials_by_their_settings():
     for name, hyperparams in VARIANTS.items():
         assert variant_of(hyperparams) == name, "table reads back the variant a sweep ran"
     assert paper_table()[(2, "learned+pher+sn", "HalfCheetah")] == {"F": 2.724, "LGR_v": 1.074, "LGR_z": 0.009}
+    maze = trials_of(load_grid(pathlib.Path(sb3_vgcrl.__file__).parent / "data" / "grids" / "maze_fixed_start.yml"))
+    assert [t["name"] for t in maze] == ["PointMaze_Medium-v3_preset_s0", "PointMaze_Medium-v3_diayn16_s0"]
+    check_trials(maze)
 
 
 def test_the_seeds_grid_has_its_twelve_trials_and_env_variants_are_checked(tmp_path):

@@ -1,0 +1,76 @@
+"""Ant-v4 x-y coverage as METRA and LSD count it (issue 22, item 4): the distinct 1 x 1 cells of the torso's
+x-y visited by ``--trajectories`` deterministic trajectories of ``--steps`` steps, their latents spread over
+the prior (``sb3_vgcrl.priors.spread_latents``), for trained runs, for uniformly random actions and for the
+untrained policy of the shipped preset (a ``train -n 1`` run: no gradient step).
+
+    python benchmarks/ant_coverage.py benchmarks/results/seeds_200k/Ant-v4_G2_learned+pher+sn_s*/vgcrl_sac/Ant-v4_1 \\
+        --out benchmarks/results/seeds_200k/ant_coverage.json
+
+What differs from METRA's Ant (so that no one compares unlike numbers): METRA's observation holds the torso's
+x-y (its ``AntEnv`` keeps it) and its skills read x-y from it; Ant-v4's observation here excludes x-y (Gymnasium's
+default ``exclude_current_positions_from_observation=True``), and q reads the x-y from ``info`` (the preset's
+``goal_info_keys``). The preset also runs without early termination (``terminate_when_unhealthy: false``) and
+with Ant-v4's default 1000-step episodes and contact forces off; METRA's trajectories are 200 steps of its
+own Ant (gym's old mujoco-py Ant with its own reset noise), which is why 200 steps are counted here too.
+"""
+
+import argparse
+import json
+import pathlib
+import subprocess
+import sys
+import tempfile
+from typing import Any, Dict, List
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from _meta import run_metadata  # noqa: E402
+from maze_coverage import RandomPolicy  # noqa: E402
+
+from sb3_vgcrl.envs import layouts  # noqa: E402
+from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
+from sb3_vgcrl.priors import spread_latents  # noqa: E402
+from sb3_vgcrl.runs import load_run  # noqa: E402
+
+ENV = "Ant-v4"
+
+
+def count(trained: Any, policy: Any, trajectories: int, steps: int, seed: int) -> Dict[str, Any]:
+    latents = spread_latents(trained.model.prior, trajectories, seed)
+    reached = rollout(policy, trained.make_env, latents, seed=seed, max_steps=steps,
+                      position_keys=layouts.position_keys(ENV))
+    return {"cells": coverage(reached), "trajectories": trajectories, "steps": steps}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="*", type=pathlib.Path, help="trained Ant-v4 run folders (<...>/vgcrl_sac/Ant-v4_1)")
+    parser.add_argument("--trajectories", type=int, default=48)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=pathlib.Path, required=True)
+    args = parser.parse_args()
+    rows: List[Dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as logs:
+        subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "1", "-f", logs, "--seed",
+                        str(args.seed), "--eval-freq", "-1", "--verbose", "0"], check=True)
+        untrained = load_run(logs, ENV, device="cpu")
+        rows.append({"policy": "random actions", **count(untrained, RandomPolicy(untrained.make_env().action_space,
+                                                                                   args.seed),
+                                                           args.trajectories, args.steps, args.seed)})
+        rows.append({"policy": "untrained preset policy", **count(untrained, untrained.policy(), args.trajectories,
+                                                                    args.steps, args.seed)})
+    for folder in args.runs:
+        trained = load_run(str(folder.parent.parent), ENV, device="cpu")
+        assert trained.folder.resolve() == folder.resolve() or len(list(folder.parent.glob(f"{ENV}_*"))) == 1
+        rows.append({"policy": str(folder), "num_timesteps": int(trained.model.num_timesteps),
+                     **count(trained, trained.policy(), args.trajectories, args.steps, args.seed)})
+    for row in rows:
+        print(json.dumps(row), flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"meta": run_metadata(), "settings": {k: str(v) for k, v in vars(args).items()},
+                                    "results": rows}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
