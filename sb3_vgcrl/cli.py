@@ -14,6 +14,14 @@ from typing import Any, Callable, List, Optional
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.runs import TrainedRun, checkpoint_step, load_run, run_folder
 
+#: what ``sb3-vgcrl --help`` says above the commands (the module's docstring is for readers of the code)
+CONSOLE_HELP = """Variational goal-conditioned RL (VGCRL) for Stable-Baselines3: train, watch, evaluate, plot, sweep
+and tune. Each command is also python -m sb3_vgcrl.<command>.
+
+    sb3-vgcrl train --env Ant-v4 -n 200000             train with the shipped hyperparameters
+    sb3-vgcrl enjoy --env Ant-v4 --sweep 8 --video     watch skills
+    sb3-vgcrl evaluate --env Ant-v4 --json ant.json    F, LGR(z), LGR_v(s), coverage"""
+
 COMMANDS = {
     "train": "train VGCRL-SAC from the hyperparameter file",
     "enjoy": "run a trained agent for chosen latents; print intrinsic returns; write a video",
@@ -95,8 +103,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     """``sb3-vgcrl <command> ...``: the command's own ``main`` with the rest of the arguments."""
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] not in COMMANDS:
-        parser = argparse.ArgumentParser(prog="sb3-vgcrl", description=__doc__,
-                                         formatter_class=argparse.RawDescriptionHelpFormatter)
+        parser = argparse.ArgumentParser(prog="sb3-vgcrl", description=CONSOLE_HELP,
+                                         formatter_class=argparse.RawDescriptionHelpFormatter,
+                                         epilog="sb3-vgcrl <command> -h: the command's own flags and examples")
         sub = parser.add_subparsers(dest="command", required=True, metavar="command")
         for name, text in COMMANDS.items():
             sub.add_parser(name, help=text, add_help=False)

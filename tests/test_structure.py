@@ -15,6 +15,7 @@ from stable_baselines3 import SAC
 import sb3_vgcrl
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper, evaluate
 from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.cli import COMMANDS
 from sb3_vgcrl.hyperparams import _NOT_KEYS, KEYS, RunConfig, check_ranges, entry_for, init_parameters, read_file
 from sb3_vgcrl.runs import load_run
 
@@ -75,6 +76,10 @@ def test_console_script_runs_the_commands():
     script = pathlib.Path(sys.executable).with_name("sb3-vgcrl")
     result = subprocess.run([str(script), "train", "--help"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0 and "--env" in result.stdout
+    result = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and "What the commands share" not in result.stdout, "users' help, not the module's"
+    for command, text in COMMANDS.items():
+        assert command in result.stdout and text.split()[0] in result.stdout
     result = subprocess.run([str(script), "fly"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "invalid choice: 'fly'" in result.stderr
 

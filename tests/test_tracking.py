@@ -59,7 +59,8 @@ def test_track_sends_config_metrics_and_files_in_offline_mode(tmp_path):
     history = [{item.key or "/".join(item.nested_key): json.loads(item.value_json) for item in r.history.item}
                for r in records if r.WhichOneof("record_type") == "history"]
     logged = {key for row in history for key in row}
-    assert {"train/actor_loss", "train/critic_loss", "train/disc_loss", "eval/F", "eval/F_sem"} <= logged, logged
+    assert {"train/actor_loss", "train/critic_loss", "train/disc_loss", "rollout/ep_rew_mean", "time/fps", "eval/F",
+            "eval/F_sem"} <= logged, logged
     evaluations = np.load(run / "evaluations.npz")
     eval_rows = [row for row in history if "eval/F" in row]
     np.testing.assert_allclose([row["eval/F"] for row in eval_rows], evaluations["F"], rtol=1e-6)
