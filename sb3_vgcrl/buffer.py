@@ -32,6 +32,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
     :param relabel: ``False`` switches P-HER off (no relabelling; rewards still recomputed).
     :param relabel_latent: ``"sample"`` draws ``z' ~ q(. | g_h)``; ``"mode"`` takes its mode
         (with identity mapping and fixed std this is exactly HER).
+
     Other parameters are :class:`~stable_baselines3.HerReplayBuffer`'s.
     """
 

@@ -128,6 +128,7 @@ class IntrinsicEvalCallback(EvalCallback):
     :param eval_seed: reseed the eval env with it before every evaluation, so that each one runs the
         same latents and initial states (differences between evaluations are the policy's, which
         makes picking the best model less noisy) and ``evaluate`` on a saved model reproduces its F.
+
     Other parameters are SB3's ``EvalCallback``'s.
     """
 

@@ -4,16 +4,16 @@ The wrapper (step rewards), the replay buffer (relabelling and recomputed reward
 the algorithm (training) and the metrics all call :class:`Discriminator`; none of
 them repeats a density. The families and mappings (Choi et al. 2021, section 3 and appendix A):
 
-================  =====================================================
-family            q over the unbounded ``u`` (z = tanh(u) under the box prior)
-================  =====================================================
-gaussian, fixed   ``N(mu(g), exp(fixed_log_std)^2 I)``
-gaussian, learned ``N(mu(g), diag(sigma(g))^2)``, log sigma clipped
-gaussian, full    ``N(mu(g), L(g) L(g)^T)``, L lower-triangular, diag clipped
-gmm               K diagonal Gaussians (means, stds, mixture logits)
-categorical       ``OneHotCategorical(logits(g))`` (DIAYN)
-your own          a :class:`Posterior` subclass (``family=MyQ`` or ``"package.module:MyQ"``)
-================  =====================================================
+=================  ==========================================================================
+family             q over the unbounded ``u`` (z = tanh(u) under the box prior)
+=================  ==========================================================================
+gaussian, fixed    ``N(mu(g), exp(fixed_log_std)^2 I)``
+gaussian, learned  ``N(mu(g), diag(sigma(g))^2)``, log sigma clipped
+gaussian, full     ``N(mu(g), L(g) L(g)^T)``, L lower-triangular, diag clipped
+gmm                K diagonal Gaussians (means, stds, mixture logits)
+categorical        ``OneHotCategorical(logits(g))`` (DIAYN)
+your own           a :class:`Posterior` subclass (``family=MyQ`` or ``"package.module:MyQ"``)
+=================  ==========================================================================
 """
 
 import contextlib
@@ -539,7 +539,7 @@ class Discriminator(Posterior):
         """One z per row of :meth:`params`' output, ``(batch, G)``, in the prior's support.
 
         Under tanh the sample is clipped to ``1 - TANH_EPS`` in absolute value (a wide q
-        draws |u| > 7.25, whose tanh rounds to 1), so the z a relabelled transition carries
+        draws ``|u| > 7.25``, whose tanh rounds to 1), so the z a relabelled transition carries
         is the z its reward scores.
         """
         with th.no_grad():

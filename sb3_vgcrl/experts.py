@@ -4,7 +4,7 @@ A single SAC expert conditioned on the target velocity (the target is appended t
 observation) is trained across all targets, instead of 49 separate experts (the paper's
 route, too costly on 2 CPU cores). Its rollouts give 6 states per target velocity, saved
 to a versioned ``.npz`` with the target of each state, the observation layout, the budget
-and how well the expert tracked each target.
+and how well the expert tracked each target::
 
     python -m sb3_vgcrl.experts train   --env HalfCheetah-v4 -n 50000 -o experts/HalfCheetah-v4.zip
     python -m sb3_vgcrl.experts collect --env HalfCheetah-v4 --model experts/HalfCheetah-v4.zip \\
@@ -179,7 +179,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
 
 
 #: How close a kept state's own velocity (its observation's velocity entries) is to its target, m/s:
-#: |v_x - v*| for one axis (HalfCheetah), the Euclidean distance in x-y for two (Ant, Humanoid).
+#: ``|v_x - v*|`` for one axis (HalfCheetah), the Euclidean distance in x-y for two (Ant, Humanoid).
 TOLERANCES: Dict[int, float] = {1: 0.15, 2: 0.3}
 #: Steps before a termination (a fall) that are not steady gait.
 FALL_MARGIN = 100
@@ -215,7 +215,7 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     version of the env (:data:`EXPERT_OBS_DIMS`): the states are always ``env_id``'s own observations.
 
     :return: the arrays (``observations`` ``(n, obs_dim)``, ``target_velocity`` and ``positions``
-        ``(n, axes)``, ``tracking_error`` ``(kept targets, axes)``: mean |v - v*| of the info velocity over
+        ``(n, axes)``, ``tracking_error`` ``(kept targets, axes)``: mean ``|v - v*|`` of the info velocity over
         the steady steps) and a report for the metadata (tolerance, dropped targets, per-target errors).
     """
     layout = velocity_layout(env_id)

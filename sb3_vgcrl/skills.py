@@ -72,6 +72,7 @@ class SkillEnv(gym.Env):
         return np.clip(action, self.action_space.low, self.action_space.high)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None) -> Tuple[np.ndarray, Dict[str, Any]]:
+        """Reset the env; :return: its own observation and info (the skill is set by the first step)."""
         super().reset(seed=seed)
         # a fixed latent until the first skill step sets one: drawing it would use the env's random numbers
         placeholder = self.latent_of(np.zeros(self.model.prior.dim, dtype=np.float32))
@@ -79,6 +80,11 @@ class SkillEnv(gym.Env):
         return self._obs["observation"], info
 
     def step(self, action: np.ndarray) -> Tuple[np.ndarray, SupportsFloat, bool, bool, Dict[str, Any]]:
+        """Run the skill ``action`` selects (see :meth:`latent_of`) for ``skill_steps`` env steps.
+
+        :return: the env's own observation after them, the sum of its own rewards over them, whether
+            it terminated or was truncated, and the last step's info with ``latent`` (z) added.
+        """
         assert self._obs is not None, "reset() before step()"
         z = self.latent_of(action)
         self.env.latent = z.copy()  # the skill for the next k steps (the wrapper puts it in every observation)

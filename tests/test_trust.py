@@ -141,6 +141,18 @@ def test_the_readme_python_example_runs(tmp_path, monkeypatch):
     assert namespace["action"].shape == (6,)
 
 
+def test_the_readme_own_q_example_runs():
+    """The README's (and the docs site's) example of your own q and the normal prior, but for the budget."""
+    code = re.search(r"### Your own q, the normal prior\n\n```python\n(.*?)```", README.read_text(), re.S).group(1)
+    short = code.replace("model.learn(100_000)", "model.learn(1_100)")
+    assert short != code
+    namespace: dict = {}
+    exec(compile(short, "README.md", "exec"), namespace)
+    model = namespace["model"]
+    assert isinstance(model.discriminator, namespace["MyQ"]) and model.prior.name == "normal"
+    assert model.num_timesteps == 1100 and model.disc_n_updates > 0
+
+
 def test_training_waits_for_a_finished_episode():
     """learning_starts shorter than an episode: the first gradient step waits for the episode's end."""
     model = VGCRLSAC("MultiInputPolicy", pendulum(episode_steps=150), seed=0, **TINY)
