@@ -21,3 +21,42 @@ nitpicky = False
 # (Debian's libjs-mathjax) renders the math from a local MathJax; the published site uses Sphinx's default CDN.
 if os.environ.get("SB3_VGCRL_MATHJAX"):
     mathjax_path = os.environ["SB3_VGCRL_MATHJAX"]
+
+
+def _write_keys_page() -> None:
+    """docs/_generated/keys.md: every hyperparameter key of the YAML, read off the code (hyperparams.KEYS and
+    the signatures it comes from), so the page cannot drift from what ``train`` accepts."""
+    import inspect
+    import pathlib
+
+    from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
+    from sb3_vgcrl.hyperparams import KEYS, init_parameters
+    from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+    from sb3_vgcrl.wrapper import LatentGoalWrapper
+
+    classes = {"model": VGCRLSAC, "buffer": PosteriorHerReplayBuffer, "wrapper": LatentGoalWrapper}
+    where = {"model": "`VGCRLSAC` / SAC argument", "buffer": "`replay_buffer_kwargs` (P-HER)",
+             "wrapper": "`LatentGoalWrapper` argument", "run": "the `train` command"}
+    lines = ["# Hyperparameter keys", "",
+             "Every key an entry of the hyperparameter YAML (or `-params key:value`) may set, generated from the code.",
+             "Types are the YAML types accepted; values are checked (ranges, choices, shapes) before any folder or",
+             "env is made, and an error names the key, the value and what is allowed. The keys of `posterior` are",
+             "the fields of `sb3_vgcrl.discriminator.PosteriorConfig` (API reference).", "",
+             "| key | goes to | YAML types | default |", "| --- | --- | --- | --- |"]
+    for key, (types, consumer) in sorted(KEYS.items()):
+        default = "(the train command's)"
+        if consumer in classes:
+            parameter = init_parameters(classes[consumer]).get(key)
+            if parameter is not None and parameter.default is not inspect.Parameter.empty:
+                default = f"`{parameter.default!r}`".replace("|", "\\|")
+        names = ", ".join(t.__name__ if t is not type(None) else "null" for t in types)
+        lines.append(f"| `{key}` | {where[consumer]} | {names} | {default} |")
+    folder = pathlib.Path(__file__).parent / "_generated"
+    folder.mkdir(exist_ok=True)
+    text = "\n".join(lines) + "\n"
+    page = folder / "keys.md"
+    if not page.is_file() or page.read_text() != text:
+        page.write_text(text)
+
+
+_write_keys_page()
