@@ -99,29 +99,39 @@ GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
 METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", *REFERENCE_KEYS)
 
 
+def read_checked_yaml(path: pathlib.Path, what: str, keys: Dict[str, Union[type, Tuple[type, ...]]],
+                      required: Tuple[str, ...]) -> Dict[str, Any]:
+    """A YAML mapping whose keys are ``keys``' (each of its types) and hold ``required`` (a grid, a search space).
+
+    :raises UserError: naming the file, the key, the value and what is allowed.
+    """
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise UserError(f"{what}: cannot read {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise UserError(f"{what}: {path} is not valid YAML: {error}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{what}: {path} must be a mapping of {', '.join(keys)}")
+    for key, value in data.items():
+        if key not in keys:
+            raise UserError(f"{path}: unknown key {key!r}{close_matches(key, keys)}; allowed: {', '.join(keys)}")
+        if isinstance(value, bool) or not isinstance(value, keys[key]):
+            allowed = keys[key]
+            names = " or ".join(t.__name__ for t in (allowed if isinstance(allowed, tuple) else (allowed,)))
+            raise UserError(f"{path}: {key!r} must be {names}, got {type(value).__name__} {value!r}")
+    for key in required:
+        if key not in data:
+            raise UserError(f"{path}: missing required key {key!r}")
+    return data
+
+
 def load_grid(path: pathlib.Path) -> Dict[str, Any]:
     """The grid file, checked: known keys, types, variants, counts.
 
     :raises UserError: naming the file, the key, the value and what is allowed.
     """
-    try:
-        grid = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise UserError(f"grid: cannot read {path}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise UserError(f"grid: {path} is not valid YAML: {error}") from None
-    if not isinstance(grid, dict):
-        raise UserError(f"grid: {path} must be a mapping of {', '.join(GRID_KEYS)}")
-    for key, value in grid.items():
-        if key not in GRID_KEYS:
-            raise UserError(f"{path}: unknown key {key!r}{close_matches(key, GRID_KEYS)}; allowed: {', '.join(GRID_KEYS)}")
-        if isinstance(value, bool) or not isinstance(value, GRID_KEYS[key]):
-            allowed = GRID_KEYS[key]
-            names = " or ".join(t.__name__ for t in (allowed if isinstance(allowed, tuple) else (allowed,)))
-            raise UserError(f"{path}: {key!r} must be {names}, got {type(value).__name__} {value!r}")
-    for key in ("envs", "seeds", "n_timesteps"):
-        if key not in grid:
-            raise UserError(f"{path}: missing required key {key!r}")
+    grid = read_checked_yaml(path, "grid", GRID_KEYS, ("envs", "seeds", "n_timesteps"))
     grid.setdefault("name", path.stem)
     grid.setdefault("latent_dims", [None])
     grid.setdefault("variants", {"preset": {}})
@@ -299,16 +309,21 @@ def run_trial(config: Dict[str, Any]) -> None:
         tune.report({"timesteps": 0, "trial": trial["name"]})
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.sweep", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("grid", type=pathlib.Path, help="grid YAML (see above)")
-    parser.add_argument("-f", "--log-folder", default="logs", help="the grid's runs go to <log folder>/<grid name>")
+def add_ray_flags(parser: argparse.ArgumentParser) -> None:
+    """Where trials run and how many at once (``sweep`` and ``tune``)."""
     parser.add_argument("--address", default=None, help="an existing Ray cluster (auto, or host:port); default: local Ray")
     parser.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs per trial (torch threads too)")
     parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all cores)")
     parser.add_argument("--max-concurrent", type=int, default=None, help="trials at once (default: as CPUs allow)")
     parser.add_argument("--poll", type=float, default=5.0, help="seconds between reads of a trial's evaluations")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.sweep", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("grid", type=pathlib.Path, help="grid YAML (see above)")
+    parser.add_argument("-f", "--log-folder", default="logs", help="the grid's runs go to <log folder>/<grid name>")
+    add_ray_flags(parser)
     parser.add_argument("--publish", type=pathlib.Path, default=None, metavar="DIR",
                         help="copy each finished trial's slim run folder and evaluations to DIR; trials published "
                              "there are not run again (see above)")

@@ -68,7 +68,7 @@ from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.hyperparams import close_matches, entry_for, parse_dict_literal, read_file
 from sb3_vgcrl.runs import ALGO
-from sb3_vgcrl.sweep import METRICS, evaluation_rows, run_trial
+from sb3_vgcrl.sweep import METRICS, add_ray_flags, evaluation_rows, read_checked_yaml, run_trial
 
 SPACE_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "env": str, "n_timesteps": (int, float), "eval_freq": int, "eval_episodes": int, "seed": int,
@@ -85,24 +85,7 @@ def load_space(path: pathlib.Path) -> Dict[str, Any]:
 
     :raises UserError: naming the file, the key, the value and what is allowed.
     """
-    try:
-        spec = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise UserError(f"space: cannot read {path}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise UserError(f"space: {path} is not valid YAML: {error}") from None
-    if not isinstance(spec, dict):
-        raise UserError(f"space: {path} must be a mapping of {', '.join(SPACE_KEYS)}")
-    for key, value in spec.items():
-        if key not in SPACE_KEYS:
-            raise UserError(f"{path}: unknown key {key!r}{close_matches(key, SPACE_KEYS)}; allowed: {', '.join(SPACE_KEYS)}")
-        allowed = SPACE_KEYS[key]
-        if isinstance(value, bool) or not isinstance(value, allowed):
-            names = " or ".join(t.__name__ for t in (allowed if isinstance(allowed, tuple) else (allowed,)))
-            raise UserError(f"{path}: {key!r} must be {names}, got {type(value).__name__} {value!r}")
-    for key in ("env", "n_timesteps", "space"):
-        if key not in spec:
-            raise UserError(f"{path}: missing required key {key!r}")
+    spec = read_checked_yaml(path, "space", SPACE_KEYS, ("env", "n_timesteps", "space"))
     spec = {"name": path.stem, "eval_freq": 10_000, "eval_episodes": 10, "seed": 0, "conf_file": None,
             "hyperparams": {}, "num_samples": 10, "metric": "F", "mode": "max", "asha": {}, **spec}
     spec["n_timesteps"] = int(spec["n_timesteps"])
@@ -272,14 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("space", type=pathlib.Path, help="space YAML (see above)")
     parser.add_argument("-f", "--log-folder", default="logs", help="the search goes to <log folder>/<name>")
-    parser.add_argument("--address", default=None, help="an existing Ray cluster (auto, or host:port); default: local Ray")
+    add_ray_flags(parser)
     parser.add_argument("--num-samples", type=int, default=None, help="trials to sample (over the file's num_samples)")
     parser.add_argument("--metric", default=None, help="the metric ASHA and the best entry go by (over the file's)")
     parser.add_argument("--mode", default=None, choices=["max", "min"], help="max or min (over the file's)")
-    parser.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs per trial (torch threads too)")
-    parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all cores)")
-    parser.add_argument("--max-concurrent", type=int, default=None, help="trials at once (default: as CPUs allow)")
-    parser.add_argument("--poll", type=float, default=5.0, help="seconds between reads of a trial's evaluations")
     return parser
 
 
