@@ -2,8 +2,10 @@
 # spectral norm (c = 2) and fixed std + P-HER, and Ant-v4 |G| = 2 with its shipped preset (learned+pher+sn);
 # seeds 0, 1, 2 chosen before the runs; 200k steps each (a fifth of the paper's budget); an evaluation and a
 # checkpoint every 10k steps (checkpoint zips are all kept, so they can be evaluated again on other target sets).
-#   python -m sb3_vgcrl.sweep sb3_vgcrl/data/grids/seeds_200k.yml -f benchmarks/runs --num-cpus 2
-# (two trials at a time, one torch thread each; the same command continues the grid after any stop)
+#   python -m sb3_vgcrl.sweep sb3_vgcrl/data/grids/seeds_200k.yml -f benchmarks/runs --num-cpus 2 \
+#       --publish benchmarks/results/seeds_200k
+# (two trials at a time, one torch thread each; the same command continues the grid after any stop, and on a
+# fresh machine skips the trials already published in benchmarks/results/seeds_200k)
 name: seeds_200k
 envs: [HalfCheetah-v4, Ant-v4]
 latent_dims: [2]
