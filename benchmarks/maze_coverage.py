@@ -9,6 +9,12 @@ command evaluates it again.
 
     python benchmarks/maze_coverage.py --mazes PointMaze_UMaze-v3 PointMaze_Medium-v3 --steps 100000 \\
         --out benchmarks/results/maze_coverage
+
+``--runs RUN ...`` evaluates runs trained elsewhere (a sweep's, with their own env settings such as a fixed
+start cell) instead of training, e.g. the fixed-start grid of issue 22::
+
+    python benchmarks/maze_coverage.py --runs benchmarks/results/maze_fixed_start/*/vgcrl_sac/PointMaze_Medium-v3_1 \\
+        --out benchmarks/results/maze_fixed_start
 """
 
 import argparse
@@ -63,26 +69,38 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--logs", type=pathlib.Path, default=pathlib.Path("benchmarks/runs/maze_coverage"))
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("benchmarks/results/maze_coverage"))
+    parser.add_argument("--runs", nargs="+", type=pathlib.Path, default=None,
+                        help="evaluate these trained run folders (<...>/vgcrl_sac/<maze>_1, e.g. a sweep's) instead of "
+                             "training --mazes; each with its own env settings (a fixed start, say)")
     args = parser.parse_args()
     results = []
-    for maze in args.mazes:
-        seconds = train_maze(maze, args.steps, args.logs, args.seed)
-        trained = load_run(str(args.logs), maze, device="cpu")
+    jobs = [(maze, None) for maze in args.mazes] if args.runs is None else [
+        (run.name.rsplit("_", 1)[0], run) for run in args.runs]
+    for maze, run in jobs:
+        if run is None:
+            seconds = train_maze(maze, args.steps, args.logs, args.seed)
+            trained = load_run(str(args.logs), maze, device="cpu")
+        else:
+            seconds = 0.0
+            trained = load_run(str(run.parent.parent), maze, device="cpu")
         env = trained.make_env()
         free_cells = sum(cell != 1 for row in layouts.maze_of(env).maze_map for cell in row)
         latents = np.stack([trained.model.prior.sample_numpy(np.random.default_rng(args.seed + i))
                             for i in range(args.episodes)])
         vgcrl = rollout(trained.policy(), trained.make_env, latents, seed=args.seed)
         random = rollout(RandomPolicy(env.action_space, args.seed), trained.make_env, latents, seed=args.seed)
-        result = {"maze": maze, "steps": trained.model.num_timesteps, "train_seconds_this_call": round(seconds, 1),
+        result = {"maze": maze, "run": str(trained.folder), "prior": trained.model.prior.name,
+                  "latent_dim": trained.model.prior.dim, "steps": trained.model.num_timesteps, "train_seconds_this_call": round(seconds, 1),
                   "free_cells": int(free_cells), "episodes": args.episodes,
                   "coverage_vgcrl": coverage(vgcrl), "coverage_random": coverage(random),
                   "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": fine_coverage(random)}
         print(json.dumps(result), flush=True)
         results.append(result)
         args.out.mkdir(parents=True, exist_ok=True)
-        subprocess.run([sys.executable, "-m", "sb3_vgcrl.plot", "skills", "--env", maze, "-f", str(args.logs),
-                        "--sweep", "8", "-o", str(args.out / f"skills_{maze}.png")], check=True)
+        tag = maze if run is None else run.parent.parent.name  # a sweep's trial name
+        subprocess.run([sys.executable, "-m", "sb3_vgcrl.plot", "skills", "--env", maze, "-f",
+                        str(args.logs if run is None else run.parent.parent), "--sweep", "8",
+                        "-o", str(args.out / f"skills_{tag}.png")], check=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "maze_coverage.json").write_text(json.dumps({"meta": run_metadata(), "settings": {
         k: str(v) for k, v in vars(args).items()}, "results": results}, indent=1) + "\n")
