@@ -24,7 +24,7 @@ from typing import Any, Dict, List
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
-from maze_coverage import RandomPolicy  # noqa: E402
+from maze_coverage import RandomPolicy, load_run_folder  # noqa: E402
 
 from sb3_vgcrl.envs import layouts  # noqa: E402
 from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
@@ -60,8 +60,7 @@ def main() -> int:
         rows.append({"policy": "untrained preset policy", **count(untrained, untrained.policy(), args.trajectories,
                                                                     args.steps, args.seed)})
     for folder in args.runs:
-        trained = load_run(str(folder.parent.parent), ENV, device="cpu")
-        assert trained.folder.resolve() == folder.resolve() or len(list(folder.parent.glob(f"{ENV}_*"))) == 1
+        trained = load_run_folder(folder)
         rows.append({"policy": str(folder), "num_timesteps": int(trained.model.num_timesteps),
                      **count(trained, trained.policy(), args.trajectories, args.steps, args.seed)})
     for row in rows:

@@ -47,6 +47,12 @@ class RandomPolicy:
         return np.stack([self.action_space.sample() for _ in range(n)]), None
 
 
+def load_run_folder(run: pathlib.Path) -> Any:
+    """The trained run in ``run`` (``<log folder>/vgcrl_sac/<Env>_<N>``): its env id and N read off its name."""
+    env_id, exp_id = run.name.rsplit("_", 1)
+    return load_run(str(run.parent.parent), env_id, exp_id=int(exp_id), device="cpu")
+
+
 def train_maze(maze: str, steps: int, logs: pathlib.Path, seed: int) -> float:
     """Train (or resume) the maze's run. :return: wall seconds of this call."""
     run = logs / "vgcrl_sac" / f"{maze}_1"
@@ -82,7 +88,7 @@ def main() -> int:
             trained = load_run(str(args.logs), maze, device="cpu")
         else:
             seconds = 0.0
-            trained = load_run(str(run.parent.parent), maze, device="cpu")
+            trained = load_run_folder(run)
         env = trained.make_env()
         free_cells = sum(cell != 1 for row in layouts.maze_of(env).maze_map for cell in row)
         latents = np.stack([trained.model.prior.sample_numpy(np.random.default_rng(args.seed + i))

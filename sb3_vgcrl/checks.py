@@ -5,6 +5,7 @@ They raise :class:`ValueError` before anything long starts; the commands report 
 (:func:`sb3_vgcrl.cli.exit_on_user_error`).
 """
 
+import importlib
 import math
 import os
 import pathlib
@@ -91,3 +92,14 @@ def check_writable_folder(flag: str, folder: pathlib.Path) -> None:
         raise UserError(f"{flag}: {existing} is a file, not a folder (cannot make {folder})")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise UserError(f"{flag}: cannot write in {existing} (permission denied)")
+
+
+def load_class(name: str, what: str) -> type:
+    """``"package.module.Class"`` (or ``package.module:Class``) imported, as rl-zoo's ``get_class_by_name``.
+
+    :raises UserError: a module or class that cannot be found, naming ``what``."""
+    module_name, _, class_name = name.replace(":", ".").rpartition(".")
+    try:
+        return getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError, ValueError) as error:
+        raise UserError(f"{what}: cannot load {name!r}: {error}") from None

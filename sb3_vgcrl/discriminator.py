@@ -18,7 +18,6 @@ your own           a :class:`Posterior` subclass (``family=MyQ`` or ``"package.m
 
 import contextlib
 import dataclasses
-import importlib
 import math
 from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 
@@ -36,7 +35,7 @@ from torch.distributions import (
     TransformedDistribution,
 )
 
-from sb3_vgcrl.checks import check_choice, check_int, check_number
+from sb3_vgcrl.checks import check_choice, check_int, check_number, load_class
 from sb3_vgcrl.priors import Prior
 
 FAMILIES = ("gaussian", "gmm", "categorical")
@@ -114,13 +113,7 @@ class PosteriorConfig:
         """Your own q's class (imported when ``family`` is its name).
 
         :raises ValueError: it cannot be imported, or is not a :class:`Posterior` subclass."""
-        family = self.family
-        if isinstance(family, str):
-            module_name, _, class_name = family.replace(":", ".").rpartition(".")
-            try:
-                family = getattr(importlib.import_module(module_name), class_name)
-            except (ImportError, AttributeError, ValueError) as error:
-                raise ValueError(f"posterior.family: cannot load {self.family!r}: {error}") from None
+        family = load_class(self.family, "posterior.family") if isinstance(self.family, str) else self.family
         if not (isinstance(family, type) and issubclass(family, Posterior)):
             raise ValueError(f"posterior.family: {self.family!r} is not a subclass of sb3_vgcrl.Posterior; allowed: "
                              f"{', '.join(FAMILIES)}, or a Posterior subclass (or its 'package.module:Class' name)")

@@ -31,7 +31,6 @@ from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.experts import target_states_for
 from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics, reach_goals
-from sb3_vgcrl.runs import NormalizedPolicy
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,9 +66,8 @@ def read_goals(path: str, goal_dim: int) -> np.ndarray:
 def evaluate_goals(args: argparse.Namespace, trained: Any) -> int:
     model = trained.model
     goals = read_goals(args.goals, model.discriminator.goal_dim)
-    normalizer = trained.observation_normalizer()
-    policy = model if normalizer is None else NormalizedPolicy(model, normalizer.normalize_obs)
-    reached = reach_goals(model, trained.make_env, goals, seed=args.seed, max_steps=args.episode_steps, policy=policy)
+    reached = reach_goals(model, trained.make_env, goals, seed=args.seed, max_steps=args.episode_steps,
+                          policy=trained.policy())
     print(f"{'goal g*':<24} {'z*':<24} {'|g - g*| end':>13} {'last 10 %':>10} {'steps':>6}")
     for row in range(len(goals)):
         print(f"{np.array2string(goals[row], precision=3, separator=','):<24} "

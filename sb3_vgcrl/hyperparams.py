@@ -10,7 +10,6 @@ import collections.abc
 import copy
 import dataclasses
 import difflib
-import importlib
 import importlib.resources
 import inspect
 import pathlib
@@ -23,7 +22,7 @@ import yaml
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
-from sb3_vgcrl.checks import UserError, check_int, check_number
+from sb3_vgcrl.checks import UserError, check_int, check_number, load_class
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, check_sac_options
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -396,17 +395,6 @@ def class_specs(key: str, value: Any) -> List[Tuple[str, Dict[str, Any]]]:
 def load_classes(key: str, value: Any) -> List[Tuple[type, Dict[str, Any]]]:
     """rl-zoo's ``env_wrapper`` / ``callback`` value (None: none) as imported classes with their kwargs."""
     return [(load_class(name, key), kwargs) for name, kwargs in class_specs(key, value)] if value else []
-
-
-def load_class(name: str, what: str) -> type:
-    """``"package.module.Class"`` (or ``package.module:Class``) imported, as rl-zoo's ``get_class_by_name``.
-
-    :raises UserError: a module or class that cannot be found, naming ``what``."""
-    module_name, _, class_name = name.replace(":", ".").rpartition(".")
-    try:
-        return getattr(importlib.import_module(module_name), class_name)
-    except (ImportError, AttributeError, ValueError) as error:
-        raise UserError(f"{what}: cannot load {name!r}: {error}") from None
 
 
 def check_ranges(hyperparams: Dict[str, Any]) -> None:

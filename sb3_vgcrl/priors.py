@@ -100,7 +100,6 @@ class UniformCategoricalPrior(Prior):
 
     name = "categorical"
     discrete = True
-    bounded = True
     latent_bounds = (0.0, 1.0)
 
     def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:

@@ -27,14 +27,15 @@ class SkillEnv(gym.Env):
     :param env: the env, wrapped as the model was trained (its ``prior`` is the model's).
     :param model: the trained :class:`~sb3_vgcrl.VGCRLSAC` (not trained further here).
     :param skill_steps: env steps per skill step (k >= 1).
-    :param normalize_obs: the run's ``VecNormalize.normalize_obs`` when it was trained with ``normalize``.
+    :param policy: what acts on the env's raw observations: the model (default), or a run's
+        :meth:`~sb3_vgcrl.runs.TrainedRun.policy` (which normalises them when the run was trained with ``normalize``).
     :param skill_bound: the action box's half-width under the (unbounded) normal prior.
     """
 
     metadata: Dict[str, Any] = {"render_modes": []}
 
     def __init__(self, env: LatentGoalWrapper, model: Any, skill_steps: int = 10,
-                 normalize_obs: Optional[Any] = None, skill_bound: float = 3.0) -> None:
+                 policy: Optional[Any] = None, skill_bound: float = 3.0) -> None:
         super().__init__()
         if not isinstance(env, LatentGoalWrapper):
             raise ValueError(f"env: SkillEnv needs the LatentGoalWrapper env the model was trained on, got {env!r}")
@@ -42,7 +43,7 @@ class SkillEnv(gym.Env):
             raise ValueError(f"env: its prior {env.prior!r} is not the model's {model.prior!r}")
         self.env, self.model = env, model
         self.skill_steps = check_int("skill_steps", skill_steps, minimum=1)
-        self.normalize_obs = normalize_obs
+        self.policy = model if policy is None else policy
         self.env.step_reward = "off"  # the task's reward is the env's own; q is not needed
         prior = model.prior
         if prior.bounded:
@@ -58,10 +59,7 @@ class SkillEnv(gym.Env):
     def from_run(cls, trained: Any, skill_steps: int = 10, **kwargs: Any) -> "SkillEnv":
         """The skills of a run written by ``train`` (a :class:`~sb3_vgcrl.runs.TrainedRun`), its env built
         as the run's hyperparameters say."""
-        env = trained.make_env()
-        normalizer = trained.observation_normalizer(env)
-        return cls(env, trained.model, skill_steps,
-                   normalize_obs=normalizer.normalize_obs if normalizer is not None else None, **kwargs)
+        return cls(trained.make_env(), trained.model, skill_steps, policy=trained.policy(), **kwargs)
 
     def latent_of(self, action: np.ndarray) -> np.ndarray:
         """The skill an action selects: z itself (clipped to the action box), or for the categorical
@@ -92,8 +90,7 @@ class SkillEnv(gym.Env):
         total, terminated, truncated = 0.0, False, False
         info: Dict[str, Any] = {}
         for _ in range(self.skill_steps):
-            policy_obs = self.normalize_obs(obs) if self.normalize_obs is not None else obs
-            action_low, _ = self.model.predict(policy_obs, deterministic=True)
+            action_low, _ = self.policy.predict(obs, deterministic=True)
             obs, _, terminated, truncated, info = self.env.step(action_low)
             total += info["env_reward"]
             if terminated or truncated:

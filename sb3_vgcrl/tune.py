@@ -67,8 +67,7 @@ from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.hyperparams import close_matches, entry_for, parse_dict_literal, read_file
-from sb3_vgcrl.runs import ALGO
-from sb3_vgcrl.sweep import METRICS, add_ray_flags, evaluation_rows, read_checked_yaml, run_trial
+from sb3_vgcrl.sweep import METRICS, add_ray_flags, evaluation_rows, read_checked_yaml, run_folder_of, run_trial
 
 SPACE_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "env": str, "n_timesteps": (int, float), "eval_freq": int, "eval_episodes": int, "seed": int,
@@ -206,8 +205,7 @@ def trial_rows(results: Any, spec: Dict[str, Any], log_root: pathlib.Path) -> Li
     rows = []
     for result in results:
         trial_id = pathlib.Path(result.path).name
-        run = log_root / trial_id / ALGO / f"{spec['env']}_1"
-        evaluations = evaluation_rows(run)
+        evaluations = evaluation_rows(run_folder_of(log_root, {"name": trial_id, "env": spec["env"]}))
         last = evaluations[-1] if evaluations else {}
         steps = int(last.get("timesteps", 0))
         rows.append({"trial": trial_id, **{key: result.config["params"][key] for key in spec["space"]},
