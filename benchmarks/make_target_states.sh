@@ -1,18 +1,27 @@
 #!/usr/bin/env bash
 # Trains one velocity-conditioned expert per robot (on v4; v4 and v5 share the dynamics and the
 # observation prefix the expert reads) and writes the shipped v4 and v5 target-state sets from it.
-# Resumable: the same command continues each expert from its newest checkpoint (experts/<Env>_checkpoints/).
+# Ant and Humanoid experts train on speeds along +x only (`experts train --rotate`); `collect` rotates
+# their steady-gait states about the vertical axis to each target's direction (the dynamics are the same).
+# Resumable: the same command continues each expert from its newest checkpoint, which lives in
+# benchmarks/results/experts/checkpoints/<Env>/ so that it can be committed between sessions (the model;
+# its replay buffer, as large as the filled buffer, is git-ignored and refilled by the policy when missing).
 # Usage: bash benchmarks/make_target_states.sh [ROBOT ...]   (default: HalfCheetah Ant Humanoid)
 # Budgets: STEPS_HalfCheetah=... STEPS_Ant=... STEPS_Humanoid=... override the ones below.
 # Two cores: run `... HalfCheetah Humanoid` and `... Ant` side by side (one torch thread each).
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
-declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-200000} [Ant]=${STEPS_Ant:-400000} [Humanoid]=${STEPS_Humanoid:-400000})
+declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-600000} [Humanoid]=${STEPS_Humanoid:-600000})
+# HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
+# speeds up to 1.5 m/s (the 25 targets of {-1, -0.5, 0, 0.5, 1}^2), rotated.
+declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus auto" [Humanoid]="--rotate --max-speed 1.5 --alive-bonus auto")
 robots=("${@:-HalfCheetah Ant Humanoid}")
 mkdir -p experts benchmarks/results/experts
 for robot in ${robots[@]}; do
   expert="experts/$robot-v4.zip"
-  python -m sb3_vgcrl.experts train --env "$robot-v4" -n "${steps[$robot]}" --learning-starts 5000 -o "$expert"
+  # shellcheck disable=SC2086  # task holds several flags
+  python -m sb3_vgcrl.experts train --env "$robot-v4" -n "${steps[$robot]}" --learning-starts 5000 -o "$expert" \
+    --checkpoints "benchmarks/results/experts/checkpoints/$robot-v4" ${task[$robot]}
   cp "experts/$robot-v4.json" "benchmarks/results/experts/$robot-v4.json"
   for version in v4 v5; do
     set_file="sb3_vgcrl/data/target_states_$robot-$version.npz"

@@ -21,7 +21,7 @@ import json
 import pathlib
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -48,6 +48,16 @@ def target_velocities(n_axes: int) -> np.ndarray:
     return np.array(list(itertools.product(TARGET_SPEEDS, repeat=n_axes)), dtype=np.float32)
 
 
+def speeds_along_x(max_speed: Optional[float] = None) -> np.ndarray:
+    """The distinct speeds ``|v*|`` of the 2-D grid as targets along +x, ``(k, 2)`` rows ``(s, 0)``, ``s <= max_speed``:
+    what a rotating expert (:func:`rotate_state`) trains on. 10 speeds from 0 to ``2 sqrt 2`` for the full grid."""
+    norms = np.linalg.norm(target_velocities(2), axis=1)
+    speeds = norms[np.unique(np.round(norms, 6), return_index=True)[1]]
+    if max_speed is not None:
+        speeds = speeds[speeds <= max_speed + 1e-6]
+    return np.stack([speeds, np.zeros_like(speeds)], axis=1).astype(np.float32)
+
+
 def huber(x: np.ndarray, delta: float = 1.0) -> np.ndarray:
     abs_x = np.abs(x)
     return np.where(abs_x <= delta, 0.5 * x**2, delta * (abs_x - 0.5 * delta))
@@ -68,22 +78,25 @@ def expert_obs_dim(env_id: str, full_dim: int) -> int:
 class TargetVelocityWrapper(gym.Wrapper):
     """The target-velocity task: reward ``alive_bonus - sum_axes Huber(v_target - v)``.
 
-    The target is drawn from ``TARGET_SPEEDS^axes`` at each reset (or given as
+    The target is drawn from ``targets`` (default ``TARGET_SPEEDS^axes``) at each reset (or given as
     ``options["target_velocity"]``) and appended to the first ``obs_dim`` entries of the env's
-    observation (all by default). The alive bonus (decision, default 1) keeps the reward of
+    observation (all by default). The alive bonus (decision, default 1; ``"auto"``: ``1 + max_targets sum
+    Huber(v_target)``, so that standing still earns at least 1 per step on every target) keeps the reward of
     staying up positive, so the env's own termination on falling is a penalty, not a way out.
     ``info["observation"]`` holds the env's whole observation.
     """
 
-    def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: float = 1.0, obs_dim: Optional[int] = None):
+    def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: Union[float, str] = 1.0,
+                 obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None):
         super().__init__(env)
-        self.layout, self.alive_bonus = layout, float(alive_bonus)
-        self.targets = target_velocities(len(layout.info_keys))
+        self.layout = layout
+        n_axes = len(layout.info_keys)
+        self.targets = target_velocities(n_axes) if targets is None else np.asarray(targets, dtype=np.float32).reshape(-1, n_axes)
+        self.alive_bonus = 1.0 + float(huber(self.targets).sum(axis=1).max()) if alive_bonus == "auto" else float(alive_bonus)
         assert isinstance(env.observation_space, spaces.Box), "a Box observation"
         self.obs_dim = env.observation_space.shape[0] if obs_dim is None else int(obs_dim)
         low, high = env.observation_space.low[: self.obs_dim], env.observation_space.high[: self.obs_dim]
-        speed = max(abs(s) for s in TARGET_SPEEDS)
-        n_axes = len(layout.info_keys)
+        speed = max(max(abs(s) for s in TARGET_SPEEDS), float(np.abs(self.targets).max()))
         self.observation_space = spaces.Box(np.concatenate([low, np.full(n_axes, -speed)]).astype(np.float32),
                                             np.concatenate([high, np.full(n_axes, speed)]).astype(np.float32),
                                             dtype=np.float32)
@@ -110,17 +123,18 @@ class TargetVelocityWrapper(gym.Wrapper):
         return self._obs(obs), reward, terminated, truncated, info
 
 
-def make_task_env(env_id: str, obs_dim: Optional[int] = None, **kwargs: Any) -> TargetVelocityWrapper:
+def make_task_env(env_id: str, obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
+                  alive_bonus: Union[float, str] = 1.0, **kwargs: Any) -> TargetVelocityWrapper:
     """The task on ``gym.make(env_id, **kwargs)``; the expert reads ``obs_dim`` entries (by default
-    :func:`expert_obs_dim`'s prefix)."""
+    :func:`expert_obs_dim`'s prefix) and is asked for ``targets`` (default: the paper's grid)."""
     env = gym.make(env_id, **kwargs)
     assert env.observation_space.shape is not None
     obs_dim = expert_obs_dim(env_id, env.observation_space.shape[0]) if obs_dim is None else obs_dim
-    return TargetVelocityWrapper(env, velocity_layout(env_id), obs_dim=obs_dim)
+    return TargetVelocityWrapper(env, velocity_layout(env_id), alive_bonus=alive_bonus, obs_dim=obs_dim, targets=targets)
 
 
 class _ExpertCheckpoint(SafeCheckpointCallback):
-    """Checkpoints (model and replay buffer) that also record the training seconds spent so far."""
+    """Checkpoints (model and replay buffer, the newest only) that also record the training seconds spent so far."""
 
     def __init__(self, *args: Any, seconds_before: float = 0.0, **kwargs: Any):
         super().__init__(*args, **kwargs)
@@ -134,6 +148,9 @@ class _ExpertCheckpoint(SafeCheckpointCallback):
         with atomic_open(pathlib.Path(self.save_path) / "progress.json", "w") as file:
             json.dump({"num_timesteps": self.model.num_timesteps, "seconds": round(self.seconds(), 1),
                        "checkpoint": path.name}, file)
+        for older in path.parent.glob(f"{self.name_prefix}_*_steps.zip"):
+            if older != path:  # the newest one is all that resuming reads
+                older.unlink(missing_ok=True)
         return path
 
 
@@ -144,38 +161,53 @@ def checkpoint_folder(out: pathlib.Path) -> pathlib.Path:
 
 
 def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0, verbose: int = 0,
-                 save_freq: int = 10_000, **sac_kwargs: Any) -> Tuple[SAC, float]:
+                 save_freq: int = 10_000, targets: Optional[np.ndarray] = None, alive_bonus: Union[float, str] = 1.0,
+                 checkpoints: Optional[pathlib.Path] = None, **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
-    task, saved to ``out``. Resumable: a checkpoint (model and replay buffer) every ``save_freq`` steps
-    in :func:`checkpoint_folder`; the same call continues from the newest one to ``n_timesteps`` in all
-    (``sac_kwargs`` then apply only to a new model).
+    task (``targets``, ``alive_bonus``: :class:`TargetVelocityWrapper`'s), saved to ``out``. Resumable: a
+    checkpoint (model and replay buffer) every ``save_freq`` steps in ``checkpoints`` (default
+    :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
+    ``n_timesteps`` in all (``sac_kwargs`` then apply only to a new model). A checkpoint without its
+    replay buffer (one committed without it, which is as large as the filled buffer) continues after
+    ``learning_starts`` steps of the loaded policy refill the buffer, without updates (they count as steps).
 
     :return: the model and the training seconds over all calls.
     """
-    folder, out = checkpoint_folder(out), with_suffix(out, "zip")
-    env = Monitor(make_task_env(env_id))
+    out = with_suffix(out, "zip")
+    folder = checkpoint_folder(out) if checkpoints is None else pathlib.Path(checkpoints)
+    env = Monitor(make_task_env(env_id, targets=targets, alive_bonus=alive_bonus))
     progress_file = folder / "progress.json"
     progress = json.loads(progress_file.read_text()) if progress_file.is_file() else None
     newest = folder / progress["checkpoint"] if progress is not None else None
+    refill = 0
     if progress is not None and newest is not None and newest.is_file():
         model = LeanSAC.load(newest, env=env, device="cpu")
         step = checkpoint_step(newest)
-        model.load_replay_buffer(folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl")
+        buffer = folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl"
+        if buffer.is_file():
+            model.load_replay_buffer(buffer)
+        else:
+            refill = int(model.learning_starts)
         seconds_before = float(progress["seconds"])
         if verbose:
-            print(f"expert: continuing {newest} ({model.num_timesteps} of {n_timesteps} steps)")
+            print(f"expert: continuing {newest} ({model.num_timesteps} of {n_timesteps} steps"
+                  + (f"; no replay buffer, {refill} steps of the policy refill it)" if refill else ")"))
     else:
         model = LeanSAC("MlpPolicy", env, seed=seed, verbose=verbose, device="cpu", **sac_kwargs)
         seconds_before = 0.0
-    checkpoints = _ExpertCheckpoint(save_freq, str(folder), CHECKPOINT_PREFIX, save_replay_buffer=True,
-                                    seconds_before=seconds_before)
+    checkpoints_cb = _ExpertCheckpoint(save_freq, str(folder), CHECKPOINT_PREFIX, save_replay_buffer=True,
+                                       seconds_before=seconds_before)
+    if refill and model.num_timesteps < n_timesteps:
+        gradient_steps, model.gradient_steps = model.gradient_steps, 0
+        model.learn(refill, reset_num_timesteps=False, progress_bar=False)
+        model.gradient_steps = gradient_steps
     remaining = n_timesteps - model.num_timesteps
     if remaining > 0:
-        model.learn(remaining, callback=checkpoints, reset_num_timesteps=False, progress_bar=False)
-        checkpoints.save_checkpoint()  # the next call continues from exactly here
+        model.learn(remaining, callback=checkpoints_cb, reset_num_timesteps=False, progress_bar=False)
+        checkpoints_cb.save_checkpoint()  # the next call continues from exactly here
     with atomic_open(out) as file:
         model.save(file)  # type: ignore[arg-type]  # a binary file
-    return model, checkpoints.seconds()
+    return model, checkpoints_cb.seconds()
 
 
 #: How close a kept state's own velocity (its observation's velocity entries) is to its target, m/s:
@@ -452,6 +484,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     train_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="expert .zip")
     train_p.add_argument("--learning-starts", type=int, default=10_000)
     train_p.add_argument("--save-freq", type=int, default=10_000, help="checkpoint every N steps (the same command continues)")
+    train_p.add_argument("--checkpoints", type=pathlib.Path, default=None,
+                         help="checkpoint folder (default: next to --out, <out>_checkpoints)")
+    train_p.add_argument("--rotate", action="store_true",
+                         help="x-y robots: train on the grid's speeds along +x only; collect rotates the states "
+                              "about the vertical axis to each target's direction")
+    train_p.add_argument("--max-speed", type=float, default=None, help="with --rotate: train on speeds up to this (m/s)")
+    train_p.add_argument("--alive-bonus", default="1", help="reward per step alive, or 'auto': 1 + the largest Huber "
+                         "penalty of standing still, so that falling never pays")
     collect_p.add_argument("--model", type=pathlib.Path, required=True, help="expert .zip from 'train'")
     collect_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="target-state .npz")
     collect_p.add_argument("--states-per-target", type=int, default=STATES_PER_TARGET)
@@ -464,11 +504,25 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
 
     if args.command == "train":
+        n_axes = len(velocity_layout(args.env).info_keys)
+        if args.rotate and n_axes != 2:
+            parser.error(f"--rotate: {args.env} has {n_axes} velocity axis; rotation needs the two of x-y")
+        if args.max_speed is not None and not args.rotate:
+            parser.error("--max-speed: only with --rotate")
+        try:
+            alive_bonus: Union[float, str] = "auto" if args.alive_bonus == "auto" else float(args.alive_bonus)
+        except ValueError:
+            parser.error(f"--alive-bonus: {args.alive_bonus!r} is neither a number nor 'auto'")
+        targets = speeds_along_x(args.max_speed) if args.rotate else None
         model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
-                                      save_freq=args.save_freq, learning_starts=args.learning_starts)
+                                      save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
+                                      checkpoints=args.checkpoints, learning_starts=args.learning_starts)
+        task = make_task_env(args.env, targets=targets, alive_bonus=alive_bonus)  # what it trained on, for the record
         meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
-                "expert_obs_dim": _model_obs_dim(args.env, model)}
+                "expert_obs_dim": _model_obs_dim(args.env, model), "rotate": bool(args.rotate),
+                "train_targets": task.targets.tolist(), "alive_bonus": task.alive_bonus}
+        task.close()
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
         print(f"expert: {args.out} ({args.n_timesteps} steps, {seconds:.0f} s)")
