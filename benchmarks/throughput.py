@@ -38,7 +38,11 @@ from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper  # noqa: E402
 
 
 class FixedRewardWrapper(LatentGoalWrapper):
-    """The same wrapper with a constant reward: the plain-SAC baseline's env."""
+    """The same wrapper with a constant reward and no step reward (``step_reward="off"``, so it needs
+    no q): the plain-SAC baseline's env."""
+
+    def __init__(self, env, **kwargs):
+        super().__init__(env, step_reward="off", **kwargs)
 
     def compute_reward(self, achieved_goal, desired_goal, info):
         return np.zeros(np.asarray(achieved_goal).shape[:-1], dtype=np.float32)

@@ -33,6 +33,7 @@ from sb3_vgcrl import metrics
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.callbacks import SafeCheckpointCallback
 from sb3_vgcrl.envs.layouts import VELOCITY_LAYOUTS, VelocityLayout, velocity_layout
+from sb3_vgcrl.envs.rotation import TurnedStepper
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.runs import CHECKPOINT_PREFIX, checkpoint_step
 
@@ -228,14 +229,67 @@ def _model_obs_dim(env_id: str, model: Any) -> int:
     return int(model.observation_space.shape[0]) - len(velocity_layout(env_id).info_keys)
 
 
-def _expert_env(env_id: str, model: Any, **kwargs: Any) -> TargetVelocityWrapper:
+def _expert_env(env_id: str, model: Any, rotate: bool = False, **kwargs: Any) -> TargetVelocityWrapper:
     """The task env whose expert observation has the width ``model`` reads (an expert of either version)."""
-    return make_task_env(env_id, obs_dim=_model_obs_dim(env_id, model), **kwargs)
+    return make_task_env(env_id, obs_dim=_model_obs_dim(env_id, model), targets=speeds_along_x() if rotate else None, **kwargs)
+
+
+@dataclasses.dataclass
+class _Step:
+    """One recorded step: the env's observation and torso position after it, ``|v - v*|`` of the info
+    velocity, and what turning it needs (the MuJoCo state before it, the solver's warm start, the action)."""
+
+    observation: np.ndarray
+    position: List[float]
+    velocity_error: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    qacc_warmstart: np.ndarray
+    action: np.ndarray
+
+
+def _episode(env: TargetVelocityWrapper, model: Any, target: np.ndarray, seed: int) -> Tuple[List[_Step], bool]:
+    """One deterministic episode of ``model`` asked for ``target`` (``model=None``: zero actions).
+    :return: its steps and whether it ended in a fall (termination)."""
+    layout, data = env.layout, env.unwrapped.data  # type: ignore[attr-defined]
+    obs, _ = env.reset(seed=seed, options={"target_velocity": target})
+    zero = np.zeros(env.action_space.shape or (), dtype=np.float32)
+    trace: List[_Step] = []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = zero if model is None else model.predict(obs, deterministic=True)[0]
+        before = (data.qpos.copy(), data.qvel.copy(), data.qacc_warmstart.copy())
+        obs, _, terminated, truncated, info = env.step(action)
+        trace.append(_Step(info["observation"], [info[key] for key in layout.position_keys], info["velocity_error"],
+                           *before, np.array(action, copy=True)))
+    return trace, bool(terminated)
+
+
+def _turned(steps: Sequence[_Step], stepper: Optional[TurnedStepper], angle: float,
+            position_keys: Sequence[str]) -> Tuple[np.ndarray, np.ndarray]:
+    """The observations ``(n, obs_dim)`` and positions ``(n, axes)`` of ``steps``, turned by ``angle``
+    (as recorded when ``stepper`` is None)."""
+    if stepper is None:
+        return (np.array([s.observation for s in steps], dtype=np.float32),
+                np.array([s.position for s in steps], dtype=np.float32))
+    observations, positions = [], []
+    for s in steps:
+        obs, info = stepper.step(s.qpos, s.qvel, s.action, angle, s.qacc_warmstart)
+        observations.append(obs)
+        positions.append([info[key] for key in position_keys])
+    return np.array(observations, dtype=np.float32), np.array(positions, dtype=np.float32)
+
+
+def _direction(target: np.ndarray) -> Tuple[np.ndarray, float]:
+    """What a rotating expert is asked for to reach ``target`` (x-y): ``(|target|, 0)``, and the angle to turn by."""
+    return (np.array([np.linalg.norm(target), 0.0], dtype=np.float32),
+            float(np.arctan2(target[1], target[0])) if np.any(target) else 0.0)
 
 
 def collect_target_states(env_id: str, model: Any, states_per_target: int = STATES_PER_TARGET, episode_steps: int = 1000,
                           seed: int = 0, tolerance: Optional[float] = None, episodes_per_target: int = 5,
-                          warmup_steps: Optional[int] = None) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
+                          warmup_steps: Optional[int] = None,
+                          rotate: bool = False) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
     """Roll the expert out on each target velocity and keep states of its steady gait that sit at the target.
 
     Per target, up to ``episodes_per_target`` episodes (deterministic policy); steady gait is every step
@@ -246,59 +300,84 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     with fewer qualifying states is dropped (and reported). The expert may be trained on the other
     version of the env (:data:`EXPERT_OBS_DIMS`): the states are always ``env_id``'s own observations.
 
+    ``rotate`` (an expert trained with ``--rotate``, on speeds along +x): the expert runs at each
+    target's speed along +x (one set of episodes per speed, shared by the targets of that speed), and
+    the kept states are turned about the vertical axis to the target's direction
+    (:mod:`sb3_vgcrl.envs.rotation`; the targets of one speed get different states of those episodes);
+    a turned state is checked against the tolerance again.
+
     :return: the arrays (``observations`` ``(n, obs_dim)``, ``target_velocity`` and ``positions``
         ``(n, axes)``, ``tracking_error`` ``(kept targets, axes)``: mean ``|v - v*|`` of the info velocity over
-        the steady steps) and a report for the metadata (tolerance, dropped targets, per-target errors).
+        the steady steps, along +x for a rotating expert) and a report for the metadata (tolerance,
+        dropped targets, per-target errors).
     """
     layout = velocity_layout(env_id)
     n_axes = len(layout.info_keys)
     tolerance = TOLERANCES[n_axes] if tolerance is None else float(tolerance)
     warmup = episode_steps // 2 if warmup_steps is None else int(warmup_steps)
-    env = _expert_env(env_id, model, max_episode_steps=episode_steps)
+    env = _expert_env(env_id, model, rotate, max_episode_steps=episode_steps)
+    stepper = TurnedStepper(env_id) if rotate else None
     enough = 20 * states_per_target
+    grid = target_velocities(n_axes)
+    asked = [_direction(t) if rotate else (t, 0.0) for t in grid]
+    # per asked velocity (the target itself, or a rotating expert's speed along +x): steady steps, their errors
+    rollouts: Dict[Tuple[float, ...], Tuple[List[_Step], np.ndarray, int]] = {}
+
+    def steady_gait(velocity: np.ndarray, index: int) -> Tuple[List[_Step], np.ndarray, int]:
+        key = tuple(np.round(velocity, 6).tolist())
+        if key not in rollouts:
+            steady: List[_Step] = []
+            episodes = 0
+            while episodes < episodes_per_target and int((_errors(steady, velocity) <= tolerance).sum()) < enough:
+                trace, fell = _episode(env, model, velocity, seed + 1000 * index + episodes)
+                steady += trace[warmup: len(trace) - (FALL_MARGIN if fell else 0)]
+                episodes += 1
+            rollouts[key] = (steady, _errors(steady, velocity), episodes)
+        return rollouts[key]
+
+    def _errors(steps: List[_Step], velocity: np.ndarray) -> np.ndarray:
+        if not steps:
+            return np.zeros(0)
+        return state_velocity_errors(np.array([s.observation for s in steps], dtype=np.float32),
+                                     np.tile(velocity, (len(steps), 1)), layout.obs_indices)
+
     observations, targets, positions, errors = [], [], [], []
     per_target: Dict[str, Dict[str, Any]] = {}
     dropped: List[List[float]] = []
-    for index, target in enumerate(env.targets):
-        steady_obs: List[np.ndarray] = []
-        steady_pos: List[List[float]] = []
-        steady_err: List[np.ndarray] = []
-        state_error_parts: List[np.ndarray] = []  # ||s[velocity] - v*|| of each steady state, per episode
-        n_qualifying, episodes = 0, 0
-        while episodes < episodes_per_target and n_qualifying < enough:
-            obs, _ = env.reset(seed=seed + 1000 * index + episodes, options={"target_velocity": target})
-            trace: List[Tuple[np.ndarray, List[float], np.ndarray]] = []
-            terminated = truncated = False
-            while not (terminated or truncated):
-                action, _ = model.predict(obs, deterministic=True)
-                obs, _, terminated, truncated, info = env.step(action)
-                trace.append((info["observation"], [info[key] for key in layout.position_keys], info["velocity_error"]))
-            steady = trace[warmup: len(trace) - (FALL_MARGIN if terminated else 0)]
-            steady_obs += [o for o, _, _ in steady]
-            steady_pos += [p for _, p, _ in steady]
-            steady_err += [e for _, _, e in steady]
-            if steady:
-                found = state_velocity_errors(np.array([o for o, _, _ in steady], dtype=np.float32),
-                                              np.tile(target, (len(steady), 1)), layout.obs_indices)
-                state_error_parts.append(found)
-                n_qualifying += int((found <= tolerance).sum())
-            episodes += 1
-        key = ",".join(f"{v:g}" for v in target)
-        state_errors = np.concatenate(state_error_parts) if state_error_parts else np.zeros(0)
+    sharing: Dict[Tuple[float, ...], int] = {}  # how many targets so far took states of each asked velocity
+    for index, (target, (velocity, angle)) in enumerate(zip(grid, asked)):
+        steady, state_errors, episodes = steady_gait(velocity, index)
+        key = tuple(np.round(velocity, 6).tolist())
+        n_sharing = sum(np.allclose(v, velocity) for v, _ in asked)
+        turn, sharing[key] = sharing.get(key, 0), sharing.get(key, 0) + 1
         qualifying = np.flatnonzero(state_errors <= tolerance)
-        report = {"episodes": episodes, "steady_states": len(steady_obs), "qualifying_states": int(len(qualifying)),
-                  "steady_tracking_error": np.mean(steady_err, axis=0).round(4).tolist() if steady_err else None}
+        report = {"episodes": episodes, "steady_states": len(steady), "qualifying_states": int(len(qualifying)),
+                  "steady_tracking_error": np.mean([s.velocity_error for s in steady], axis=0).round(4).tolist()
+                  if steady else None}
+        if rotate:
+            report.update(asked_velocity=velocity.round(6).tolist(), turned_by_rad=round(angle, 6))
+        name = ",".join(f"{v:g}" for v in target)
         if len(qualifying) < states_per_target:
             dropped.append([float(v) for v in target])
-            per_target[key] = {**report, "kept": False}
+            per_target[name] = {**report, "kept": False}
             continue
-        chosen = qualifying[np.linspace(0, len(qualifying) - 1, states_per_target).round().astype(int)]
-        observations += [steady_obs[i] for i in chosen]
-        positions += [steady_pos[i] for i in chosen]
+        # the targets of one speed deal evenly spaced qualifying states round-robin (the same ones when too few)
+        spread = qualifying[np.linspace(0, len(qualifying) - 1, n_sharing * states_per_target).round().astype(int)]
+        chosen = spread[turn::n_sharing][:states_per_target]
+        obs, pos = _turned([steady[i] for i in chosen], stepper, angle, layout.position_keys)
+        kept_errors = state_velocity_errors(obs, np.tile(target, (len(obs), 1)), layout.obs_indices)
+        if (kept_errors > tolerance).any():  # a turned state must still sit at its target
+            dropped.append([float(v) for v in target])
+            per_target[name] = {**report, "kept": False, "turned_state_error_max": round(float(kept_errors.max()), 4)}
+            continue
+        observations += list(obs)
+        positions += list(pos)
         targets += [target] * states_per_target
-        errors.append(np.mean(steady_err, axis=0))
-        per_target[key] = {**report, "kept": True, "kept_state_error_mean": round(float(state_errors[chosen].mean()), 4),
-                           "kept_state_error_max": round(float(state_errors[chosen].max()), 4)}
+        errors.append(np.mean([s.velocity_error for s in steady], axis=0))
+        per_target[name] = {**report, "kept": True, "kept_state_error_mean": round(float(kept_errors.mean()), 4),
+                            "kept_state_error_max": round(float(kept_errors.max()), 4)}
+    if stepper is not None:
+        stepper.close()
     obs_dim = env.env.observation_space.shape[0]  # type: ignore[index]
     data = {
         "observations": np.array(observations, dtype=np.float32).reshape(-1, obs_dim),
@@ -307,36 +386,35 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
         "tracking_error": np.array(errors, dtype=np.float32).reshape(-1, n_axes),
     }
     report = {"tolerance": tolerance, "episodes_per_target": episodes_per_target, "warmup_steps": warmup,
-              "targets_kept": len(env.targets) - len(dropped), "targets_total": len(env.targets),
-              "dropped_targets": dropped, "per_target": per_target}
+              "targets_kept": len(grid) - len(dropped), "targets_total": len(grid),
+              "dropped_targets": dropped, "per_target": per_target, "rotated": rotate}
     return data, report
 
 
 def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_steps: int = 1000,
-                       seed: int = 0) -> Dict[str, np.ndarray]:
+                       seed: int = 0, rotate: bool = False) -> Dict[str, np.ndarray]:
     """The last ``metrics.LAST_FRACTION`` of one episode of the zero-action policy and one of the expert
     per target ``(k, axes)``: the steps LGR reads, for the reference scores of :meth:`TargetStates.reference_scores`.
+    A rotating expert's episode runs along +x at the target's speed and its steps are turned to the
+    target's direction, as :func:`collect_target_states` turns the states.
 
     :return: ``reference_zero_observations`` ``(L, obs_dim)`` and ``reference_zero_positions`` ``(L, axes)``;
         ``reference_expert_observations`` / ``_positions`` (the targets' segments one after the other) and
         ``reference_expert_lengths`` ``(k,)``.
     """
     layout = velocity_layout(env_id)
-    env = _expert_env(env_id, model, max_episode_steps=episode_steps)
+    env = _expert_env(env_id, model, rotate, max_episode_steps=episode_steps)
+    stepper = TurnedStepper(env_id) if rotate else None
 
-    def episode(act: Any, target: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        obs, _ = env.reset(seed=seed, options={"target_velocity": target})
-        trace_o, trace_p, done = [], [], False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(act(obs))
-            trace_o.append(info["observation"])
-            trace_p.append([info[key] for key in layout.position_keys])
-            done = terminated or truncated
-        return metrics.last_steps(np.array(trace_o, dtype=np.float32)), metrics.last_steps(np.array(trace_p, dtype=np.float32))
+    def last(policy: Any, target: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        velocity, angle = _direction(target) if rotate and policy is not None else (target, 0.0)
+        trace, _ = _episode(env, policy, velocity, seed)
+        return _turned(metrics.last_steps(trace), stepper if angle else None, angle, layout.position_keys)  # type: ignore[arg-type]
 
-    zero = np.zeros(env.action_space.shape or (), dtype=np.float32)
-    zero_obs, zero_pos = episode(lambda obs: zero, np.asarray(targets[0]))
-    expert = [episode(lambda obs: model.predict(obs, deterministic=True)[0], np.asarray(t)) for t in targets]
+    zero_obs, zero_pos = last(None, np.asarray(targets[0]))
+    expert = [last(model, np.asarray(t)) for t in targets]
+    if stepper is not None:
+        stepper.close()
     return {"reference_zero_observations": zero_obs, "reference_zero_positions": zero_pos,
             "reference_expert_observations": np.concatenate([o for o, _ in expert]),
             "reference_expert_positions": np.concatenate([p for _, p in expert]),
@@ -499,6 +577,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     collect_p.add_argument("--tolerance", type=float, default=None,
                            help="m/s a kept state's own velocity may be off its target (default 0.15 for x, 0.3 for x-y)")
     collect_p.add_argument("--episodes-per-target", type=int, default=5)
+    collect_p.add_argument("--rotate", action="store_true",
+                           help="the expert was trained with --rotate (read from its .json sidecar when there is one)")
     collect_p.add_argument("--min-targets", type=int, default=2,
                            help="write no set that keeps fewer targets (one target at rest scores a motionless agent perfect)")
     args = parser.parse_args(argv)
@@ -531,19 +611,23 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"error: --model: no file {args.model}", file=sys.stderr)
         return 2
     model = SAC.load(args.model, device="cpu")
+    sidecar = args.model.with_suffix(".json")
+    budget = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
+    rotate = bool(args.rotate or budget.get("rotate", False))
     started = time.time()
     data, report = collect_target_states(args.env, model, args.states_per_target, args.episode_steps, args.seed,
-                                         args.tolerance, args.episodes_per_target)
+                                         args.tolerance, args.episodes_per_target, rotate=rotate)
     if report["targets_kept"] < args.min_targets:
         print(f"error: {report['targets_kept']} target(s) of {args.env} have {args.states_per_target} states within "
               f"{report['tolerance']} m/s, fewer than --min-targets {args.min_targets}: nothing written", file=sys.stderr)
         return 1
     kept = np.unique(data["target_velocity"], axis=0)
-    data.update(reference_rollouts(args.env, model, kept, args.episode_steps, args.seed))
-    sidecar = args.model.with_suffix(".json")
-    budget = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
+    data.update(reference_rollouts(args.env, model, kept, args.episode_steps, args.seed, rotate=rotate))
     metadata = {
-        "expert": "one SAC policy conditioned on the target velocity, trained across all targets",
+        "expert": "one SAC policy conditioned on the target velocity, trained across all targets" if not rotate else
+                  "one SAC policy conditioned on the target speed along +x (the grid's 2-D speeds); its steady-gait "
+                  "states turned about the vertical axis to each target's direction (sb3_vgcrl.envs.rotation)",
+        "expert_train_targets": budget.get("train_targets"), "expert_alive_bonus": budget.get("alive_bonus"),
         "expert_env_id": budget.get("env_id"), "expert_obs_dim": budget.get("expert_obs_dim"),
         "expert_budget_timesteps": budget.get("n_timesteps"), "expert_train_seconds": budget.get("seconds"),
         "states_per_target": args.states_per_target, "episode_steps": args.episode_steps, "seed": args.seed,
