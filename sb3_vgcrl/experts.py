@@ -549,7 +549,7 @@ def target_states_for(env_id: str, name: Optional[str] = None) -> Optional[Targe
     return states
 
 
-def main(argv: Optional[List[str]] = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.experts", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -581,6 +581,11 @@ def main(argv: Optional[List[str]] = None) -> int:
                            help="the expert was trained with --rotate (read from its .json sidecar when there is one)")
     collect_p.add_argument("--min-targets", type=int, default=2,
                            help="write no set that keeps fewer targets (one target at rest scores a motionless agent perfect)")
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
 
     if args.command == "train":

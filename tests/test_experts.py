@@ -12,6 +12,7 @@ import torch as th
 from stable_baselines3 import SAC
 
 from sb3_vgcrl.envs.layouts import velocity_layout
+from sb3_vgcrl.envs.rotation import TurnedStepper, turn_state
 from sb3_vgcrl.experts import (
     TOLERANCES,
     VELOCITY_LAYOUTS,
@@ -24,6 +25,7 @@ from sb3_vgcrl.experts import (
     make_task_env,
     reference_rollouts,
     save_target_states,
+    speeds_along_x,
     state_velocity_errors,
     target_states_for,
     target_velocities,
@@ -224,3 +226,103 @@ def test_target_states_for_an_env():
     assert target_states_for("Ant-v4", "HalfCheetah-v4").observations.shape[0] == 42
     with pytest.raises(ValueError, match=r"env: no velocity layout for 'WindyPointMass2D-v0'"):
         target_states_for("WindyPointMass2D-v0", "HalfCheetah-v4")
+
+
+def test_speeds_along_x_are_the_grid_speeds():
+    speeds = speeds_along_x()
+    assert speeds.shape == (10, 2) and (speeds[:, 1] == 0).all()
+    norms = np.linalg.norm(target_velocities(2), axis=1)
+    np.testing.assert_allclose(sorted(speeds[:, 0]), sorted(set(np.round(norms, 6))), atol=1e-6)
+    assert speeds[:, 0].max() == pytest.approx(2 * np.sqrt(2)) and len(speeds_along_x(1.5)) == 6
+
+
+def test_the_auto_alive_bonus_pays_for_standing_on_every_target():
+    env = make_task_env("Ant-v4", targets=speeds_along_x(), alive_bonus="auto")
+    assert env.alive_bonus == pytest.approx(1 + huber(np.array([2 * np.sqrt(2)]))[0])
+    assert env.observation_space.high[-2] == pytest.approx(2 * np.sqrt(2)), "the target entry's bound covers the fastest"
+    env.reset(seed=0, options={"target_velocity": [2 * np.sqrt(2), 0.0]})
+    _, reward, _, _, _ = env.step(np.zeros(8))
+    assert reward >= 0.9, "standing still is better than falling on the fastest target"
+    assert make_task_env("Ant-v4").alive_bonus == 1.0, "the default stays 1"
+
+
+# Humanoid's PGS solver with pyramidal friction cones is not exactly rotation invariant (sb3_vgcrl.envs.rotation)
+@pytest.mark.parametrize("env_id, velocity, tol, tol_invariant", [("Ant-v4", [13, 14], 1e-9, 1e-9),
+                                                                  ("Ant-v5", [13, 14], 1e-9, 1e-9),
+                                                                  ("Humanoid-v4", [22, 23], 1e-2, 0.2)])
+def test_a_turned_step_is_the_recorded_step_turned(env_id, velocity, tol, tol_invariant):
+    """Stepping the turned state gives the recorded observation with its x-y velocity turned and its
+    rotation-invariant entries (height, joint angles and speeds) unchanged; turning by 0 gives it exactly."""
+    env = gym.make(env_id)
+    env.reset(seed=3)
+    data, stepper = env.unwrapped.data, TurnedStepper(env_id)
+    n_joints = env.unwrapped.model.nq - 7
+    invariant = [0, *range(5, 5 + n_joints), *range(velocity[1] + 2, velocity[1] + 5 + n_joints)]  # z, joints, omega + joint speeds
+    angle = 2.2
+    turn = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        qpos, qvel, warm = data.qpos.copy(), data.qvel.copy(), data.qacc_warmstart.copy()
+        action = 0.3 * rng.uniform(-1, 1, env.action_space.shape)
+        obs, *_ = env.step(action)
+        same, _ = stepper.step(qpos, qvel, action, 0.0, warm)
+        np.testing.assert_array_equal(same, obs)
+        turned, info = stepper.step(qpos, qvel, action, angle, warm)
+        np.testing.assert_allclose(turned[velocity], turn @ obs[velocity], atol=tol)
+        np.testing.assert_allclose(turned[invariant], obs[invariant], atol=tol_invariant)
+        assert np.hypot(info["x_position"], info["y_position"]) == pytest.approx(
+            np.hypot(*env.unwrapped.data.qpos[:2]), abs=0.05), "the turn is about the origin"
+    qpos, qvel = turn_state(data.qpos, data.qvel, angle)
+    assert np.linalg.norm(qpos[3:7]) == pytest.approx(1.0) and np.array_equal(qpos[7:], data.qpos[7:])
+    with pytest.raises(ValueError, match="HalfCheetah-v4's robot has no free root joint"):
+        TurnedStepper("HalfCheetah-v4")
+
+
+def test_a_rotating_expert_gives_every_direction_from_its_speeds(tmp_path):
+    targets = speeds_along_x()
+    model, _ = train_expert("Ant-v4", 150, tmp_path / "expert.zip", learning_starts=100, batch_size=32,
+                            policy_kwargs=dict(net_arch=[32, 32]), targets=targets, alive_bonus="auto")
+    data, report = collect_target_states("Ant-v4", model, episode_steps=16, tolerance=float("inf"), rotate=True,
+                                         episodes_per_target=1)
+    assert report["targets_kept"] == 49 and report["rotated"] and data["observations"].shape == (294, 27)
+    for key, entry in report["per_target"].items():
+        target = np.array([float(v) for v in key.split(",")])
+        assert entry["asked_velocity"] == pytest.approx([np.linalg.norm(target), 0.0], abs=1e-5)
+        assert entry["turned_by_rad"] == pytest.approx(np.arctan2(target[1], target[0]) if target.any() else 0.0, abs=1e-6)
+        assert entry["episodes"] == 1, "the targets of one speed share its episodes"
+    # the targets of one speed, turned back, are states of the same +x gait: their speeds |v| come from one pool,
+    # and their rotation-invariant entries (height, joints) are those of real, different steps
+    speed_one = [i for i, t in enumerate(data["target_velocity"]) if np.isclose(np.linalg.norm(t), 1.0)]
+    assert len(speed_one) == 4 * 6
+    invariant = data["observations"][speed_one][:, [0, *range(5, 13)]]
+    assert len(np.unique(invariant.round(6), axis=0)) > 6, "different directions take different states"
+    reference = reference_rollouts("Ant-v4", model, np.array([[0.0, 1.0], [1.0, 0.0]], np.float32), episode_steps=30,
+                                   rotate=True)
+    expert = reference["reference_expert_observations"]
+    assert expert.shape == (6, 27)
+    # (0, 1) is (1, 0)'s episode turned by 90 degrees: same invariant entries, velocity (vx, vy) -> (-vy, vx)
+    np.testing.assert_allclose(expert[:3, [0, *range(5, 13)]], expert[3:, [0, *range(5, 13)]], atol=1e-9)
+    np.testing.assert_allclose(expert[:3, [13, 14]], np.stack([-expert[3:, 14], expert[3:, 13]], axis=1), atol=1e-9)
+
+
+def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_path):
+    folder = tmp_path / "checkpoints"
+    kwargs = dict(learning_starts=50, batch_size=16, policy_kwargs=dict(net_arch=[16]), save_freq=40, checkpoints=folder)
+    train_expert("HalfCheetah-v4", 100, tmp_path / "expert.zip", **kwargs)
+    assert sorted(p.name for p in folder.glob("*.zip")) == ["rl_model_100_steps.zip"], "only the newest is kept"
+    (folder / "rl_model_replay_buffer_100_steps.pkl").unlink()  # as committed between sessions
+    model, _ = train_expert("HalfCheetah-v4", 200, tmp_path / "expert.zip", **kwargs)
+    assert model.num_timesteps == 200
+    assert model.replay_buffer.size() == 100, "50 refill steps of the loaded policy, then 50 of training"
+    assert model.learning_starts == 50 and model.gradient_steps == 1
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--env", "HalfCheetah-v4", "--rotate"], "--rotate: HalfCheetah-v4 has 1 velocity axis"),
+    (["--env", "Ant-v4", "--max-speed", "1"], "--max-speed: only with --rotate"),
+    (["--env", "Ant-v4", "--alive-bonus", "lots"], "--alive-bonus: 'lots' is neither a number nor 'auto'"),
+])
+def test_bad_expert_flags_are_one_line_and_exit_2(tmp_path, flags, message):
+    done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "train", "-n", "10", "-o", str(tmp_path / "e.zip"),
+                           *flags], env={**os.environ, "PYTHONWARNINGS": "ignore"}, capture_output=True, text=True)
+    assert done.returncode == 2 and message in done.stderr and not (tmp_path / "e.zip").exists()

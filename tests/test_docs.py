@@ -1,0 +1,92 @@
+"""The documentation cannot drift from the code: every command line it shows parses with that command's
+own parser, and every Python example on the site is one that a test runs."""
+
+import contextlib
+import importlib
+import io
+import pathlib
+import re
+import shlex
+from typing import Iterator, List, Tuple
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+#: what the site shows: the README (the guide page includes it), the docs pages, the results READMEs
+#: (the results page links them) and the package's docstrings (the API pages render them)
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs").glob("*.rst")),
+         *sorted((ROOT / "benchmarks" / "results").glob("**/README.md"))]
+SOURCES = sorted((ROOT / "sb3_vgcrl").rglob("*.py"))
+COMMAND = re.compile(r"^(?:[A-Z_]+=\S+ )*(?:python -m sb3_vgcrl\.(\w+)|sb3-vgcrl (\w+))(?: (.*))?$")
+#: a usage line rather than an example: optional parts, alternatives, elisions, <placeholders>
+PLACEHOLDER = re.compile(r"[\[\]<>{}|]|\.\.\.")
+
+#: the Python examples of the site and the tests that run them (file, first line of the block)
+TESTED_PYTHON = {
+    ("README.md", "import gymnasium as gym"): "tests/test_trust.py (the README's first example; its own q)",
+    ("README.md", "from sb3_vgcrl.runs import load_run"): "tests/test_envs.py (reaching a given x-y)",
+}
+
+
+def _code_lines(path: pathlib.Path) -> Iterator[str]:
+    """The lines of code the page shows: fenced shell blocks and inline code spans of Markdown/reST,
+    the indented literal lines of a docstring (continuations joined)."""
+    text = re.sub(r"\\+\n\s*", " ", path.read_text())  # continuation lines (escaped once more in a docstring)
+    if path.suffix == ".py":
+        for line in text.splitlines():
+            if line.startswith("    ") and (line.strip().startswith(("python -m sb3_vgcrl.", "sb3-vgcrl ")) or
+                                            re.match(r"[A-Z_]+=\S+ python -m sb3_vgcrl\.", line.strip())):
+                yield line.strip()
+        return
+    for block in re.finditer(r"```(?:bash|console|sh)?\n(.*?)```", text, re.S):
+        yield from (line.strip() for line in block.group(1).splitlines())
+    for span in re.finditer(r"``?([^`\n]+)``?", re.sub(r"```.*?```", "", text, flags=re.S)):
+        yield span.group(1).strip()
+
+
+def _commands() -> List[Tuple[str, str, List[str]]]:
+    """``(where, module, argv)`` of every example command line on the site."""
+    found = []
+    for path in PAGES + SOURCES:
+        for line in _code_lines(path):
+            # a comment: after '#', or after two spaces and before anything but a flag
+            line = re.split(r"\s+#|\s{2,}(?=[^-\s])|\s*(?:&&|;|\|\||>|2>)\s", line)[0].strip()
+            match = COMMAND.match(line)
+            if match is None or not match.group(3) or PLACEHOLDER.search(match.group(3)):
+                continue  # a mention of the command, or its usage line
+            argv = shlex.split(match.group(3))
+            if not any(set(token) & set("-./=") for token in argv):
+                continue  # "experts train": a command named in a sentence
+            found.append((str(path.relative_to(ROOT)), match.group(1) or match.group(2), argv))
+    return found
+
+
+COMMANDS = _commands()
+
+
+def test_the_site_shows_command_lines_of_every_command():
+    assert len(COMMANDS) > 40
+    shown = {module for _, module, _ in COMMANDS}
+    assert {"train", "enjoy", "evaluate", "sweep", "tune", "table", "plot", "experts"} <= shown, shown
+
+
+@pytest.mark.parametrize("where, module, argv", COMMANDS, ids=[f"{w}:{m}:{' '.join(a)[:60]}" for w, m, a in COMMANDS])
+def test_every_command_line_shown_parses_with_its_parser(where, module, argv):
+    """Flags renamed or removed, choices changed, values of the wrong type: the parser says so here."""
+    parser = importlib.import_module(f"sb3_vgcrl.{module}").build_parser()
+    errors = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(errors), contextlib.redirect_stdout(io.StringIO()):
+            parser.parse_args(argv)
+    except SystemExit as stop:
+        assert not stop.code, f"{where}: python -m sb3_vgcrl.{module} {' '.join(argv)}: {errors.getvalue().strip()}"
+
+
+def test_every_python_example_of_the_site_is_run_by_a_test():
+    blocks = []
+    for path in PAGES:
+        for block in re.finditer(r"```python\n(.*?)```", path.read_text(), re.S):
+            blocks.append((str(path.relative_to(ROOT)), block.group(1).strip().splitlines()[0]))
+    assert blocks, "the README has Python examples"
+    untested = [block for block in blocks if block not in TESTED_PYTHON]
+    assert not untested, f"Python examples no test runs (add a test and list it in TESTED_PYTHON): {untested}"
