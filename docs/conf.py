@@ -60,3 +60,4 @@ def _write_keys_page() -> None:
 
 
 _write_keys_page()
+suppress_warnings = ["myst.header"]  # the guide pages start at a README section (## or ###) under their own # title

@@ -12,7 +12,7 @@ from typing import Iterator, List, Tuple
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-#: what the site shows: the README (the guide page includes it), the docs pages, the results READMEs
+#: what the site shows: the README (the install, quick start and guide pages include its sections), the docs pages, the results READMEs
 #: (the results page links them) and the package's docstrings (the API pages render them)
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs").glob("*.rst")),
          *sorted((ROOT / "benchmarks" / "results").glob("**/README.md"))]
@@ -25,6 +25,7 @@ PLACEHOLDER = re.compile(r"[\[\]<>{}|]|\.\.\.")
 TESTED_PYTHON = {
     ("README.md", "import gymnasium as gym"): "tests/test_trust.py (the README's first example; its own q)",
     ("README.md", "from sb3_vgcrl.runs import load_run"): "tests/test_envs.py (reaching a given x-y)",
+    ("docs/callbacks.md", "import gymnasium as gym"): "tests/test_docs.py (callbacks, saving, continuing)",
 }
 
 
@@ -90,3 +91,25 @@ def test_every_python_example_of_the_site_is_run_by_a_test():
     assert blocks, "the README has Python examples"
     untested = [block for block in blocks if block not in TESTED_PYTHON]
     assert not untested, f"Python examples no test runs (add a test and list it in TESTED_PYTHON): {untested}"
+
+
+def test_the_callbacks_page_example_runs(tmp_path, monkeypatch):
+    """docs/callbacks.md's example as written but for its budgets (each replacement must apply once)."""
+    import math
+
+    code = re.search(r"```python\n(.*?)```", (ROOT / "docs" / "callbacks.md").read_text(), re.S).group(1)
+    budgets = {"learning_starts=1_000": "learning_starts=200", "n_eval_episodes=5": "n_eval_episodes=2",
+               "eval_freq=2_000": "eval_freq=300", "SafeCheckpointCallback(2_000": "SafeCheckpointCallback(300",
+               "model.learn(6_000, callback": "model.learn(600, callback", "model.learn(2_000, reset": "model.learn(300, reset",
+               "num_timesteps == 8_000": "num_timesteps == 900", "n_eval_episodes=3)": "n_eval_episodes=1)"}
+    for old, new in budgets.items():
+        assert code.count(old) == 1, old
+        code = code.replace(old, new)
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(code, "docs/callbacks.md", "exec"), namespace)
+    model = namespace["model"]
+    assert model.num_timesteps == 900 and model.disc_n_updates > 0
+    assert (tmp_path / "logs" / "best_model.zip").is_file() and (tmp_path / "point_vgcrl.zip").is_file()
+    assert {p.name for p in (tmp_path / "logs" / "checkpoints").glob("*.zip")} >= {"rl_model_300_steps.zip", "rl_model_600_steps.zip"}
+    assert math.isfinite(namespace["mean_return"])
