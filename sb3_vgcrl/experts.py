@@ -51,7 +51,8 @@ def target_velocities(n_axes: int) -> np.ndarray:
 
 def speeds_along_x(max_speed: Optional[float] = None) -> np.ndarray:
     """The distinct speeds ``|v*|`` of the 2-D grid as targets along +x, ``(k, 2)`` rows ``(s, 0)``, ``s <= max_speed``:
-    what a rotating expert (:func:`rotate_state`) trains on. 10 speeds from 0 to ``2 sqrt 2`` for the full grid."""
+    what a rotating expert (``experts train --rotate``; :mod:`sb3_vgcrl.envs.rotation`) trains on. 10 speeds
+    from 0 to ``2 sqrt 2`` for the full grid."""
     norms = np.linalg.norm(target_velocities(2), axis=1)
     speeds = norms[np.unique(np.round(norms, 6), return_index=True)[1]]
     if max_speed is not None:
@@ -216,6 +217,8 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
 TOLERANCES: Dict[int, float] = {1: 0.15, 2: 0.3}
 #: Steps before a termination (a fall) that are not steady gait.
 FALL_MARGIN = 100
+#: m/s a state must sit inside the tolerance before it is turned (the turn itself can move it, 1e-2 at most measured)
+TURN_MARGIN = 0.02
 
 
 def state_velocity_errors(observations: np.ndarray, targets: np.ndarray, velocity_indices: Sequence[int]) -> np.ndarray:
@@ -328,14 +331,14 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
         if key not in rollouts:
             steady: List[_Step] = []
             episodes = 0
-            while episodes < episodes_per_target and int((_errors(steady, velocity) <= tolerance).sum()) < enough:
+            while episodes < episodes_per_target and int((errors_of(steady, velocity) <= tolerance).sum()) < enough:
                 trace, fell = _episode(env, model, velocity, seed + 1000 * index + episodes)
                 steady += trace[warmup: len(trace) - (FALL_MARGIN if fell else 0)]
                 episodes += 1
-            rollouts[key] = (steady, _errors(steady, velocity), episodes)
+            rollouts[key] = (steady, errors_of(steady, velocity), episodes)
         return rollouts[key]
 
-    def _errors(steps: List[_Step], velocity: np.ndarray) -> np.ndarray:
+    def errors_of(steps: List[_Step], velocity: np.ndarray) -> np.ndarray:
         if not steps:
             return np.zeros(0)
         return state_velocity_errors(np.array([s.observation for s in steps], dtype=np.float32),
@@ -350,7 +353,8 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
         key = tuple(np.round(velocity, 6).tolist())
         n_sharing = sum(np.allclose(v, velocity) for v, _ in asked)
         turn, sharing[key] = sharing.get(key, 0), sharing.get(key, 0) + 1
-        qualifying = np.flatnonzero(state_errors <= tolerance)
+        # a turn moves Humanoid's velocity by up to 1e-2 m/s (sb3_vgcrl.envs.rotation): keep a margin for it
+        qualifying = np.flatnonzero(state_errors <= tolerance - (TURN_MARGIN if angle else 0.0))
         report = {"episodes": episodes, "steady_states": len(steady), "qualifying_states": int(len(qualifying)),
                   "steady_tracking_error": np.mean([s.velocity_error for s in steady], axis=0).round(4).tolist()
                   if steady else None}

@@ -10,7 +10,10 @@ in the body frame, so turning rotates ``qpos[0:2]``, the orientation ``qpos[3:7]
 the vertical components, the angular velocity and every hinge joint stay as they are. The turned
 observation is the env's own: the turned state before a step is set in the simulator and stepped with
 the same action, so every observation term (contact forces, inertias, ...) is computed as the env
-computes it.
+computes it. For Ant (Newton solver) the turned step equals the recorded one turned to 1e-13; for
+Humanoid, whose PGS solver with pyramidal friction cones is not exactly rotation invariant, the x-y
+velocity after one step differs by up to 1e-2 m/s and joint speeds by up to 0.1 rad/s from the recorded
+step turned (the turned observation is still one the env produces, from a turned state).
 """
 
 from typing import Any, Dict, Optional, Tuple
