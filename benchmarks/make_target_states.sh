@@ -14,7 +14,8 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
 declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-600000} [Humanoid]=${STEPS_Humanoid:-600000})
 # HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
 # speeds up to 1.5 m/s (the 25 targets of {-1, -0.5, 0, 0.5, 1}^2), rotated.
-declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus auto" [Humanoid]="--rotate --max-speed 1.5 --alive-bonus auto")
+# Ant trains without the termination on falling: with it, its expert learned to stand still on every speed (240k steps).
+declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus auto --no-termination" [Humanoid]="--rotate --max-speed 1.5 --alive-bonus auto")
 robots=("${@:-HalfCheetah Ant Humanoid}")
 mkdir -p experts benchmarks/results/experts
 for robot in ${robots[@]}; do

@@ -164,9 +164,11 @@ def checkpoint_folder(out: pathlib.Path) -> pathlib.Path:
 
 def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0, verbose: int = 0,
                  save_freq: int = 10_000, targets: Optional[np.ndarray] = None, alive_bonus: Union[float, str] = 1.0,
-                 checkpoints: Optional[pathlib.Path] = None, **sac_kwargs: Any) -> Tuple[SAC, float]:
+                 checkpoints: Optional[pathlib.Path] = None, env_kwargs: Optional[Dict[str, Any]] = None,
+                 **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
-    task (``targets``, ``alive_bonus``: :class:`TargetVelocityWrapper`'s), saved to ``out``. Resumable: a
+    task (``targets``, ``alive_bonus``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to ``gym.make``
+    for training only, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
     checkpoint (model and replay buffer) every ``save_freq`` steps in ``checkpoints`` (default
     :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
     ``n_timesteps`` in all (``sac_kwargs`` then apply only to a new model). A checkpoint without its
@@ -177,7 +179,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     """
     out = with_suffix(out, "zip")
     folder = checkpoint_folder(out) if checkpoints is None else pathlib.Path(checkpoints)
-    env = Monitor(make_task_env(env_id, targets=targets, alive_bonus=alive_bonus))
+    env = Monitor(make_task_env(env_id, targets=targets, alive_bonus=alive_bonus, **(env_kwargs or {})))
     progress_file = folder / "progress.json"
     progress = json.loads(progress_file.read_text()) if progress_file.is_file() else None
     newest = folder / progress["checkpoint"] if progress is not None else None
@@ -572,6 +574,9 @@ def build_parser() -> argparse.ArgumentParser:
                          help="x-y robots: train on the grid's speeds along +x only; collect rotates the states "
                               "about the vertical axis to each target's direction")
     train_p.add_argument("--max-speed", type=float, default=None, help="with --rotate: train on speeds up to this (m/s)")
+    train_p.add_argument("--no-termination", action="store_true",
+                         help="train without the env's termination on falling (terminate_when_unhealthy=False: "
+                              "a fall is no way out, and trying to move no risk); collect still uses the env as it is")
     train_p.add_argument("--alive-bonus", default="1", help="reward per step alive, or 'auto': 1 + the largest Huber "
                          "penalty of standing still, so that falling never pays")
     collect_p.add_argument("--model", type=pathlib.Path, required=True, help="expert .zip from 'train'")
@@ -603,13 +608,18 @@ def main(argv: Optional[List[str]] = None) -> int:
         except ValueError:
             parser.error(f"--alive-bonus: {args.alive_bonus!r} is neither a number nor 'auto'")
         targets = speeds_along_x(args.max_speed) if args.rotate else None
+        env_kwargs = {"terminate_when_unhealthy": False} if args.no_termination else {}
+        if env_kwargs and not hasattr(gym.make(args.env).unwrapped, "_terminate_when_unhealthy"):
+            parser.error(f"--no-termination: {args.env} has no termination on falling to turn off")
         model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
-                                      checkpoints=args.checkpoints, learning_starts=args.learning_starts)
+                                      checkpoints=args.checkpoints, env_kwargs=env_kwargs,
+                                      learning_starts=args.learning_starts)
         task = make_task_env(args.env, targets=targets, alive_bonus=alive_bonus)  # what it trained on, for the record
         meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
                 "expert_obs_dim": _model_obs_dim(args.env, model), "rotate": bool(args.rotate),
+                "train_env_kwargs": env_kwargs,
                 "train_targets": task.targets.tolist(), "alive_bonus": task.alive_bonus}
         task.close()
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
@@ -637,6 +647,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                   "one SAC policy conditioned on the target speed along +x (the grid's 2-D speeds); its steady-gait "
                   "states turned about the vertical axis to each target's direction (sb3_vgcrl.envs.rotation)",
         "expert_train_targets": budget.get("train_targets"), "expert_alive_bonus": budget.get("alive_bonus"),
+        "expert_train_env_kwargs": budget.get("train_env_kwargs"),
         "expert_env_id": budget.get("env_id"), "expert_obs_dim": budget.get("expert_obs_dim"),
         "expert_budget_timesteps": budget.get("n_timesteps"), "expert_train_seconds": budget.get("seconds"),
         "states_per_target": args.states_per_target, "episode_steps": args.episode_steps, "seed": args.seed,

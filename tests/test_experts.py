@@ -305,6 +305,13 @@ def test_a_rotating_expert_gives_every_direction_from_its_speeds(tmp_path):
     np.testing.assert_allclose(expert[:3, [13, 14]], np.stack([-expert[3:, 14], expert[3:, 13]], axis=1), atol=1e-9)
 
 
+def test_an_expert_can_train_without_the_termination_on_falling(tmp_path):
+    model, _ = train_expert("Ant-v4", 60, tmp_path / "expert.zip", learning_starts=30, batch_size=16,
+                            policy_kwargs=dict(net_arch=[16]), env_kwargs={"terminate_when_unhealthy": False})
+    assert model.get_env().envs[0].unwrapped._terminate_when_unhealthy is False
+    assert make_task_env("Ant-v4").unwrapped._terminate_when_unhealthy is True, "collect uses the env as it is"
+
+
 def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_path):
     folder = tmp_path / "checkpoints"
     kwargs = dict(learning_starts=50, batch_size=16, policy_kwargs=dict(net_arch=[16]), save_freq=40, checkpoints=folder)
@@ -321,6 +328,7 @@ def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_pa
     (["--env", "HalfCheetah-v4", "--rotate"], "--rotate: HalfCheetah-v4 has 1 velocity axis"),
     (["--env", "Ant-v4", "--max-speed", "1"], "--max-speed: only with --rotate"),
     (["--env", "Ant-v4", "--alive-bonus", "lots"], "--alive-bonus: 'lots' is neither a number nor 'auto'"),
+    (["--env", "HalfCheetah-v4", "--no-termination"], "--no-termination: HalfCheetah-v4 has no termination on falling"),
 ])
 def test_bad_expert_flags_are_one_line_and_exit_2(tmp_path, flags, message):
     done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "train", "-n", "10", "-o", str(tmp_path / "e.zip"),
