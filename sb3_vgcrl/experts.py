@@ -326,40 +326,37 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     grid = target_velocities(n_axes)
     asked = [_direction(t) if rotate else (t, 0.0) for t in grid]
     # per asked velocity (the target itself, or a rotating expert's speed along +x): steady steps, their errors
+    keys = [tuple(np.round(velocity, 6).tolist()) for velocity, _ in asked]
     rollouts: Dict[Tuple[float, ...], Tuple[List[_Step], np.ndarray, int]] = {}
 
-    def steady_gait(velocity: np.ndarray, index: int) -> Tuple[List[_Step], np.ndarray, int]:
-        key = tuple(np.round(velocity, 6).tolist())
+    def steady_gait(velocity: np.ndarray, key: Tuple[float, ...], index: int) -> Tuple[List[_Step], np.ndarray, int]:
         if key not in rollouts:
             steady: List[_Step] = []
+            parts: List[np.ndarray] = []  # ||s[velocity] - v*|| of each steady state, per episode
             episodes = 0
-            while episodes < episodes_per_target and int((errors_of(steady, velocity) <= tolerance).sum()) < enough:
+            while episodes < episodes_per_target and sum(int((part <= tolerance).sum()) for part in parts) < enough:
                 trace, fell = _episode(env, model, velocity, seed + 1000 * index + episodes)
-                steady += trace[warmup: len(trace) - (FALL_MARGIN if fell else 0)]
+                new = trace[warmup: len(trace) - (FALL_MARGIN if fell else 0)]
+                if new:
+                    parts.append(state_velocity_errors(np.array([s.observation for s in new], dtype=np.float32),
+                                                       np.tile(velocity, (len(new), 1)), layout.obs_indices))
+                steady += new
                 episodes += 1
-            rollouts[key] = (steady, errors_of(steady, velocity), episodes)
+            rollouts[key] = (steady, np.concatenate(parts) if parts else np.zeros(0), episodes)
         return rollouts[key]
-
-    def errors_of(steps: List[_Step], velocity: np.ndarray) -> np.ndarray:
-        if not steps:
-            return np.zeros(0)
-        return state_velocity_errors(np.array([s.observation for s in steps], dtype=np.float32),
-                                     np.tile(velocity, (len(steps), 1)), layout.obs_indices)
 
     observations, targets, positions, errors = [], [], [], []
     per_target: Dict[str, Dict[str, Any]] = {}
     dropped: List[List[float]] = []
-    sharing: Dict[Tuple[float, ...], int] = {}  # how many targets so far took states of each asked velocity
-    for index, (target, (velocity, angle)) in enumerate(zip(grid, asked)):
-        steady, state_errors, episodes = steady_gait(velocity, index)
-        key = tuple(np.round(velocity, 6).tolist())
-        n_sharing = sum(np.allclose(v, velocity) for v, _ in asked)
-        turn, sharing[key] = sharing.get(key, 0), sharing.get(key, 0) + 1
+    for index, (target, (velocity, angle), key) in enumerate(zip(grid, asked, keys)):
+        steady, state_errors, episodes = steady_gait(velocity, key, index)
+        # the targets that share this asked velocity, and how many of them came before this one
+        n_sharing, turn = keys.count(key), keys[:index].count(key)
+        tracking = np.mean([s.velocity_error for s in steady], axis=0) if steady else None
         # a turn moves Humanoid's velocity by up to 1e-2 m/s (sb3_vgcrl.envs.rotation): keep a margin for it
         qualifying = np.flatnonzero(state_errors <= tolerance - (TURN_MARGIN if angle else 0.0))
         report = {"episodes": episodes, "steady_states": len(steady), "qualifying_states": int(len(qualifying)),
-                  "steady_tracking_error": np.mean([s.velocity_error for s in steady], axis=0).round(4).tolist()
-                  if steady else None}
+                  "steady_tracking_error": tracking.round(4).tolist() if tracking is not None else None}
         if rotate:
             report.update(asked_velocity=velocity.round(6).tolist(), turned_by_rad=round(angle, 6))
         name = ",".join(f"{v:g}" for v in target)
@@ -379,7 +376,7 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
         observations += list(obs)
         positions += list(pos)
         targets += [target] * states_per_target
-        errors.append(np.mean([s.velocity_error for s in steady], axis=0))
+        errors.append(tracking)
         per_target[name] = {**report, "kept": True, "kept_state_error_mean": round(float(kept_errors.mean()), 4),
                             "kept_state_error_max": round(float(kept_errors.max()), 4)}
     if stepper is not None:
@@ -615,13 +612,13 @@ def main(argv: Optional[List[str]] = None) -> int:
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
                                       checkpoints=args.checkpoints, env_kwargs=env_kwargs,
                                       learning_starts=args.learning_starts)
-        task = make_task_env(args.env, targets=targets, alive_bonus=alive_bonus)  # what it trained on, for the record
+        task = model.get_env()  # what it trained on, for the record
+        assert task is not None
         meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
                 "expert_obs_dim": _model_obs_dim(args.env, model), "rotate": bool(args.rotate),
                 "train_env_kwargs": env_kwargs,
-                "train_targets": task.targets.tolist(), "alive_bonus": task.alive_bonus}
-        task.close()
+                "train_targets": task.get_attr("targets")[0].tolist(), "alive_bonus": task.get_attr("alive_bonus")[0]}
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
         print(f"expert: {args.out} ({args.n_timesteps} steps, {seconds:.0f} s)")
