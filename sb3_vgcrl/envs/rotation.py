@@ -30,18 +30,28 @@ def has_free_root(env: gym.Env) -> bool:
                 and model.jnt_qposadr[0] == 0 and model.jnt_dofadr[0] == 0)
 
 
+def _turn_xy(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+def turn_velocity(qvel: np.ndarray, angle: float) -> np.ndarray:
+    """A free-root velocity (or acceleration) ``(nv,)`` turned by ``angle`` about the world's z axis: the
+    root's linear part (world frame) turns, its angular part (body frame) and the joints stay. A new array."""
+    qvel = np.array(qvel, dtype=np.float64)
+    qvel[0:2] = _turn_xy(angle) @ qvel[0:2]
+    return qvel
+
+
 def turn_state(qpos: np.ndarray, qvel: np.ndarray, angle: float) -> Tuple[np.ndarray, np.ndarray]:
     """A free-root state turned by ``angle`` (radians, counter-clockwise) about the world's z axis
     through the origin. ``qpos`` ``(nq,)``, ``qvel`` ``(nv,)``; returns new arrays."""
-    c, s = np.cos(angle), np.sin(angle)
-    turn = np.array([[c, -s], [s, c]])
-    qpos, qvel = np.array(qpos, dtype=np.float64), np.array(qvel, dtype=np.float64)
-    qpos[0:2] = turn @ qpos[0:2]
+    qpos = np.array(qpos, dtype=np.float64)
+    qpos[0:2] = _turn_xy(angle) @ qpos[0:2]
     quat = np.empty(4)
     mujoco.mju_mulQuat(quat, np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)]), qpos[3:7])
     qpos[3:7] = quat
-    qvel[0:2] = turn @ qvel[0:2]
-    return qpos, qvel
+    return qpos, turn_velocity(qvel, angle)
 
 
 class TurnedStepper:
@@ -65,7 +75,7 @@ class TurnedStepper:
         turned_qpos, turned_qvel = turn_state(qpos, qvel, angle)
         self.env.set_state(turned_qpos, turned_qvel)  # type: ignore[attr-defined]
         if qacc_warmstart is not None:
-            self.env.data.qacc_warmstart[:] = turn_state(np.zeros_like(qpos), qacc_warmstart, angle)[1]  # type: ignore[attr-defined]
+            self.env.data.qacc_warmstart[:] = turn_velocity(qacc_warmstart, angle)  # type: ignore[attr-defined]
         obs, _, _, _, info = self.env.step(np.asarray(action))
         return np.asarray(obs), info
 
