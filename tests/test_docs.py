@@ -21,11 +21,12 @@ COMMAND = re.compile(r"^(?:[A-Z_]+=\S+ )*(?:python -m sb3_vgcrl\.(\w+)|sb3-vgcrl
 #: a usage line rather than an example: optional parts, alternatives, elisions, <placeholders>
 PLACEHOLDER = re.compile(r"[\[\]<>{}|]|\.\.\.")
 
-#: the Python examples of the site and the tests that run them (file, first line of the block)
+#: the Python examples of the site and the tests that run them: (file, the heading the block sits under)
 TESTED_PYTHON = {
-    ("README.md", "import gymnasium as gym"): "tests/test_trust.py (the README's first example; its own q)",
-    ("README.md", "from sb3_vgcrl.runs import load_run"): "tests/test_envs.py (reaching a given x-y)",
-    ("docs/callbacks.md", "import gymnasium as gym"): "tests/test_docs.py (callbacks, saving, continuing)",
+    ("README.md", "## First example (Python)"): "tests/test_trust.py::test_the_readme_python_example_runs",
+    ("README.md", "### Your own q, the normal prior"): "tests/test_trust.py::test_the_readme_own_q_example_runs",
+    ("README.md", "### Skills for goals"): "tests/test_envs.py (reaching a given x-y)",
+    ("docs/callbacks.md", "# Callbacks, saving, loading, continuing (Python)"): "test_the_callbacks_page_example_runs",
 }
 
 
@@ -84,12 +85,14 @@ def test_every_command_line_shown_parses_with_its_parser(where, module, argv):
 
 
 def test_every_python_example_of_the_site_is_run_by_a_test():
-    blocks = []
+    blocks = []  # (file, heading): one entry per block, so two blocks under one heading both count
     for path in PAGES:
-        for block in re.finditer(r"```python\n(.*?)```", path.read_text(), re.S):
-            blocks.append((str(path.relative_to(ROOT)), block.group(1).strip().splitlines()[0]))
+        text = path.read_text()
+        for block in re.finditer(r"```python\n", text):
+            headings = re.findall(r"^#+ .*$", re.sub(r"```.*?```", "", text[:block.start()], flags=re.S), re.M)
+            blocks.append((str(path.relative_to(ROOT)), headings[-1] if headings else ""))
     assert blocks, "the README has Python examples"
-    untested = [block for block in blocks if block not in TESTED_PYTHON]
+    untested = [block for block in blocks if block not in TESTED_PYTHON or blocks.count(block) > 1]
     assert not untested, f"Python examples no test runs (add a test and list it in TESTED_PYTHON): {untested}"
 
 
