@@ -14,8 +14,12 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
 declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-600000} [Humanoid]=${STEPS_Humanoid:-600000})
 # HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
 # speeds up to 1.5 m/s (the 25 targets of {-1, -0.5, 0, 0.5, 1}^2), rotated.
-# Ant trains without the termination on falling: with it, its expert learned to stand still on every speed (240k steps).
-declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus auto --no-termination" [Humanoid]="--rotate --max-speed 1.5 --alive-bonus auto")
+# Ant trains without the env's termination on its height (with it, its expert learned to stand still on every
+# speed, 240k steps) but ends an episode when the torso tilts past 90 degrees (without that, it tried to move at
+# 1 m/s, flipped onto its back within 50-500 steps and stayed there at no cost, 230k steps; from 260k on).
+# Humanoid's alive bonus is 5, its env's own healthy reward (with 'auto', 1.91, it still fell after 85-272 steps at
+# 410k; from 440k on). Both continued with their replay buffers rewritten for the new task (experts.retask_replay_buffer).
+declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus auto --no-termination --max-tilt 90" [Humanoid]="--rotate --max-speed 1.5 --alive-bonus 5")
 robots=("${@:-HalfCheetah Ant Humanoid}")
 mkdir -p experts benchmarks/results/experts
 for robot in ${robots[@]}; do

@@ -33,7 +33,7 @@ from sb3_vgcrl import metrics
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.callbacks import SafeCheckpointCallback
 from sb3_vgcrl.envs.layouts import VELOCITY_LAYOUTS, VelocityLayout, velocity_layout
-from sb3_vgcrl.envs.rotation import TurnedStepper
+from sb3_vgcrl.envs.rotation import TurnedStepper, has_free_root, tilt_degrees
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.runs import CHECKPOINT_PREFIX, checkpoint_step
 
@@ -85,12 +85,20 @@ class TargetVelocityWrapper(gym.Wrapper):
     observation (all by default). The alive bonus (decision, default 1; ``"auto"``: ``1 + max_targets sum
     Huber(v_target)``, so that standing still earns at least 1 per step on every target) keeps the reward of
     staying up positive, so the env's own termination on falling is a penalty, not a way out.
-    ``info["observation"]`` holds the env's whole observation.
+    ``max_tilt`` (degrees, free-root robots; decision, default None: off) also ends the episode when
+    the root's z axis tilts further than that from the vertical: an Ant on its back cannot get up, and
+    without this its reward there equals standing still on its feet (measured: a 230k-step Ant expert
+    flipped within 50-500 steps on every speed above 1 m/s and stayed on its back).
+    ``info["observation"]`` holds the env's whole observation, ``info["tilt_deg"]`` the tilt when ``max_tilt`` is set.
     """
 
     def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: Union[float, str] = 1.0,
-                 obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None):
+                 obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
+                 max_tilt: Optional[float] = None):
         super().__init__(env)
+        if max_tilt is not None and not has_free_root(env):
+            raise ValueError(f"max_tilt={max_tilt}: the env has no free root joint whose tilt it could read")
+        self.max_tilt = None if max_tilt is None else float(max_tilt)
         self.layout = layout
         n_axes = len(layout.info_keys)
         self.targets = target_velocities(n_axes) if targets is None else np.asarray(targets, dtype=np.float32).reshape(-1, n_axes)
@@ -122,25 +130,30 @@ class TargetVelocityWrapper(gym.Wrapper):
         info["velocity_error"] = np.abs(self.target - velocity)
         info["observation"] = obs
         reward = self.alive_bonus - float(huber(self.target - velocity).sum())
+        if self.max_tilt is not None:
+            info["tilt_deg"] = float(tilt_degrees(self.env.unwrapped.data.qpos[3:7]))  # type: ignore[attr-defined]
+            terminated = terminated or info["tilt_deg"] > self.max_tilt
         return self._obs(obs), reward, terminated, truncated, info
 
 
 def make_task_env(env_id: str, obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
-                  alive_bonus: Union[float, str] = 1.0, **kwargs: Any) -> TargetVelocityWrapper:
+                  alive_bonus: Union[float, str] = 1.0, max_tilt: Optional[float] = None,
+                  **kwargs: Any) -> TargetVelocityWrapper:
     """The task on ``gym.make(env_id, **kwargs)``; the expert reads ``obs_dim`` entries (by default
     :func:`expert_obs_dim`'s prefix) and is asked for ``targets`` (default: the paper's grid)."""
     env = gym.make(env_id, **kwargs)
     assert env.observation_space.shape is not None
     obs_dim = expert_obs_dim(env_id, env.observation_space.shape[0]) if obs_dim is None else obs_dim
-    return TargetVelocityWrapper(env, velocity_layout(env_id), alive_bonus=alive_bonus, obs_dim=obs_dim, targets=targets)
+    return TargetVelocityWrapper(env, velocity_layout(env_id), alive_bonus=alive_bonus, obs_dim=obs_dim, targets=targets,
+                                 max_tilt=max_tilt)
 
 
 class _ExpertCheckpoint(SafeCheckpointCallback):
     """Checkpoints (model and replay buffer, the newest only) that also record the training seconds spent so far."""
 
-    def __init__(self, *args: Any, seconds_before: float = 0.0, **kwargs: Any):
+    def __init__(self, *args: Any, seconds_before: float = 0.0, task: Optional[Dict[str, Any]] = None, **kwargs: Any):
         super().__init__(*args, **kwargs)
-        self.seconds_before, self.started = seconds_before, time.time()
+        self.seconds_before, self.started, self.task = seconds_before, time.time(), task
 
     def seconds(self) -> float:
         return self.seconds_before + time.time() - self.started
@@ -149,7 +162,7 @@ class _ExpertCheckpoint(SafeCheckpointCallback):
         path = super().save_checkpoint()
         with atomic_open(pathlib.Path(self.save_path) / "progress.json", "w") as file:
             json.dump({"num_timesteps": self.model.num_timesteps, "seconds": round(self.seconds(), 1),
-                       "checkpoint": path.name}, file)
+                       "checkpoint": path.name, "task": self.task}, file)
         for older in path.parent.glob(f"{self.name_prefix}_*_steps.zip"):
             if older != path:  # the newest one is all that resuming reads
                 older.unlink(missing_ok=True)
@@ -162,24 +175,70 @@ def checkpoint_folder(out: pathlib.Path) -> pathlib.Path:
     return out.with_name(f"{out.stem}_checkpoints")
 
 
+#: Where the root's orientation quaternion ``qpos[3:7]`` sits in an expert's observation (``qpos[2:]`` first)
+EXPERT_OBS_QUATERNION = slice(1, 5)
+
+
+def task_record(env: TargetVelocityWrapper, env_kwargs: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+    """What a stored transition's reward and termination depend on (kept with each checkpoint)."""
+    return {"alive_bonus": env.alive_bonus, "max_tilt": env.max_tilt, "env_kwargs": dict(env_kwargs or {})}
+
+
+def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, Any]) -> str:
+    """Rewrite a replay buffer's stored transitions (in place) from the task ``before`` to ``after``
+    (:func:`task_record`'s), so that a checkpoint continues under a changed task without relearning its
+    steps. Exact for the changes it accepts: the alive bonus is the same constant every step, so the
+    rewards shift by its change; a new or lower ``max_tilt`` marks as terminal every transition whose
+    next state tilts further (its quaternion, :data:`EXPERT_OBS_QUATERNION`). Anything else (other env
+    kwargs, a looser ``max_tilt``) would need transitions the buffer does not hold: ``ValueError``.
+
+    :return: one line saying what was rewritten.
+    """
+    if before["env_kwargs"] != after["env_kwargs"]:
+        raise ValueError(f"env_kwargs: the checkpoint trained with {before['env_kwargs']}, asked {after['env_kwargs']}; "
+                         "a change of the env's termination cannot be relabelled: train a new expert")
+    old_tilt, new_tilt = before["max_tilt"], after["max_tilt"]
+    if new_tilt is None and old_tilt is not None or (None not in (old_tilt, new_tilt) and new_tilt > old_tilt):
+        raise ValueError(f"max_tilt: the checkpoint ended episodes beyond {old_tilt} degrees, asked {new_tilt}; "
+                         "a looser limit needs the steps after those ends: train a new expert")
+    n = buffer.buffer_size if buffer.full else buffer.pos
+    shift = float(after["alive_bonus"]) - float(before["alive_bonus"])
+    buffer.rewards[:n] += shift
+    said = [f"{n} transitions"]
+    if shift:
+        said.append(f"rewards shifted by {shift:+.4f} (alive bonus {before['alive_bonus']:.4f} -> {after['alive_bonus']:.4f})")
+    if new_tilt is not None and new_tilt != old_tilt:
+        tilted = tilt_degrees(buffer.next_observations[:n, :, EXPERT_OBS_QUATERNION]) > new_tilt
+        newly = tilted & (buffer.dones[:n] == 0)
+        buffer.dones[:n][tilted] = 1.0
+        if getattr(buffer, "timeouts", None) is not None:
+            buffer.timeouts[:n][tilted] = 0.0  # a fall at the time limit is a fall
+        said.append(f"{int(newly.sum())} whose next state tilts over {new_tilt:g} degrees made terminal")
+    return "; ".join(said)
+
+
 def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0, verbose: int = 0,
                  save_freq: int = 10_000, targets: Optional[np.ndarray] = None, alive_bonus: Union[float, str] = 1.0,
                  checkpoints: Optional[pathlib.Path] = None, env_kwargs: Optional[Dict[str, Any]] = None,
-                 **sac_kwargs: Any) -> Tuple[SAC, float]:
+                 max_tilt: Optional[float] = None, **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
-    task (``targets``, ``alive_bonus``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to ``gym.make``
-    for training only, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
+    task (``targets``, ``alive_bonus``, ``max_tilt``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
+    ``gym.make``, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
     checkpoint (model and replay buffer) every ``save_freq`` steps in ``checkpoints`` (default
     :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
     ``n_timesteps`` in all (``sac_kwargs`` then apply only to a new model). A checkpoint without its
     replay buffer (one committed without it, which is as large as the filled buffer) continues after
     ``learning_starts`` steps of the loaded policy refill the buffer, without updates (they count as steps).
+    A checkpoint made under another alive bonus or a looser ``max_tilt`` continues with its buffer
+    rewritten for the new task (:func:`retask_replay_buffer`).
 
     :return: the model and the training seconds over all calls.
     """
     out = with_suffix(out, "zip")
     folder = checkpoint_folder(out) if checkpoints is None else pathlib.Path(checkpoints)
-    env = Monitor(make_task_env(env_id, targets=targets, alive_bonus=alive_bonus, **(env_kwargs or {})))
+    task_env = make_task_env(env_id, targets=targets, alive_bonus=alive_bonus, max_tilt=max_tilt, **(env_kwargs or {}))
+    task = task_record(task_env, env_kwargs)
+    env = Monitor(task_env)
     progress_file = folder / "progress.json"
     progress = json.loads(progress_file.read_text()) if progress_file.is_file() else None
     newest = folder / progress["checkpoint"] if progress is not None else None
@@ -188,8 +247,13 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         model = LeanSAC.load(newest, env=env, device="cpu")
         step = checkpoint_step(newest)
         buffer = folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl"
+        before = progress.get("task") or task  # checkpoints before the task was recorded: the asked one
         if buffer.is_file():
             model.load_replay_buffer(buffer)
+            if before != task:
+                said = retask_replay_buffer(model.replay_buffer, before, task)
+                if verbose:
+                    print(f"expert: the task changed since {newest.name}: {said}")
         else:
             refill = int(model.learning_starts)
         seconds_before = float(progress["seconds"])
@@ -200,7 +264,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         model = LeanSAC("MlpPolicy", env, seed=seed, verbose=verbose, device="cpu", **sac_kwargs)
         seconds_before = 0.0
     checkpoints_cb = _ExpertCheckpoint(save_freq, str(folder), CHECKPOINT_PREFIX, save_replay_buffer=True,
-                                       seconds_before=seconds_before)
+                                       seconds_before=seconds_before, task=task)
     if refill and model.num_timesteps < n_timesteps:
         gradient_steps, model.gradient_steps = model.gradient_steps, 0
         model.learn(refill, reset_num_timesteps=False, progress_bar=False)
@@ -234,9 +298,11 @@ def _model_obs_dim(env_id: str, model: Any) -> int:
     return int(model.observation_space.shape[0]) - len(velocity_layout(env_id).info_keys)
 
 
-def _expert_env(env_id: str, model: Any, rotate: bool = False, **kwargs: Any) -> TargetVelocityWrapper:
+def _expert_env(env_id: str, model: Any, rotate: bool = False, max_tilt: Optional[float] = None,
+                **kwargs: Any) -> TargetVelocityWrapper:
     """The task env whose expert observation has the width ``model`` reads (an expert of either version)."""
-    return make_task_env(env_id, obs_dim=_model_obs_dim(env_id, model), targets=speeds_along_x() if rotate else None, **kwargs)
+    return make_task_env(env_id, obs_dim=_model_obs_dim(env_id, model), targets=speeds_along_x() if rotate else None,
+                         max_tilt=max_tilt, **kwargs)
 
 
 @dataclasses.dataclass
@@ -293,8 +359,9 @@ def _direction(target: np.ndarray) -> Tuple[np.ndarray, float]:
 
 def collect_target_states(env_id: str, model: Any, states_per_target: int = STATES_PER_TARGET, episode_steps: int = 1000,
                           seed: int = 0, tolerance: Optional[float] = None, episodes_per_target: int = 5,
-                          warmup_steps: Optional[int] = None,
-                          rotate: bool = False) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
+                          warmup_steps: Optional[int] = None, rotate: bool = False,
+                          env_kwargs: Optional[Dict[str, Any]] = None,
+                          max_tilt: Optional[float] = None) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
     """Roll the expert out on each target velocity and keep states of its steady gait that sit at the target.
 
     Per target, up to ``episodes_per_target`` episodes (deterministic policy); steady gait is every step
@@ -304,6 +371,8 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     target; ``states_per_target`` of them, evenly spaced through the qualifying ones, are kept. A target
     with fewer qualifying states is dropped (and reported). The expert may be trained on the other
     version of the env (:data:`EXPERT_OBS_DIMS`): the states are always ``env_id``'s own observations.
+    The rollouts run in the env the expert trained in (``env_kwargs``, ``max_tilt``: what ``experts train``
+    recorded; a tilt past ``max_tilt`` is a fall).
 
     ``rotate`` (an expert trained with ``--rotate``, on speeds along +x): the expert runs at each
     target's speed along +x (one set of episodes per speed, shared by the targets of that speed), and
@@ -320,8 +389,8 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     n_axes = len(layout.info_keys)
     tolerance = TOLERANCES[n_axes] if tolerance is None else float(tolerance)
     warmup = episode_steps // 2 if warmup_steps is None else int(warmup_steps)
-    env = _expert_env(env_id, model, rotate, max_episode_steps=episode_steps)
-    stepper = TurnedStepper(env_id) if rotate else None
+    env = _expert_env(env_id, model, rotate, max_tilt, max_episode_steps=episode_steps, **(env_kwargs or {}))
+    stepper = TurnedStepper(env_id, **(env_kwargs or {})) if rotate else None
     enough = 20 * states_per_target
     grid = target_velocities(n_axes)
     asked = [_direction(t) if rotate else (t, 0.0) for t in grid]
@@ -395,19 +464,21 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
 
 
 def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_steps: int = 1000,
-                       seed: int = 0, rotate: bool = False) -> Dict[str, np.ndarray]:
+                       seed: int = 0, rotate: bool = False, env_kwargs: Optional[Dict[str, Any]] = None,
+                       max_tilt: Optional[float] = None) -> Dict[str, np.ndarray]:
     """The last ``metrics.LAST_FRACTION`` of one episode of the zero-action policy and one of the expert
     per target ``(k, axes)``: the steps LGR reads, for the reference scores of :meth:`TargetStates.reference_scores`.
     A rotating expert's episode runs along +x at the target's speed and its steps are turned to the
-    target's direction, as :func:`collect_target_states` turns the states.
+    target's direction, as :func:`collect_target_states` turns the states. ``env_kwargs`` and ``max_tilt``:
+    the expert's training env, as for :func:`collect_target_states`.
 
     :return: ``reference_zero_observations`` ``(L, obs_dim)`` and ``reference_zero_positions`` ``(L, axes)``;
         ``reference_expert_observations`` / ``_positions`` (the targets' segments one after the other) and
         ``reference_expert_lengths`` ``(k,)``.
     """
     layout = velocity_layout(env_id)
-    env = _expert_env(env_id, model, rotate, max_episode_steps=episode_steps)
-    stepper = TurnedStepper(env_id) if rotate else None
+    env = _expert_env(env_id, model, rotate, max_tilt, max_episode_steps=episode_steps, **(env_kwargs or {}))
+    stepper = TurnedStepper(env_id, **(env_kwargs or {})) if rotate else None
 
     def last(policy: Any, target: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         velocity, angle = _direction(target) if rotate and policy is not None else (target, 0.0)
@@ -573,7 +644,10 @@ def build_parser() -> argparse.ArgumentParser:
     train_p.add_argument("--max-speed", type=float, default=None, help="with --rotate: train on speeds up to this (m/s)")
     train_p.add_argument("--no-termination", action="store_true",
                          help="train without the env's termination on falling (terminate_when_unhealthy=False: "
-                              "a fall is no way out, and trying to move no risk); collect still uses the env as it is")
+                              "a fall is no way out, and trying to move no risk); collect rolls out in the same env")
+    train_p.add_argument("--max-tilt", type=float, default=None,
+                         help="free-root robots: also end an episode when the torso tilts more than this many degrees "
+                              "from the vertical (90: on its side or back, where an Ant cannot get up)")
     train_p.add_argument("--alive-bonus", default="1", help="reward per step alive, or 'auto': 1 + the largest Huber "
                          "penalty of standing still, so that falling never pays")
     collect_p.add_argument("--model", type=pathlib.Path, required=True, help="expert .zip from 'train'")
@@ -608,16 +682,20 @@ def main(argv: Optional[List[str]] = None) -> int:
         env_kwargs = {"terminate_when_unhealthy": False} if args.no_termination else {}
         if env_kwargs and not hasattr(gym.make(args.env).unwrapped, "_terminate_when_unhealthy"):
             parser.error(f"--no-termination: {args.env} has no termination on falling to turn off")
+        if args.max_tilt is not None and not 0 < args.max_tilt <= 180:
+            parser.error(f"--max-tilt: {args.max_tilt:g} degrees; allowed: more than 0, at most 180")
+        if args.max_tilt is not None and not has_free_root(gym.make(args.env)):
+            parser.error(f"--max-tilt: {args.env}'s robot has no free root joint whose tilt it could read")
         model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
-                                      checkpoints=args.checkpoints, env_kwargs=env_kwargs,
+                                      checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
                                       learning_starts=args.learning_starts)
         task = model.get_env()  # what it trained on, for the record
         assert task is not None
         meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
                 "expert_obs_dim": _model_obs_dim(args.env, model), "rotate": bool(args.rotate),
-                "train_env_kwargs": env_kwargs,
+                "train_env_kwargs": env_kwargs, "max_tilt": args.max_tilt,
                 "train_targets": task.get_attr("targets")[0].tolist(), "alive_bonus": task.get_attr("alive_bonus")[0]}
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
@@ -631,20 +709,21 @@ def main(argv: Optional[List[str]] = None) -> int:
     budget = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
     rotate = bool(args.rotate or budget.get("rotate", False))
     started = time.time()
+    rollout_env: Dict[str, Any] = {"env_kwargs": budget.get("train_env_kwargs") or {}, "max_tilt": budget.get("max_tilt")}
     data, report = collect_target_states(args.env, model, args.states_per_target, args.episode_steps, args.seed,
-                                         args.tolerance, args.episodes_per_target, rotate=rotate)
+                                         args.tolerance, args.episodes_per_target, rotate=rotate, **rollout_env)
     if report["targets_kept"] < args.min_targets:
         print(f"error: {report['targets_kept']} target(s) of {args.env} have {args.states_per_target} states within "
               f"{report['tolerance']} m/s, fewer than --min-targets {args.min_targets}: nothing written", file=sys.stderr)
         return 1
     kept = np.unique(data["target_velocity"], axis=0)
-    data.update(reference_rollouts(args.env, model, kept, args.episode_steps, args.seed, rotate=rotate))
+    data.update(reference_rollouts(args.env, model, kept, args.episode_steps, args.seed, rotate=rotate, **rollout_env))
     metadata = {
         "expert": "one SAC policy conditioned on the target velocity, trained across all targets" if not rotate else
                   "one SAC policy conditioned on the target speed along +x (the grid's 2-D speeds); its steady-gait "
                   "states turned about the vertical axis to each target's direction (sb3_vgcrl.envs.rotation)",
         "expert_train_targets": budget.get("train_targets"), "expert_alive_bonus": budget.get("alive_bonus"),
-        "expert_train_env_kwargs": budget.get("train_env_kwargs"),
+        "expert_train_env_kwargs": budget.get("train_env_kwargs"), "expert_max_tilt": budget.get("max_tilt"),
         "expert_env_id": budget.get("env_id"), "expert_obs_dim": budget.get("expert_obs_dim"),
         "expert_budget_timesteps": budget.get("n_timesteps"), "expert_train_seconds": budget.get("seconds"),
         "states_per_target": args.states_per_target, "episode_steps": args.episode_steps, "seed": args.seed,

@@ -12,7 +12,7 @@ import torch as th
 from stable_baselines3 import SAC
 
 from sb3_vgcrl.envs.layouts import velocity_layout
-from sb3_vgcrl.envs.rotation import TurnedStepper, turn_state
+from sb3_vgcrl.envs.rotation import TurnedStepper, tilt_degrees, turn_state
 from sb3_vgcrl.experts import (
     TOLERANCES,
     VELOCITY_LAYOUTS,
@@ -24,6 +24,7 @@ from sb3_vgcrl.experts import (
     load_target_states,
     make_task_env,
     reference_rollouts,
+    retask_replay_buffer,
     save_target_states,
     speeds_along_x,
     state_velocity_errors,
@@ -309,7 +310,7 @@ def test_an_expert_can_train_without_the_termination_on_falling(tmp_path):
     model, _ = train_expert("Ant-v4", 60, tmp_path / "expert.zip", learning_starts=30, batch_size=16,
                             policy_kwargs=dict(net_arch=[16]), env_kwargs={"terminate_when_unhealthy": False})
     assert model.get_env().envs[0].unwrapped._terminate_when_unhealthy is False
-    assert make_task_env("Ant-v4").unwrapped._terminate_when_unhealthy is True, "collect uses the env as it is"
+    assert make_task_env("Ant-v4").unwrapped._terminate_when_unhealthy is True, "the default task keeps the env's termination"
 
 
 def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_path):
@@ -329,8 +330,78 @@ def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_pa
     (["--env", "Ant-v4", "--max-speed", "1"], "--max-speed: only with --rotate"),
     (["--env", "Ant-v4", "--alive-bonus", "lots"], "--alive-bonus: 'lots' is neither a number nor 'auto'"),
     (["--env", "HalfCheetah-v4", "--no-termination"], "--no-termination: HalfCheetah-v4 has no termination on falling"),
+    (["--env", "HalfCheetah-v4", "--max-tilt", "90"], "--max-tilt: HalfCheetah-v4's robot has no free root joint"),
+    (["--env", "Ant-v4", "--max-tilt", "0"], "--max-tilt: 0 degrees; allowed: more than 0, at most 180"),
 ])
 def test_bad_expert_flags_are_one_line_and_exit_2(tmp_path, flags, message):
     done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "train", "-n", "10", "-o", str(tmp_path / "e.zip"),
                            *flags], env={**os.environ, "PYTHONWARNINGS": "ignore"}, capture_output=True, text=True)
     assert done.returncode == 2 and message in done.stderr and not (tmp_path / "e.zip").exists()
+
+
+def _quaternion(axis, degrees):
+    half = np.radians(degrees) / 2
+    return np.concatenate([[np.cos(half)], np.sin(half) * np.asarray(axis, dtype=float)])
+
+
+def test_tilt_is_the_angle_of_the_root_axis_from_the_vertical():
+    quats = np.stack([_quaternion([0, 0, 1], 73), _quaternion([1, 0, 0], 30), _quaternion([0, 1, 0], 90),
+                      _quaternion([1, 1, 0] / np.sqrt(2), 180), 2 * _quaternion([0, 1, 0], 120)])
+    np.testing.assert_allclose(tilt_degrees(quats), [0, 30, 90, 180, 120], atol=1e-9)
+
+
+def test_an_ant_past_its_max_tilt_ends_the_episode():
+    env = make_task_env("Ant-v4", alive_bonus=2.0, max_tilt=90, terminate_when_unhealthy=False)
+    env.reset(seed=0)
+    zero = np.zeros(8)
+    _, reward, terminated, _, info = env.step(zero)
+    assert not terminated and info["tilt_deg"] < 30 and reward <= 2.0  # the reset's noise tilts it a little
+    data = env.unwrapped.data
+    qpos, qvel = data.qpos.copy(), data.qvel.copy()
+    qpos[2], qpos[3:7] = 0.3, _quaternion([1, 0, 0], 170)  # on its back, as the 230k-step expert ended up
+    env.unwrapped.set_state(qpos, qvel)
+    _, _, terminated, _, info = env.step(zero)
+    assert terminated and info["tilt_deg"] > 150
+    unlimited = make_task_env("Ant-v4", terminate_when_unhealthy=False)
+    unlimited.reset(seed=0)
+    unlimited.unwrapped.set_state(qpos, qvel)
+    _, _, terminated, _, info = unlimited.step(zero)
+    assert not terminated and "tilt_deg" not in info, "without max_tilt an Ant on its back goes on"
+    with pytest.raises(ValueError, match="max_tilt=90.0: the env has no free root joint"):
+        make_task_env("HalfCheetah-v4", max_tilt=90.0)
+
+
+def test_a_changed_task_rewrites_the_stored_transitions():
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    env = make_task_env("Ant-v4")
+    buffer = ReplayBuffer(10, env.observation_space, env.action_space, device="cpu")
+    obs = np.zeros(env.observation_space.shape, dtype=np.float32)
+    for k, degrees in enumerate([0, 45, 100, 170]):
+        next_obs = obs.copy()
+        next_obs[1:5] = _quaternion([0, 1, 0], degrees)  # qpos[3:7] in the expert's observation
+        buffer.add(obs, next_obs, np.zeros(8), np.array([float(k)]), np.array([k == 3]), [{"TimeLimit.truncated": False}])
+    before = {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {}}
+    said = retask_replay_buffer(buffer, before, {"alive_bonus": 3.5, "max_tilt": 90.0, "env_kwargs": {}})
+    np.testing.assert_allclose(buffer.rewards[:4, 0], [2.5, 3.5, 4.5, 5.5])
+    np.testing.assert_array_equal(buffer.dones[:4, 0], [0, 0, 1, 1])
+    assert said == "4 transitions; rewards shifted by +2.5000 (alive bonus 1.0000 -> 3.5000); 1 whose next state tilts over 90 degrees made terminal"
+    for after, field in [({"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {"terminate_when_unhealthy": False}}, "env_kwargs"),
+                         ({"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {}}, "max_tilt")]:
+        with pytest.raises(ValueError, match=f"^{field}: the checkpoint"):
+            retask_replay_buffer(buffer, {"alive_bonus": 1.0, "max_tilt": 90.0, "env_kwargs": {}} if field == "max_tilt" else before,
+                                 after)
+    np.testing.assert_allclose(buffer.rewards[:4, 0], [2.5, 3.5, 4.5, 5.5]), "a refused change leaves the buffer as it was"
+
+
+def test_an_expert_continued_under_a_new_alive_bonus_relabels_its_buffer(tmp_path):
+    kwargs = dict(learning_starts=30, batch_size=16, policy_kwargs=dict(net_arch=[16]), save_freq=40,
+                  env_kwargs={"terminate_when_unhealthy": False}, checkpoints=tmp_path / "checkpoints")
+    first, _ = train_expert("Ant-v4", 40, tmp_path / "expert.zip", alive_bonus=1.0, **kwargs)
+    progress = json.loads((tmp_path / "checkpoints" / "progress.json").read_text())
+    assert progress["task"] == {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {"terminate_when_unhealthy": False}}
+    second, _ = train_expert("Ant-v4", 50, tmp_path / "expert.zip", alive_bonus=4.0, max_tilt=90.0, **kwargs)
+    np.testing.assert_allclose(second.replay_buffer.rewards[:40], first.replay_buffer.rewards[:40] + 3.0, rtol=1e-6)
+    assert json.loads((tmp_path / "checkpoints" / "progress.json").read_text())["task"]["max_tilt"] == 90.0
+    with pytest.raises(ValueError, match="^max_tilt: the checkpoint ended episodes beyond 90.0 degrees, asked None"):
+        train_expert("Ant-v4", 60, tmp_path / "expert.zip", alive_bonus=4.0, **kwargs)

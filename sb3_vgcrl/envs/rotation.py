@@ -30,6 +30,15 @@ def has_free_root(env: gym.Env) -> bool:
                 and model.jnt_qposadr[0] == 0 and model.jnt_dofadr[0] == 0)
 
 
+def tilt_degrees(quat: np.ndarray) -> np.ndarray:
+    """The angle between a root's z axis and the world's z axis, degrees in [0, 180], from its orientation
+    quaternion(s) ``(..., 4)`` as MuJoCo stores them (w, x, y, z): 0 upright, 90 on its side, 180 upside down."""
+    quat = np.asarray(quat, dtype=np.float64)
+    norm2 = np.sum(quat**2, axis=-1)
+    up_z = 1.0 - 2.0 * (quat[..., 1] ** 2 + quat[..., 2] ** 2) / norm2
+    return np.degrees(np.arccos(np.clip(up_z, -1.0, 1.0)))
+
+
 def _turn_xy(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s], [s, c]])
