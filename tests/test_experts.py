@@ -304,6 +304,19 @@ def test_a_rotating_expert_gives_every_direction_from_its_speeds(tmp_path):
     # (0, 1) is (1, 0)'s episode turned by 90 degrees: same invariant entries, velocity (vx, vy) -> (-vy, vx)
     np.testing.assert_allclose(expert[:3, [0, *range(5, 13)]], expert[3:, [0, *range(5, 13)]], atol=1e-9)
     np.testing.assert_allclose(expert[:3, [13, 14]], np.stack([-expert[3:, 14], expert[3:, 13]], axis=1), atol=1e-9)
+    # collect rolls out in the expert's training env, read from its sidecar: a tilt past max_tilt is a fall
+    # (the reset's noise alone tilts the Ant past 0.01 degrees, so every episode ends at its first step)
+    _, tilted = collect_target_states("Ant-v4", model, episode_steps=16, tolerance=float("inf"), rotate=True,
+                                      episodes_per_target=1, max_tilt=0.01, env_kwargs={"terminate_when_unhealthy": False})
+    assert tilted["targets_kept"] == 0 and all(e["steady_states"] == 0 for e in tilted["per_target"].values())
+    model.save(tmp_path / "expert.zip")
+    (tmp_path / "expert.json").write_text(json.dumps({"rotate": True, "max_tilt": 0.01,
+                                                      "train_env_kwargs": {"terminate_when_unhealthy": False}}))
+    done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "collect", "--env", "Ant-v4", "--model",
+                           str(tmp_path / "expert.zip"), "-o", str(tmp_path / "s.npz"), "--episode-steps", "16",
+                           "--tolerance", "inf", "--episodes-per-target", "1"],
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"}, capture_output=True, text=True)
+    assert done.returncode == 1 and "0 target(s) of Ant-v4" in done.stderr, done.stderr
 
 
 def test_an_expert_can_train_without_the_termination_on_falling(tmp_path):
