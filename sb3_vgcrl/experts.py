@@ -65,6 +65,12 @@ def huber(x: np.ndarray, delta: float = 1.0) -> np.ndarray:
     return np.where(abs_x <= delta, 0.5 * x**2, delta * (abs_x - 0.5 * delta))
 
 
+def smooth_l1(x: np.ndarray, beta: float = 1.0) -> np.ndarray:
+    """PyTorch's ``SmoothL1Loss`` of ``x`` elementwise: ``x^2 / (2 beta)`` below ``beta``, ``|x| - beta / 2`` above
+    (Huber divided by its delta: slope 1 whatever ``beta``; ``beta = 1`` is Huber with delta 1)."""
+    return huber(x, beta) / beta
+
+
 #: The observation prefix an expert reads, per robot: ``qpos[2:]`` then ``qvel``, the entries that
 #: v4 and v5 share (v5's default observation adds contact forces, Humanoid's both versions add
 #: inertias and forces that are functions of these or of the action). One expert per robot then
@@ -77,14 +83,33 @@ def expert_obs_dim(env_id: str, full_dim: int) -> int:
     return min(EXPERT_OBS_DIMS.get(env_id.split("-")[0], full_dim), full_dim)
 
 
+#: what ``alive_bonus`` may say besides a number (see :class:`TargetVelocityWrapper`)
+ALIVE_BONUS_RULES = ("auto", "per-target")
+
+
+def alive_bonuses(alive_bonus: Union[float, str], targets: np.ndarray, penalty_beta: float = 1.0) -> np.ndarray:
+    """The alive bonus of each target ``(n, axes)``, ``(n,)``: a number for all, or ``"per-target"``'s
+    ``1 + sum_axes penalty(v_target)`` (``"auto"`` is resolved to a number by the wrapper)."""
+    targets = np.asarray(targets, dtype=np.float64).reshape(len(targets), -1)
+    if alive_bonus == "per-target":
+        return 1.0 + smooth_l1(targets, penalty_beta).sum(axis=1)
+    return np.full(len(targets), float(alive_bonus))
+
+
 class TargetVelocityWrapper(gym.Wrapper):
-    """The target-velocity task: reward ``alive_bonus - sum_axes Huber(v_target - v)``.
+    """The target-velocity task: reward ``alive_bonus - sum_axes penalty(v_target - v)``, the penalty
+    :func:`smooth_l1` with ``penalty_beta`` (1 by default: Huber with delta 1).
 
     The target is drawn from ``targets`` (default ``TARGET_SPEEDS^axes``) at each reset (or given as
     ``options["target_velocity"]``) and appended to the first ``obs_dim`` entries of the env's
     observation (all by default). The alive bonus (decision, default 1; ``"auto"``: ``1 + max_targets sum
-    Huber(v_target)``, so that standing still earns at least 1 per step on every target) keeps the reward of
+    penalty(v_target)``, so that standing still earns at least 1 per step on every target; ``"per-target"``:
+    ``1 + sum penalty(v_target)`` of the episode's own target, so that standing still earns exactly 1 on
+    every target and tracking it well up to ``1 + penalty(v_target)``) keeps the reward of
     staying up positive, so the env's own termination on falling is a penalty, not a way out.
+    ``penalty_beta`` (m/s, decision, default 1): below it the penalty is quadratic, above it ``|x| - beta/2``;
+    a small beta makes it about ``|v_target - v|``, whose gain from standing to tracking a slow target is
+    about ``|v_target|`` rather than ``v_target^2 / 2`` (0.125 at 0.5 m/s).
     ``max_tilt`` (degrees, free-root robots; decision, default None: off) also ends the episode when
     the root's z axis tilts further than that from the vertical: an Ant on its back cannot get up, and
     without this its reward there equals standing still on its feet (measured: a 230k-step Ant expert
@@ -94,7 +119,7 @@ class TargetVelocityWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: Union[float, str] = 1.0,
                  obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
-                 max_tilt: Optional[float] = None):
+                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0):
         super().__init__(env)
         if max_tilt is not None and not has_free_root(env):
             raise ValueError(f"max_tilt={max_tilt}: the env has no free root joint whose tilt it could read")
@@ -102,7 +127,15 @@ class TargetVelocityWrapper(gym.Wrapper):
         self.layout = layout
         n_axes = len(layout.info_keys)
         self.targets = target_velocities(n_axes) if targets is None else np.asarray(targets, dtype=np.float32).reshape(-1, n_axes)
-        self.alive_bonus = 1.0 + float(huber(self.targets).sum(axis=1).max()) if alive_bonus == "auto" else float(alive_bonus)
+        if not (isinstance(alive_bonus, (int, float)) or alive_bonus in ALIVE_BONUS_RULES):
+            raise ValueError(f"alive_bonus={alive_bonus!r}: a number or one of {', '.join(ALIVE_BONUS_RULES)}")
+        if not penalty_beta > 0:
+            raise ValueError(f"penalty_beta={penalty_beta}: must be positive (m/s)")
+        self.penalty_beta = float(penalty_beta)
+        #: a number, or "per-target" (see alive_bonuses)
+        self.alive_bonus: Union[float, str] = (1.0 + float(smooth_l1(self.targets, self.penalty_beta).sum(axis=1).max())
+                                               if alive_bonus == "auto" else
+                                               alive_bonus if alive_bonus == "per-target" else float(alive_bonus))
         assert isinstance(env.observation_space, spaces.Box), "a Box observation"
         self.obs_dim = env.observation_space.shape[0] if obs_dim is None else int(obs_dim)
         low, high = env.observation_space.low[: self.obs_dim], env.observation_space.high[: self.obs_dim]
@@ -111,6 +144,7 @@ class TargetVelocityWrapper(gym.Wrapper):
                                             np.concatenate([high, np.full(n_axes, speed)]).astype(np.float32),
                                             dtype=np.float32)
         self.target = self.targets[0]
+        self._bonus = float(alive_bonuses(self.alive_bonus, self.target[None], self.penalty_beta)[0])
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -118,6 +152,7 @@ class TargetVelocityWrapper(gym.Wrapper):
             self.target = np.asarray(options["target_velocity"], dtype=np.float32).reshape(len(self.layout.info_keys))
         else:
             self.target = self.targets[self.np_random.integers(len(self.targets))]
+        self._bonus = float(alive_bonuses(self.alive_bonus, self.target[None], self.penalty_beta)[0])
         info["observation"] = obs
         return self._obs(obs), info
 
@@ -129,7 +164,7 @@ class TargetVelocityWrapper(gym.Wrapper):
         velocity = np.array([info[key] for key in self.layout.info_keys])
         info["velocity_error"] = np.abs(self.target - velocity)
         info["observation"] = obs
-        reward = self.alive_bonus - float(huber(self.target - velocity).sum())
+        reward = self._bonus - float(smooth_l1(self.target - velocity, self.penalty_beta).sum())
         if self.max_tilt is not None:
             info["tilt_deg"] = float(tilt_degrees(self.env.unwrapped.data.qpos[3:7]))  # type: ignore[attr-defined]
             terminated = terminated or info["tilt_deg"] > self.max_tilt
@@ -137,7 +172,7 @@ class TargetVelocityWrapper(gym.Wrapper):
 
 
 def make_task_env(env_id: str, obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
-                  alive_bonus: Union[float, str] = 1.0, max_tilt: Optional[float] = None,
+                  alive_bonus: Union[float, str] = 1.0, max_tilt: Optional[float] = None, penalty_beta: float = 1.0,
                   **kwargs: Any) -> TargetVelocityWrapper:
     """The task on ``gym.make(env_id, **kwargs)``; the expert reads ``obs_dim`` entries (by default
     :func:`expert_obs_dim`'s prefix) and is asked for ``targets`` (default: the paper's grid)."""
@@ -145,7 +180,7 @@ def make_task_env(env_id: str, obs_dim: Optional[int] = None, targets: Optional[
     assert env.observation_space.shape is not None
     obs_dim = expert_obs_dim(env_id, env.observation_space.shape[0]) if obs_dim is None else obs_dim
     return TargetVelocityWrapper(env, velocity_layout(env_id), alive_bonus=alive_bonus, obs_dim=obs_dim, targets=targets,
-                                 max_tilt=max_tilt)
+                                 max_tilt=max_tilt, penalty_beta=penalty_beta)
 
 
 class _ExpertCheckpoint(SafeCheckpointCallback):
@@ -181,19 +216,29 @@ EXPERT_OBS_QUATERNION = slice(1, 5)
 
 def task_record(env: TargetVelocityWrapper, env_kwargs: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """What a stored transition's reward and termination depend on (kept with each checkpoint)."""
-    return {"alive_bonus": env.alive_bonus, "max_tilt": env.max_tilt, "env_kwargs": dict(env_kwargs or {})}
+    return {"alive_bonus": env.alive_bonus, "max_tilt": env.max_tilt, "env_kwargs": dict(env_kwargs or {}),
+            "penalty_beta": env.penalty_beta}
 
 
-def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, Any]) -> str:
+def _bonus_text(alive_bonus: Union[float, str]) -> str:
+    return alive_bonus if isinstance(alive_bonus, str) else f"{alive_bonus:.4f}"
+
+
+def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, Any], n_axes: int = 2) -> str:
     """Rewrite a replay buffer's stored transitions (in place) from the task ``before`` to ``after``
     (:func:`task_record`'s), so that a checkpoint continues under a changed task without relearning its
-    steps. Exact for the changes it accepts: the alive bonus is the same constant every step, so the
+    steps. Exact for the changes it accepts: the alive bonus is a constant per step of an episode (the
+    same for all, or the episode's target's, read off the observation's last ``n_axes`` entries), so the
     rewards shift by its change; a new or lower ``max_tilt`` marks as terminal every transition whose
     next state tilts further (its quaternion, :data:`EXPERT_OBS_QUATERNION`). Anything else (other env
-    kwargs, a looser ``max_tilt``) would need transitions the buffer does not hold: ``ValueError``.
+    kwargs or penalty beta, a looser ``max_tilt``) would need what the buffer does not hold: ``ValueError``.
 
     :return: one line saying what was rewritten.
     """
+    delta_before, delta_after = before.get("penalty_beta", 1.0), after.get("penalty_beta", 1.0)
+    if delta_before != delta_after:
+        raise ValueError(f"penalty_beta: the checkpoint trained with {delta_before}, asked {delta_after}; the penalty "
+                         "depends on the step's velocity, which the buffer does not hold: train a new expert")
     if before["env_kwargs"] != after["env_kwargs"]:
         raise ValueError(f"env_kwargs: the checkpoint trained with {before['env_kwargs']}, asked {after['env_kwargs']}; "
                          "a change of the env's termination cannot be relabelled: train a new expert")
@@ -202,11 +247,14 @@ def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, A
         raise ValueError(f"max_tilt: the checkpoint ended episodes beyond {old_tilt} degrees, asked {new_tilt}; "
                          "a looser limit needs the steps after those ends: train a new expert")
     n = buffer.buffer_size if buffer.full else buffer.pos
-    shift = float(after["alive_bonus"]) - float(before["alive_bonus"])
-    buffer.rewards[:n] += shift
+    targets = buffer.observations[:n, :, -n_axes:].reshape(-1, n_axes)
+    shift = (alive_bonuses(after["alive_bonus"], targets, delta_after)
+             - alive_bonuses(before["alive_bonus"], targets, delta_before)).reshape(n, -1)
+    buffer.rewards[:n] += shift.astype(buffer.rewards.dtype)
     said = [f"{n} transitions"]
-    if shift:
-        said.append(f"rewards shifted by {shift:+.4f} (alive bonus {before['alive_bonus']:.4f} -> {after['alive_bonus']:.4f})")
+    if np.any(shift):
+        said.append(f"rewards shifted by {shift.min():+.4f} to {shift.max():+.4f} "
+                    f"(alive bonus {_bonus_text(before['alive_bonus'])} -> {_bonus_text(after['alive_bonus'])})")
     if new_tilt is not None and new_tilt != old_tilt:
         tilted = tilt_degrees(buffer.next_observations[:n, :, EXPERT_OBS_QUATERNION]) > new_tilt
         newly = tilted & (buffer.dones[:n] == 0)
@@ -220,9 +268,9 @@ def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, A
 def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0, verbose: int = 0,
                  save_freq: int = 10_000, targets: Optional[np.ndarray] = None, alive_bonus: Union[float, str] = 1.0,
                  checkpoints: Optional[pathlib.Path] = None, env_kwargs: Optional[Dict[str, Any]] = None,
-                 max_tilt: Optional[float] = None, **sac_kwargs: Any) -> Tuple[SAC, float]:
+                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0, **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
-    task (``targets``, ``alive_bonus``, ``max_tilt``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
+    task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
     ``gym.make``, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
     checkpoint (model and replay buffer) every ``save_freq`` steps in ``checkpoints`` (default
     :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
@@ -236,7 +284,8 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     """
     out = with_suffix(out, "zip")
     folder = checkpoint_folder(out) if checkpoints is None else pathlib.Path(checkpoints)
-    task_env = make_task_env(env_id, targets=targets, alive_bonus=alive_bonus, max_tilt=max_tilt, **(env_kwargs or {}))
+    task_env = make_task_env(env_id, targets=targets, alive_bonus=alive_bonus, max_tilt=max_tilt, penalty_beta=penalty_beta,
+                             **(env_kwargs or {}))
     task = task_record(task_env, env_kwargs)
     env = Monitor(task_env)
     progress_file = folder / "progress.json"
@@ -251,7 +300,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         if buffer.is_file():
             model.load_replay_buffer(buffer)
             if before != task:
-                said = retask_replay_buffer(model.replay_buffer, before, task)
+                said = retask_replay_buffer(model.replay_buffer, before, task, n_axes=len(task_env.layout.info_keys))
                 if verbose:
                     print(f"expert: the task changed since {newest.name}: {said}")
         else:
@@ -649,7 +698,10 @@ def build_parser() -> argparse.ArgumentParser:
                          help="free-root robots: also end an episode when the torso tilts more than this many degrees "
                               "from the vertical (90: on its side or back, where an Ant cannot get up)")
     train_p.add_argument("--alive-bonus", default="1", help="reward per step alive, or 'auto': 1 + the largest Huber "
-                         "penalty of standing still, so that falling never pays")
+                         "penalty of standing still, so that falling never pays, or 'per-target': 1 + that penalty "
+                         "on the episode's own target, so that standing still earns exactly 1 on every target")
+    train_p.add_argument("--penalty-beta", type=float, default=1.0,
+                         help="m/s where the tracking penalty turns from quadratic to linear (small: about |v* - v|)")
     collect_p.add_argument("--model", type=pathlib.Path, required=True, help="expert .zip from 'train'")
     collect_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="target-state .npz")
     collect_p.add_argument("--states-per-target", type=int, default=STATES_PER_TARGET)
@@ -675,9 +727,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.max_speed is not None and not args.rotate:
             parser.error("--max-speed: only with --rotate")
         try:
-            alive_bonus: Union[float, str] = "auto" if args.alive_bonus == "auto" else float(args.alive_bonus)
+            alive_bonus: Union[float, str] = args.alive_bonus if args.alive_bonus in ALIVE_BONUS_RULES else float(args.alive_bonus)
         except ValueError:
-            parser.error(f"--alive-bonus: {args.alive_bonus!r} is neither a number nor 'auto'")
+            parser.error(f"--alive-bonus: {args.alive_bonus!r} is neither a number nor one of {', '.join(ALIVE_BONUS_RULES)}")
+        if not args.penalty_beta > 0:
+            parser.error(f"--penalty-beta: {args.penalty_beta:g}; allowed: a positive speed (m/s)")
         targets = speeds_along_x(args.max_speed) if args.rotate else None
         env_kwargs = {"terminate_when_unhealthy": False} if args.no_termination else {}
         if env_kwargs and not hasattr(gym.make(args.env).unwrapped, "_terminate_when_unhealthy"):
@@ -689,13 +743,14 @@ def main(argv: Optional[List[str]] = None) -> int:
         model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
                                       checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
+                                      penalty_beta=args.penalty_beta,
                                       learning_starts=args.learning_starts)
         task = model.get_env()  # what it trained on, for the record
         assert task is not None
         meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
                 "expert_obs_dim": _model_obs_dim(args.env, model), "rotate": bool(args.rotate),
-                "train_env_kwargs": env_kwargs, "max_tilt": args.max_tilt,
+                "train_env_kwargs": env_kwargs, "max_tilt": args.max_tilt, "penalty_beta": args.penalty_beta,
                 "train_targets": task.get_attr("targets")[0].tolist(), "alive_bonus": task.get_attr("alive_bonus")[0]}
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
@@ -723,6 +778,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                   "one SAC policy conditioned on the target speed along +x (the grid's 2-D speeds); its steady-gait "
                   "states turned about the vertical axis to each target's direction (sb3_vgcrl.envs.rotation)",
         "expert_train_targets": budget.get("train_targets"), "expert_alive_bonus": budget.get("alive_bonus"),
+        "expert_penalty_beta": budget.get("penalty_beta"),
         "expert_train_env_kwargs": budget.get("train_env_kwargs"), "expert_max_tilt": budget.get("max_tilt"),
         "expert_env_id": budget.get("env_id"), "expert_obs_dim": budget.get("expert_obs_dim"),
         "expert_budget_timesteps": budget.get("n_timesteps"), "expert_train_seconds": budget.get("seconds"),

@@ -17,6 +17,7 @@ from sb3_vgcrl.experts import (
     TOLERANCES,
     VELOCITY_LAYOUTS,
     TargetStates,
+    alive_bonuses,
     available_target_states,
     checkpoint_folder,
     collect_target_states,
@@ -26,6 +27,7 @@ from sb3_vgcrl.experts import (
     reference_rollouts,
     retask_replay_buffer,
     save_target_states,
+    smooth_l1,
     speeds_along_x,
     state_velocity_errors,
     target_states_for,
@@ -341,7 +343,8 @@ def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_pa
 @pytest.mark.parametrize("flags, message", [
     (["--env", "HalfCheetah-v4", "--rotate"], "--rotate: HalfCheetah-v4 has 1 velocity axis"),
     (["--env", "Ant-v4", "--max-speed", "1"], "--max-speed: only with --rotate"),
-    (["--env", "Ant-v4", "--alive-bonus", "lots"], "--alive-bonus: 'lots' is neither a number nor 'auto'"),
+    (["--env", "Ant-v4", "--alive-bonus", "lots"], "--alive-bonus: 'lots' is neither a number nor one of auto, per-target"),
+    (["--env", "Ant-v4", "--penalty-beta", "0"], "--penalty-beta: 0; allowed: a positive speed (m/s)"),
     (["--env", "HalfCheetah-v4", "--no-termination"], "--no-termination: HalfCheetah-v4 has no termination on falling"),
     (["--env", "HalfCheetah-v4", "--max-tilt", "90"], "--max-tilt: HalfCheetah-v4's robot has no free root joint"),
     (["--env", "Ant-v4", "--max-tilt", "0"], "--max-tilt: 0 degrees; allowed: more than 0, at most 180"),
@@ -398,13 +401,49 @@ def test_a_changed_task_rewrites_the_stored_transitions():
     said = retask_replay_buffer(buffer, before, {"alive_bonus": 3.5, "max_tilt": 90.0, "env_kwargs": {}})
     np.testing.assert_allclose(buffer.rewards[:4, 0], [2.5, 3.5, 4.5, 5.5])
     np.testing.assert_array_equal(buffer.dones[:4, 0], [0, 0, 1, 1])
-    assert said == "4 transitions; rewards shifted by +2.5000 (alive bonus 1.0000 -> 3.5000); 1 whose next state tilts over 90 degrees made terminal"
+    assert said == ("4 transitions; rewards shifted by +2.5000 to +2.5000 (alive bonus 1.0000 -> 3.5000); "
+                    "1 whose next state tilts over 90 degrees made terminal")
     for after, field in [({"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {"terminate_when_unhealthy": False}}, "env_kwargs"),
                          ({"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {}}, "max_tilt")]:
         with pytest.raises(ValueError, match=f"^{field}: the checkpoint"):
             retask_replay_buffer(buffer, {"alive_bonus": 1.0, "max_tilt": 90.0, "env_kwargs": {}} if field == "max_tilt" else before,
                                  after)
     np.testing.assert_allclose(buffer.rewards[:4, 0], [2.5, 3.5, 4.5, 5.5]), "a refused change leaves the buffer as it was"
+    with pytest.raises(ValueError, match="^penalty_beta: the checkpoint trained with 1.0, asked 0.1"):
+        retask_replay_buffer(buffer, before, {**before, "penalty_beta": 0.1})
+
+
+def test_a_per_target_bonus_pays_exactly_one_for_standing_still_on_every_target():
+    env = make_task_env("Ant-v4", targets=speeds_along_x(), alive_bonus="per-target", penalty_beta=0.1)
+    assert env.alive_bonus == "per-target"
+    for target in env.targets:
+        env.reset(seed=0, options={"target_velocity": target})
+        _, reward, _, _, info = env.step(np.zeros(8))
+        # standing still earns exactly 1: the reward is the bonus less the penalty of the step's own velocity
+        bonus = 1.0 + smooth_l1(target, 0.1).sum()
+        assert bonus == pytest.approx(alive_bonuses("per-target", target[None], 0.1)[0])
+        np.testing.assert_allclose(reward, bonus - smooth_l1(info["velocity_error"], 0.1).sum(), atol=1e-6)
+    # smooth L1 with beta 0.1: |x| - 0.05 above 0.1 m/s
+    np.testing.assert_allclose(alive_bonuses("per-target", np.array([[0.0, 0.0], [0.5, 0.0], [2.0, 2.0]]), 0.1),
+                               [1.0, 1.45, 1.0 + 2 * 1.95])
+    np.testing.assert_allclose(smooth_l1(np.array([-3.0, 0.05, 0.5]), 1.0), huber(np.array([-3.0, 0.05, 0.5])))
+    np.testing.assert_allclose(alive_bonuses(3.0, np.zeros((2, 2))), [3.0, 3.0])
+    with pytest.raises(ValueError, match="alive_bonus='lots': a number or one of auto, per-target"):
+        make_task_env("Ant-v4", alive_bonus="lots")
+
+
+def test_a_changed_per_target_bonus_shifts_each_transition_by_its_own_target():
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    env = make_task_env("Ant-v4", targets=speeds_along_x())
+    buffer = ReplayBuffer(10, env.observation_space, env.action_space, device="cpu")
+    for speed in (0.0, 0.5, 2.0):
+        obs = np.zeros(env.observation_space.shape, dtype=np.float32)
+        obs[-2:] = (speed, 0.0)  # the target, the observation's last entries
+        buffer.add(obs, obs, np.zeros(8), np.array([0.0]), np.array([False]), [{"TimeLimit.truncated": False}])
+    task = {"alive_bonus": 3.33, "max_tilt": None, "env_kwargs": {}, "penalty_beta": 1.0}
+    retask_replay_buffer(buffer, task, {**task, "alive_bonus": "per-target"}, n_axes=2)
+    np.testing.assert_allclose(buffer.rewards[:3, 0], [1.0 - 3.33, 1.125 - 3.33, 2.5 - 3.33], rtol=1e-6)  # 1 + 2 - 1/2
 
 
 def test_an_expert_continued_under_a_new_alive_bonus_relabels_its_buffer(tmp_path):
@@ -412,7 +451,8 @@ def test_an_expert_continued_under_a_new_alive_bonus_relabels_its_buffer(tmp_pat
                   env_kwargs={"terminate_when_unhealthy": False}, checkpoints=tmp_path / "checkpoints")
     first, _ = train_expert("Ant-v4", 40, tmp_path / "expert.zip", alive_bonus=1.0, **kwargs)
     progress = json.loads((tmp_path / "checkpoints" / "progress.json").read_text())
-    assert progress["task"] == {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {"terminate_when_unhealthy": False}}
+    assert progress["task"] == {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {"terminate_when_unhealthy": False},
+                                "penalty_beta": 1.0}
     second, _ = train_expert("Ant-v4", 50, tmp_path / "expert.zip", alive_bonus=4.0, max_tilt=90.0, **kwargs)
     np.testing.assert_allclose(second.replay_buffer.rewards[:40], first.replay_buffer.rewards[:40] + 3.0, rtol=1e-6)
     assert json.loads((tmp_path / "checkpoints" / "progress.json").read_text())["task"]["max_tilt"] == 90.0
