@@ -11,7 +11,7 @@
 # Two cores: run `... HalfCheetah Humanoid` and `... Ant` side by side (one torch thread each).
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
-declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-600000} [Humanoid]=${STEPS_Humanoid:-600000})
+declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-600000} [Humanoid]=${STEPS_Humanoid:-1000000})
 # HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
 # speeds up to 1.5 m/s (the 25 targets of {-1, -0.5, 0, 0.5, 1}^2), rotated.
 # Ant trains without the env's termination on its height (with it, its expert learned to stand still on every

@@ -9,6 +9,7 @@ and how well the expert tracked each target::
     python -m sb3_vgcrl.experts train   --env HalfCheetah-v4 -n 50000 -o experts/HalfCheetah-v4.zip
     python -m sb3_vgcrl.experts collect --env HalfCheetah-v4 --model experts/HalfCheetah-v4.zip \\
         -o sb3_vgcrl/data/target_states_HalfCheetah-v4.npz
+    python -m sb3_vgcrl.experts probe --env Ant-v4 --checkpoints benchmarks/results/experts/checkpoints/Ant-v4 --rotate
 
 ``load_target_states("HalfCheetah-v4")`` loads a set shipped in the package.
 """
@@ -544,6 +545,31 @@ def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_ste
             "reference_expert_lengths": np.array([len(o) for o, _ in expert], dtype=np.int64)}
 
 
+def probe_expert(env_id: str, model: Any, targets: np.ndarray, episode_steps: int = 1000, seed: int = 0,
+                 env_kwargs: Optional[Dict[str, Any]] = None, max_tilt: Optional[float] = None) -> List[Dict[str, Any]]:
+    """Where an expert stands: one deterministic episode per asked velocity ``targets`` ``(k, axes)`` in
+    its training env (``env_kwargs``, ``max_tilt``), as ``collect`` rolls it out but without turning or
+    keeping anything.
+
+    :return: per target: ``steps``, ``fell`` (ended by a termination), ``mean_velocity_error`` (mean
+        ``|v - v*|`` per axis of the info velocity over the episode's second half, m/s) and ``within_tolerance``
+        (the share of those steps whose observation's velocity is within :data:`TOLERANCES` of the target).
+    """
+    layout = velocity_layout(env_id)
+    env = _expert_env(env_id, model, False, max_tilt, max_episode_steps=episode_steps, **(env_kwargs or {}))
+    tolerance = TOLERANCES[len(layout.info_keys)]
+    rows = []
+    for target in np.asarray(targets, dtype=np.float32):
+        trace, fell = _episode(env, model, target, seed)
+        steady = trace[len(trace) // 2:]
+        errors = state_velocity_errors(np.array([s.observation for s in steady], dtype=np.float32),
+                                       np.tile(target, (len(steady), 1)), layout.obs_indices)
+        rows.append({"target": target.tolist(), "steps": len(trace), "fell": fell,
+                     "mean_velocity_error": np.mean([s.velocity_error for s in steady], axis=0).round(3).tolist(),
+                     "within_tolerance": round(float(np.mean(errors <= tolerance)), 3)})
+    return rows
+
+
 def save_target_states(path: pathlib.Path, env_id: str, data: Dict[str, Any], metadata: Dict[str, Any]) -> None:
     """Write a versioned set (compressed): arrays plus ``metadata`` (JSON) with env id, layout, budget, errors."""
     layout = velocity_layout(env_id)
@@ -678,9 +704,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     train_p = sub.add_parser("train", help="train a velocity-conditioned expert with SB3 SAC")
     collect_p = sub.add_parser("collect", help="roll an expert out and save the target states")
-    for p in (train_p, collect_p):
+    probe_p = sub.add_parser("probe", help="one episode per training speed of an expert's newest checkpoint: "
+                                           "how long it stays up and how well it tracks")
+    for p in (train_p, collect_p, probe_p):
         p.add_argument("--env", required=True, choices=sorted(VELOCITY_LAYOUTS))
         p.add_argument("--seed", type=int, default=0)
+    probe_p.add_argument("--checkpoints", type=pathlib.Path, required=True, help="an expert's checkpoint folder")
+    probe_p.add_argument("--rotate", action="store_true", help="the expert trains with --rotate (its speeds along +x)")
+    probe_p.add_argument("--max-speed", type=float, default=None, help="with --rotate: its --max-speed")
+    probe_p.add_argument("--episode-steps", type=int, default=1000)
     train_p.add_argument("-n", "--n-timesteps", type=int, default=100_000)
     train_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="expert .zip")
     train_p.add_argument("--learning-starts", type=int, default=10_000)
@@ -755,6 +787,22 @@ def main(argv: Optional[List[str]] = None) -> int:
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
         print(f"expert: {args.out} ({args.n_timesteps} steps, {seconds:.0f} s)")
+        return 0
+    if args.command == "probe":
+        progress_file = args.checkpoints / "progress.json"
+        if not progress_file.is_file():
+            print(f"error: --checkpoints: no progress.json in {args.checkpoints}", file=sys.stderr)
+            return 2
+        progress = json.loads(progress_file.read_text())
+        recorded = progress.get("task") or {"env_kwargs": {}, "max_tilt": None}
+        model = SAC.load(args.checkpoints / progress["checkpoint"], device="cpu")
+        targets = speeds_along_x(args.max_speed) if args.rotate else target_velocities(len(velocity_layout(args.env).info_keys))
+        print(f"{progress['checkpoint']} ({progress['num_timesteps']} steps, {progress['seconds']:.0f} s), "
+              f"env kwargs {recorded['env_kwargs']}, max tilt {recorded['max_tilt']}:")
+        for row in probe_expert(args.env, model, targets, args.episode_steps, args.seed, recorded["env_kwargs"], recorded["max_tilt"]):
+            print(f"  v* {','.join(f'{v:.2f}' for v in row['target'])}: {row['steps']} steps"
+                  f"{' (fell)' if row['fell'] else ''}, mean |v - v*| {row['mean_velocity_error']} m/s, "
+                  f"{100 * row['within_tolerance']:.0f} % of the second half within tolerance")
         return 0
     if not args.model.is_file():
         print(f"error: --model: no file {args.model}", file=sys.stderr)

@@ -458,3 +458,20 @@ def test_an_expert_continued_under_a_new_alive_bonus_relabels_its_buffer(tmp_pat
     assert json.loads((tmp_path / "checkpoints" / "progress.json").read_text())["task"]["max_tilt"] == 90.0
     with pytest.raises(ValueError, match="^max_tilt: the checkpoint ended episodes beyond 90.0 degrees, asked None"):
         train_expert("Ant-v4", 60, tmp_path / "expert.zip", alive_bonus=4.0, **kwargs)
+
+
+def test_probe_reports_each_speed_of_the_newest_checkpoint(tmp_path, capsys):
+    from sb3_vgcrl.experts import main
+
+    folder = tmp_path / "checkpoints"
+    train_expert("Ant-v4", 40, tmp_path / "expert.zip", learning_starts=30, batch_size=16, policy_kwargs=dict(net_arch=[16]),
+                 save_freq=40, checkpoints=folder, targets=speeds_along_x(1.0), max_tilt=90.0,
+                 env_kwargs={"terminate_when_unhealthy": False})
+    assert main(["probe", "--env", "Ant-v4", "--checkpoints", str(folder), "--rotate", "--max-speed", "1",
+                 "--episode-steps", "20"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("rl_model_40_steps.zip (40 steps") and "max tilt 90.0" in lines[0]
+    assert [line.split(":")[0].strip() for line in lines[1:]] == ["v* 0.00,0.00", "v* 0.50,0.00", "v* 0.71,0.00", "v* 1.00,0.00"]
+    assert all("20 steps" in line or "(fell)" in line for line in lines[1:])
+    assert main(["probe", "--env", "Ant-v4", "--checkpoints", str(tmp_path)]) == 2
+    assert "no progress.json" in capsys.readouterr().err
