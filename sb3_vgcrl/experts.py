@@ -297,7 +297,8 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         model = LeanSAC.load(newest, env=env, device="cpu")
         step = checkpoint_step(newest)
         buffer = folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl"
-        before = progress.get("task") or task  # checkpoints before the task was recorded: the asked one
+        # checkpoints before the task was recorded: the asked one; before a field was recorded: its default
+        before = {"penalty_beta": 1.0, **progress["task"]} if progress.get("task") else task
         if buffer.is_file():
             model.load_replay_buffer(buffer)
             if before != task:
