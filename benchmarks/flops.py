@@ -28,7 +28,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
-from throughput import build  # noqa: E402
+from throughput import add_model_arguments, build  # noqa: E402
 
 
 def update_flops(kind: str, args: argparse.Namespace, steps: int = 5) -> Dict[str, float]:
@@ -57,16 +57,7 @@ def best_matmul_gflops(batch: int = 256, width: int = 256, repeats: int = 2000) 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="HalfCheetah-v4")
-    parser.add_argument("--warmup", type=int, default=1100)
-    parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--buffer-size", type=int, default=1_000_000)
-    parser.add_argument("--goal-indices", type=int, nargs="+", default=[0, 8])
-    parser.add_argument("--std", default="learned", choices=["fixed", "learned", "full"])
-    parser.add_argument("--spectral-norm", type=float, default=0.0)
-    parser.add_argument("--disc-batch-size", type=int, default=None)
-    parser.add_argument("--step-reward", default="episode", choices=["episode", "step", "off"])
-    parser.add_argument("--max-episode-steps", type=int, default=None)
+    add_model_arguments(parser)
     parser.add_argument("--throughput", type=pathlib.Path, default=None,
                         help="a throughput.py result of the same settings, for the ratio bound")
     parser.add_argument("--out", type=pathlib.Path, default=None)

@@ -107,13 +107,10 @@ def measure(args: argparse.Namespace, seed: int):
     return {kind: (steps / elapsed[kind], {k: 1e3 * v / steps for k, v in totals[kind].items()}) for kind in KINDS}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    """The settings :func:`build` reads (env, warm-up, buffer, q), shared by the benchmarks built on it."""
     parser.add_argument("--env", default="HalfCheetah-v4")
-    parser.add_argument("--steps", type=int, default=2000, help="timed env steps per model and repeat (one SAC gradient step each)")
-    parser.add_argument("--chunk", type=int, default=250, help="env steps per turn when the two models alternate")
     parser.add_argument("--warmup", type=int, default=1100, help="learning_starts: untimed random steps")
-    parser.add_argument("--repeats", type=int, default=3, help="fresh pairs of models (seeds 0, 1, ...)")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--goal-indices", type=int, nargs="+", default=[0, 8],
@@ -125,6 +122,14 @@ def main() -> None:
     parser.add_argument("--step-reward", default="episode", choices=["episode", "step", "off"],
                         help="what VGCRL's env reports as reward (LatentGoalWrapper's step_reward)")
     parser.add_argument("--max-episode-steps", type=int, default=None, help="episode length (default: the env's, 1000)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_model_arguments(parser)
+    parser.add_argument("--steps", type=int, default=2000, help="timed env steps per model and repeat (one SAC gradient step each)")
+    parser.add_argument("--chunk", type=int, default=250, help="env steps per turn when the two models alternate")
+    parser.add_argument("--repeats", type=int, default=3, help="fresh pairs of models (seeds 0, 1, ...)")
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's, one per core)")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="write the result as JSON here")
     args = parser.parse_args()

@@ -30,7 +30,7 @@ import torch.nn.functional as F
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
 from stable_baselines3.common.utils import polyak_update  # noqa: E402
-from throughput import build  # noqa: E402
+from throughput import add_model_arguments, build  # noqa: E402
 
 from sb3_vgcrl import VGCRLSAC, lean_sac  # noqa: E402
 
@@ -170,18 +170,10 @@ def measure(args: argparse.Namespace, seed: int) -> Dict[str, Dict[str, float]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="HalfCheetah-v4")
+    add_model_arguments(parser)
     parser.add_argument("--steps", type=int, default=600, help="timed gradient steps per update and repeat")
     parser.add_argument("--chunk", type=int, default=50, help="gradient steps per turn when the two updates alternate")
-    parser.add_argument("--warmup", type=int, default=1100)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--batch-size", type=int, default=256)
-    parser.add_argument("--buffer-size", type=int, default=1_000_000)
-    parser.add_argument("--goal-indices", type=int, nargs="+", default=[0, 8])
-    parser.add_argument("--std", default="learned", choices=["fixed", "learned", "full"])
-    parser.add_argument("--spectral-norm", type=float, default=0.0)
-    parser.add_argument("--disc-batch-size", type=int, default=None)
-    parser.add_argument("--step-reward", default="episode", choices=["episode", "step", "off"])
     parser.add_argument("--out", type=pathlib.Path, default=None)
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
