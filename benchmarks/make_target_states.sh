@@ -11,7 +11,7 @@
 # Two cores: run `... HalfCheetah Humanoid` and `... Ant` side by side (one torch thread each).
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
-declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-600000} [Humanoid]=${STEPS_Humanoid:-1000000})
+declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-1000000} [Humanoid]=${STEPS_Humanoid:-1000000})
 # HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
 # speeds up to 1.5 m/s (the 25 targets of {-1, -0.5, 0, 0.5, 1}^2), rotated.
 # Ant trains without the env's termination on its height (with it, its expert learned to stand still on every
@@ -19,10 +19,13 @@ declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-
 # 1 m/s, flipped onto its back within 50-500 steps and stayed there at no cost, 230k steps), earns exactly 1 per
 # step for standing still on every target (--alive-bonus per-target) and pays about |v* - v| (--penalty-beta 0.1):
 # with one bonus of 3.33 for all targets and Huber's v*^2/2, tracking a slow target gained little against the
-# risk of a fall, and at 390k steps (130k of them with the tilt limit) it stood still on every speed.
+# risk of a fall, and at 390k steps (130k of them with the tilt limit) it stood still on every speed. From 290k
+# steps of that fresh start on it also pays the env's control cost (--ctrl-cost env, 0.5 sum a^2; its buffer
+# rewritten): at 280k it again stood still on every speed, and fell within 50-170 steps whenever it tried to
+# move (full-torque actions).
 # Humanoid's alive bonus is 5, its env's own healthy reward (with 'auto', 1.91, it still fell after 85-272 steps at
 # 410k; from 440k on, its replay buffer rewritten for the new bonus by experts.retask_replay_buffer).
-declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus per-target --penalty-beta 0.1 --no-termination --max-tilt 90"
+declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus per-target --penalty-beta 0.1 --ctrl-cost env --no-termination --max-tilt 90"
                  [Humanoid]="--rotate --max-speed 1.5 --alive-bonus 5")
 robots=("${@:-HalfCheetah Ant Humanoid}")
 mkdir -p experts benchmarks/results/experts

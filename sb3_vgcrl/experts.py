@@ -111,6 +111,9 @@ class TargetVelocityWrapper(gym.Wrapper):
     ``penalty_beta`` (m/s, decision, default 1): below it the penalty is quadratic, above it ``|x| - beta/2``;
     a small beta makes it about ``|v_target - v|``, whose gain from standing to tracking a slow target is
     about ``|v_target|`` rather than ``v_target^2 / 2`` (0.125 at 0.5 m/s).
+    ``ctrl_cost`` (decision, default 0): a control cost ``w sum(action^2)`` subtracted from the reward, a
+    weight or ``"env"`` for the env's own (Ant-v4 0.5, Humanoid-v4 0.1): without it SAC's high-entropy
+    actions are full torques, which flip an Ant within 50-150 steps of trying to move.
     ``max_tilt`` (degrees, free-root robots; decision, default None: off) also ends the episode when
     the root's z axis tilts further than that from the vertical: an Ant on its back cannot get up, and
     without this its reward there equals standing still on its feet (measured: a 230k-step Ant expert
@@ -120,8 +123,12 @@ class TargetVelocityWrapper(gym.Wrapper):
 
     def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: Union[float, str] = 1.0,
                  obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
-                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0):
+                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0):
         super().__init__(env)
+        if ctrl_cost == "env" and not hasattr(env.unwrapped, "_ctrl_cost_weight"):
+            raise ValueError("ctrl_cost='env': the env has no control cost weight of its own")
+        #: w of the control cost w sum(action^2)
+        self.ctrl_cost_weight = float(env.unwrapped._ctrl_cost_weight if ctrl_cost == "env" else ctrl_cost)  # type: ignore[attr-defined]
         if max_tilt is not None and not has_free_root(env):
             raise ValueError(f"max_tilt={max_tilt}: the env has no free root joint whose tilt it could read")
         self.max_tilt = None if max_tilt is None else float(max_tilt)
@@ -166,6 +173,8 @@ class TargetVelocityWrapper(gym.Wrapper):
         info["velocity_error"] = np.abs(self.target - velocity)
         info["observation"] = obs
         reward = self._bonus - float(smooth_l1(self.target - velocity, self.penalty_beta).sum())
+        if self.ctrl_cost_weight:
+            reward -= self.ctrl_cost_weight * float(np.sum(np.square(action)))
         if self.max_tilt is not None:
             info["tilt_deg"] = float(tilt_degrees(self.env.unwrapped.data.qpos[3:7]))  # type: ignore[attr-defined]
             terminated = terminated or info["tilt_deg"] > self.max_tilt
@@ -174,14 +183,14 @@ class TargetVelocityWrapper(gym.Wrapper):
 
 def make_task_env(env_id: str, obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
                   alive_bonus: Union[float, str] = 1.0, max_tilt: Optional[float] = None, penalty_beta: float = 1.0,
-                  **kwargs: Any) -> TargetVelocityWrapper:
+                  ctrl_cost: Union[float, str] = 0.0, **kwargs: Any) -> TargetVelocityWrapper:
     """The task on ``gym.make(env_id, **kwargs)``; the expert reads ``obs_dim`` entries (by default
     :func:`expert_obs_dim`'s prefix) and is asked for ``targets`` (default: the paper's grid)."""
     env = gym.make(env_id, **kwargs)
     assert env.observation_space.shape is not None
     obs_dim = expert_obs_dim(env_id, env.observation_space.shape[0]) if obs_dim is None else obs_dim
     return TargetVelocityWrapper(env, velocity_layout(env_id), alive_bonus=alive_bonus, obs_dim=obs_dim, targets=targets,
-                                 max_tilt=max_tilt, penalty_beta=penalty_beta)
+                                 max_tilt=max_tilt, penalty_beta=penalty_beta, ctrl_cost=ctrl_cost)
 
 
 class _ExpertCheckpoint(SafeCheckpointCallback):
@@ -218,19 +227,26 @@ EXPERT_OBS_QUATERNION = slice(1, 5)
 def task_record(env: TargetVelocityWrapper, env_kwargs: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """What a stored transition's reward and termination depend on (kept with each checkpoint)."""
     return {"alive_bonus": env.alive_bonus, "max_tilt": env.max_tilt, "env_kwargs": dict(env_kwargs or {}),
-            "penalty_beta": env.penalty_beta}
+            "penalty_beta": env.penalty_beta, "ctrl_cost_weight": env.ctrl_cost_weight}
+
+
+#: what a task recorded before a field was added meant by it
+TASK_DEFAULTS = {"penalty_beta": 1.0, "ctrl_cost_weight": 0.0}
 
 
 def _bonus_text(alive_bonus: Union[float, str]) -> str:
     return alive_bonus if isinstance(alive_bonus, str) else f"{alive_bonus:.4f}"
 
 
-def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, Any], n_axes: int = 2) -> str:
+def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, Any], n_axes: int = 2,
+                         action_space: Optional[spaces.Box] = None) -> str:
     """Rewrite a replay buffer's stored transitions (in place) from the task ``before`` to ``after``
     (:func:`task_record`'s), so that a checkpoint continues under a changed task without relearning its
     steps. Exact for the changes it accepts: the alive bonus is a constant per step of an episode (the
     same for all, or the episode's target's, read off the observation's last ``n_axes`` entries), so the
-    rewards shift by its change; a new or lower ``max_tilt`` marks as terminal every transition whose
+    rewards shift by its change; a changed control cost weight shifts each by ``-dw sum(a^2)`` of its env
+    action (``action_space`` unscales the stored action, as SAC stores it in [-1, 1]; None: stored as is);
+    a new or lower ``max_tilt`` marks as terminal every transition whose
     next state tilts further (its quaternion, :data:`EXPERT_OBS_QUATERNION`). Anything else (other env
     kwargs or penalty beta, a looser ``max_tilt``) would need what the buffer does not hold: ``ValueError``.
 
@@ -251,11 +267,18 @@ def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, A
     targets = buffer.observations[:n, :, -n_axes:].reshape(-1, n_axes)
     shift = (alive_bonuses(after["alive_bonus"], targets, delta_after)
              - alive_bonuses(before["alive_bonus"], targets, delta_before)).reshape(n, -1)
-    buffer.rewards[:n] += shift.astype(buffer.rewards.dtype)
     said = [f"{n} transitions"]
     if np.any(shift):
         said.append(f"rewards shifted by {shift.min():+.4f} to {shift.max():+.4f} "
                     f"(alive bonus {_bonus_text(before['alive_bonus'])} -> {_bonus_text(after['alive_bonus'])})")
+    ctrl_change = float(after.get("ctrl_cost_weight", 0.0)) - float(before.get("ctrl_cost_weight", 0.0))
+    if ctrl_change:
+        actions = buffer.actions[:n].astype(np.float64)
+        if action_space is not None:  # SAC stores actions scaled to [-1, 1]
+            actions = action_space.low + 0.5 * (actions + 1.0) * (action_space.high - action_space.low)
+        shift = shift - ctrl_change * np.square(actions).sum(axis=-1)
+        said.append(f"control cost weight {before.get('ctrl_cost_weight', 0.0):g} -> {after['ctrl_cost_weight']:g}")
+    buffer.rewards[:n] += shift.astype(buffer.rewards.dtype)
     if new_tilt is not None and new_tilt != old_tilt:
         tilted = tilt_degrees(buffer.next_observations[:n, :, EXPERT_OBS_QUATERNION]) > new_tilt
         newly = tilted & (buffer.dones[:n] == 0)
@@ -269,16 +292,17 @@ def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, A
 def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0, verbose: int = 0,
                  save_freq: int = 10_000, targets: Optional[np.ndarray] = None, alive_bonus: Union[float, str] = 1.0,
                  checkpoints: Optional[pathlib.Path] = None, env_kwargs: Optional[Dict[str, Any]] = None,
-                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0, **sac_kwargs: Any) -> Tuple[SAC, float]:
+                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0,
+                 **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
-    task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
+    task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``, ``ctrl_cost``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
     ``gym.make``, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
     checkpoint (model and replay buffer) every ``save_freq`` steps in ``checkpoints`` (default
     :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
     ``n_timesteps`` in all (``sac_kwargs`` then apply only to a new model). A checkpoint without its
     replay buffer (one committed without it, which is as large as the filled buffer) continues after
     ``learning_starts`` steps of the loaded policy refill the buffer, without updates (they count as steps).
-    A checkpoint made under another alive bonus or a looser ``max_tilt`` continues with its buffer
+    A checkpoint made under another alive bonus, control cost or a looser ``max_tilt`` continues with its buffer
     rewritten for the new task (:func:`retask_replay_buffer`).
 
     :return: the model and the training seconds over all calls.
@@ -286,7 +310,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     out = with_suffix(out, "zip")
     folder = checkpoint_folder(out) if checkpoints is None else pathlib.Path(checkpoints)
     task_env = make_task_env(env_id, targets=targets, alive_bonus=alive_bonus, max_tilt=max_tilt, penalty_beta=penalty_beta,
-                             **(env_kwargs or {}))
+                             ctrl_cost=ctrl_cost, **(env_kwargs or {}))
     task = task_record(task_env, env_kwargs)
     env = Monitor(task_env)
     progress_file = folder / "progress.json"
@@ -298,11 +322,12 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         step = checkpoint_step(newest)
         buffer = folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{step}_steps.pkl"
         # checkpoints before the task was recorded: the asked one; before a field was recorded: its default
-        before = {"penalty_beta": 1.0, **progress["task"]} if progress.get("task") else task
+        before = {**TASK_DEFAULTS, **progress["task"]} if progress.get("task") else task
         if buffer.is_file():
             model.load_replay_buffer(buffer)
             if before != task:
-                said = retask_replay_buffer(model.replay_buffer, before, task, n_axes=len(task_env.layout.info_keys))
+                said = retask_replay_buffer(model.replay_buffer, before, task, n_axes=len(task_env.layout.info_keys),
+                                            action_space=task_env.action_space)  # type: ignore[arg-type]
                 if verbose:
                     print(f"expert: the task changed since {newest.name}: {said}")
         else:
@@ -735,6 +760,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "on the episode's own target, so that standing still earns exactly 1 on every target")
     train_p.add_argument("--penalty-beta", type=float, default=1.0,
                          help="m/s where the tracking penalty turns from quadratic to linear (small: about |v* - v|)")
+    train_p.add_argument("--ctrl-cost", default="0", help="weight w of a control cost w sum(action^2) in the reward, "
+                         "or 'env': the env's own weight (Ant-v4 0.5)")
     collect_p.add_argument("--model", type=pathlib.Path, required=True, help="expert .zip from 'train'")
     collect_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="target-state .npz")
     collect_p.add_argument("--states-per-target", type=int, default=STATES_PER_TARGET)
@@ -765,6 +792,14 @@ def main(argv: Optional[List[str]] = None) -> int:
             parser.error(f"--alive-bonus: {args.alive_bonus!r} is neither a number nor one of {', '.join(ALIVE_BONUS_RULES)}")
         if not args.penalty_beta > 0:
             parser.error(f"--penalty-beta: {args.penalty_beta:g}; allowed: a positive speed (m/s)")
+        try:
+            ctrl_cost: Union[float, str] = "env" if args.ctrl_cost == "env" else float(args.ctrl_cost)
+        except ValueError:
+            ctrl_cost = -1.0
+        if ctrl_cost == "env" and not hasattr(gym.make(args.env).unwrapped, "_ctrl_cost_weight"):
+            parser.error(f"--ctrl-cost env: {args.env} has no control cost weight of its own")
+        if not (ctrl_cost == "env" or float(ctrl_cost) >= 0):
+            parser.error(f"--ctrl-cost: {args.ctrl_cost!r}; allowed: a weight >= 0 or 'env'")
         targets = speeds_along_x(args.max_speed) if args.rotate else None
         env_kwargs = {"terminate_when_unhealthy": False} if args.no_termination else {}
         if env_kwargs and not hasattr(gym.make(args.env).unwrapped, "_terminate_when_unhealthy"):
@@ -776,7 +811,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
                                       checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
-                                      penalty_beta=args.penalty_beta,
+                                      penalty_beta=args.penalty_beta, ctrl_cost=ctrl_cost,
                                       learning_starts=args.learning_starts)
         task = model.get_env()  # what it trained on, for the record
         assert task is not None
@@ -784,6 +819,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
                 "expert_obs_dim": _model_obs_dim(args.env, model), "rotate": bool(args.rotate),
                 "train_env_kwargs": env_kwargs, "max_tilt": args.max_tilt, "penalty_beta": args.penalty_beta,
+                "ctrl_cost_weight": task.get_attr("ctrl_cost_weight")[0],
                 "train_targets": task.get_attr("targets")[0].tolist(), "alive_bonus": task.get_attr("alive_bonus")[0]}
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")

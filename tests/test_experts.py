@@ -17,6 +17,7 @@ from sb3_vgcrl.experts import (
     TOLERANCES,
     VELOCITY_LAYOUTS,
     TargetStates,
+    TargetVelocityWrapper,
     alive_bonuses,
     available_target_states,
     checkpoint_folder,
@@ -348,6 +349,8 @@ def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_pa
     (["--env", "HalfCheetah-v4", "--no-termination"], "--no-termination: HalfCheetah-v4 has no termination on falling"),
     (["--env", "HalfCheetah-v4", "--max-tilt", "90"], "--max-tilt: HalfCheetah-v4's robot has no free root joint"),
     (["--env", "Ant-v4", "--max-tilt", "0"], "--max-tilt: 0 degrees; allowed: more than 0, at most 180"),
+    (["--env", "Ant-v4", "--ctrl-cost", "-1"], "--ctrl-cost: '-1'; allowed: a weight >= 0 or 'env'"),
+    (["--env", "Ant-v4", "--ctrl-cost", "lots"], "--ctrl-cost: 'lots'; allowed: a weight >= 0 or 'env'"),
 ])
 def test_bad_expert_flags_are_one_line_and_exit_2(tmp_path, flags, message):
     done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "train", "-n", "10", "-o", str(tmp_path / "e.zip"),
@@ -452,7 +455,7 @@ def test_an_expert_continued_under_a_new_alive_bonus_relabels_its_buffer(tmp_pat
     first, _ = train_expert("Ant-v4", 40, tmp_path / "expert.zip", alive_bonus=1.0, **kwargs)
     progress = json.loads((tmp_path / "checkpoints" / "progress.json").read_text())
     assert progress["task"] == {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {"terminate_when_unhealthy": False},
-                                "penalty_beta": 1.0}
+                                "penalty_beta": 1.0, "ctrl_cost_weight": 0.0}
     second, _ = train_expert("Ant-v4", 50, tmp_path / "expert.zip", alive_bonus=4.0, max_tilt=90.0, **kwargs)
     np.testing.assert_allclose(second.replay_buffer.rewards[:40], first.replay_buffer.rewards[:40] + 3.0, rtol=1e-6)
     assert json.loads((tmp_path / "checkpoints" / "progress.json").read_text())["task"]["max_tilt"] == 90.0
@@ -475,3 +478,29 @@ def test_probe_reports_each_speed_of_the_newest_checkpoint(tmp_path, capsys):
     assert all("20 steps" in line or "(fell)" in line for line in lines[1:])
     assert main(["probe", "--env", "Ant-v4", "--checkpoints", str(tmp_path)]) == 2
     assert "no progress.json" in capsys.readouterr().err
+
+
+def test_the_control_cost_is_the_envs_own_and_a_changed_one_rewrites_the_buffer():
+    from gymnasium import spaces
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    action = np.full(8, 0.5)
+    rewards = {}
+    for cost in (0.0, "env"):
+        env = make_task_env("Ant-v4", ctrl_cost=cost)
+        env.reset(seed=3, options={"target_velocity": np.array([1.0, 0.0])})
+        rewards[cost] = env.step(action)[1]
+        assert env.ctrl_cost_weight == (0.5 if cost == "env" else 0.0), "Ant-v4's own weight"
+    assert rewards[0.0] - rewards["env"] == pytest.approx(0.5 * 8 * 0.25), "the same step, less w sum(a^2)"
+    with pytest.raises(ValueError, match="ctrl_cost='env': the env has no control cost weight"):
+        TargetVelocityWrapper(gym.make("Pendulum-v1"), velocity_layout("HalfCheetah-v4"), ctrl_cost="env")
+    # a stored action 1.0 of a [-0.4, 0.4] box is the env action 0.4 (SAC stores actions scaled to [-1, 1])
+    box = spaces.Box(-0.4, 0.4, (2,), np.float32)
+    obs_space = spaces.Box(-np.inf, np.inf, (4,), np.float32)
+    buffer = ReplayBuffer(4, obs_space, box, device="cpu")
+    for stored in ([1.0, 0.0], [-1.0, 1.0]):
+        buffer.add(np.zeros(4), np.zeros(4), np.array(stored), np.array([0.0]), np.array([False]), [{}])
+    task = {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {}, "penalty_beta": 1.0, "ctrl_cost_weight": 0.0}
+    said = retask_replay_buffer(buffer, task, {**task, "ctrl_cost_weight": 0.1}, action_space=box)
+    np.testing.assert_allclose(buffer.rewards[:2, 0], [-0.1 * 0.16, -0.1 * 0.32], rtol=1e-5)
+    assert "control cost weight 0 -> 0.1" in said
