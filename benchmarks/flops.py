@@ -31,16 +31,15 @@ from _meta import run_metadata  # noqa: E402
 from throughput import add_model_arguments, build  # noqa: E402
 
 
-def update_flops(kind: str, args: argparse.Namespace, steps: int = 5) -> Dict[str, float]:
-    """Mean FLOPs per gradient step over ``steps`` steps, in total and per module family (torch's
-    counter names the module each product ran in)."""
+def update_flops(kind: str, args: argparse.Namespace, steps: int = 5) -> float:
+    """Mean matmul FLOPs per gradient step of ``kind``'s model over ``steps`` steps."""
     model = build(kind, args, seed=0)
     model.learn(args.warmup)  # random actions until learning_starts
     model.train(gradient_steps=1, batch_size=args.batch_size)  # first step: optimizer states made
     counter = FlopCounterMode(display=False)
     with counter:
         model.train(gradient_steps=steps, batch_size=args.batch_size)
-    return {"total": counter.get_total_flops() / steps}
+    return counter.get_total_flops() / steps
 
 
 def best_matmul_gflops(batch: int = 256, width: int = 256, repeats: int = 2000) -> float:
@@ -65,7 +64,7 @@ def main() -> None:
     warnings.filterwarnings("ignore")
     th.set_num_threads(1)
 
-    flops = {kind: update_flops(kind, args)["total"] for kind in ("sac", "vgcrl_sac")}
+    flops = {kind: update_flops(kind, args) for kind in ("sac", "vgcrl_sac")}
     gflops = best_matmul_gflops(args.batch_size)
     result: Dict[str, object] = {
         **run_metadata(), "torch_threads": 1, "settings": {k: str(v) if isinstance(v, pathlib.Path) else v
