@@ -151,18 +151,21 @@ class TargetVelocityWrapper(gym.Wrapper):
         self.observation_space = spaces.Box(np.concatenate([low, np.full(n_axes, -speed)]).astype(np.float32),
                                             np.concatenate([high, np.full(n_axes, speed)]).astype(np.float32),
                                             dtype=np.float32)
-        self.target = self.targets[0]
-        self._bonus = float(alive_bonuses(self.alive_bonus, self.target[None], self.penalty_beta)[0])
+        self._set_target(self.targets[0])
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         obs, info = self.env.reset(seed=seed, options=options)
         if options is not None and options.get("target_velocity") is not None:
-            self.target = np.asarray(options["target_velocity"], dtype=np.float32).reshape(len(self.layout.info_keys))
+            self._set_target(np.asarray(options["target_velocity"], dtype=np.float32).reshape(len(self.layout.info_keys)))
         else:
-            self.target = self.targets[self.np_random.integers(len(self.targets))]
-        self._bonus = float(alive_bonuses(self.alive_bonus, self.target[None], self.penalty_beta)[0])
+            self._set_target(self.targets[self.np_random.integers(len(self.targets))])
         info["observation"] = obs
         return self._obs(obs), info
+
+    def _set_target(self, target: np.ndarray) -> None:
+        """The episode's target ``(axes,)`` and its alive bonus, computed once per episode."""
+        self.target = target
+        self._bonus = float(alive_bonuses(self.alive_bonus, target[None], self.penalty_beta)[0])
 
     def _obs(self, obs: np.ndarray) -> np.ndarray:
         return np.concatenate([obs[: self.obs_dim], self.target]).astype(np.float32)
@@ -792,22 +795,26 @@ def main(argv: Optional[List[str]] = None) -> int:
             parser.error(f"--alive-bonus: {args.alive_bonus!r} is neither a number nor one of {', '.join(ALIVE_BONUS_RULES)}")
         if not args.penalty_beta > 0:
             parser.error(f"--penalty-beta: {args.penalty_beta:g}; allowed: a positive speed (m/s)")
-        try:
-            ctrl_cost: Union[float, str] = "env" if args.ctrl_cost == "env" else float(args.ctrl_cost)
-        except ValueError:
-            ctrl_cost = -1.0
-        if ctrl_cost == "env" and not hasattr(gym.make(args.env).unwrapped, "_ctrl_cost_weight"):
-            parser.error(f"--ctrl-cost env: {args.env} has no control cost weight of its own")
-        if not (ctrl_cost == "env" or float(ctrl_cost) >= 0):
-            parser.error(f"--ctrl-cost: {args.ctrl_cost!r}; allowed: a weight >= 0 or 'env'")
-        targets = speeds_along_x(args.max_speed) if args.rotate else None
-        env_kwargs = {"terminate_when_unhealthy": False} if args.no_termination else {}
-        if env_kwargs and not hasattr(gym.make(args.env).unwrapped, "_terminate_when_unhealthy"):
-            parser.error(f"--no-termination: {args.env} has no termination on falling to turn off")
+        ctrl_cost: Union[float, str] = args.ctrl_cost
+        if ctrl_cost != "env":
+            try:
+                ctrl_cost = float(args.ctrl_cost)
+            except ValueError:
+                ctrl_cost = float("nan")  # refused below
+            if not ctrl_cost >= 0:
+                parser.error(f"--ctrl-cost: {args.ctrl_cost!r}; allowed: a weight >= 0 or 'env'")
         if args.max_tilt is not None and not 0 < args.max_tilt <= 180:
             parser.error(f"--max-tilt: {args.max_tilt:g} degrees; allowed: more than 0, at most 180")
-        if args.max_tilt is not None and not has_free_root(gym.make(args.env)):
+        targets = speeds_along_x(args.max_speed) if args.rotate else None
+        env_kwargs = {"terminate_when_unhealthy": False} if args.no_termination else {}
+        robot = gym.make(args.env)  # what the flags below ask of the env, checked before any long work
+        if ctrl_cost == "env" and not hasattr(robot.unwrapped, "_ctrl_cost_weight"):
+            parser.error(f"--ctrl-cost env: {args.env} has no control cost weight of its own")
+        if env_kwargs and not hasattr(robot.unwrapped, "_terminate_when_unhealthy"):
+            parser.error(f"--no-termination: {args.env} has no termination on falling to turn off")
+        if args.max_tilt is not None and not has_free_root(robot):
             parser.error(f"--max-tilt: {args.env}'s robot has no free root joint whose tilt it could read")
+        robot.close()
         model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
                                       checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
