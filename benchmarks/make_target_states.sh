@@ -23,9 +23,14 @@ declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-
 # steps of that fresh start on it also pays the env's control cost (--ctrl-cost env, 0.5 sum a^2; its buffer
 # rewritten): at 280k it again stood still on every speed, and fell within 50-170 steps whenever it tried to
 # move (full-torque actions).
+# At 510k steps of that run the Ant still stood still on every speed (its checkpoint is in the history, at d78bd94).
+# Fresh start (sixth session): the speed in any direction (--speed-only; collect turns each state by its own velocity
+# onto its target's direction) under Ant-v4's own termination. With the per-target bonus and penalty beta 0.1 its
+# reward below the target speed is then Ant-v4's own (1 + speed - 0.5 sum a^2), a task SAC is known to learn, capped
+# at the target; the earlier runs also paid for every m/s of sideways drift.
 # Humanoid's alive bonus is 5, its env's own healthy reward (with 'auto', 1.91, it still fell after 85-272 steps at
 # 410k; from 440k on, its replay buffer rewritten for the new bonus by experts.retask_replay_buffer).
-declare -A task=([HalfCheetah]="" [Ant]="--rotate --alive-bonus per-target --penalty-beta 0.1 --ctrl-cost env --no-termination --max-tilt 90"
+declare -A task=([HalfCheetah]="" [Ant]="--rotate --speed-only --alive-bonus per-target --penalty-beta 0.1 --ctrl-cost env"
                  [Humanoid]="--rotate --max-speed 1.5 --alive-bonus 5")
 robots=("${@:-HalfCheetah Ant Humanoid}")
 mkdir -p experts benchmarks/results/experts

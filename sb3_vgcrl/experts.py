@@ -88,10 +88,14 @@ def expert_obs_dim(env_id: str, full_dim: int) -> int:
 ALIVE_BONUS_RULES = ("auto", "per-target")
 
 
-def alive_bonuses(alive_bonus: Union[float, str], targets: np.ndarray, penalty_beta: float = 1.0) -> np.ndarray:
+def alive_bonuses(alive_bonus: Union[float, str], targets: np.ndarray, penalty_beta: float = 1.0,
+                  speed_only: bool = False) -> np.ndarray:
     """The alive bonus of each target ``(n, axes)``, ``(n,)``: a number for all, or ``"per-target"``'s
-    ``1 + sum_axes penalty(v_target)`` (``"auto"`` is resolved to a number by the wrapper)."""
+    ``1 + sum_axes penalty(v_target)`` (``speed_only``: ``1 + penalty(|v_target|)``; ``"auto"`` is resolved
+    to a number by the wrapper)."""
     targets = np.asarray(targets, dtype=np.float64).reshape(len(targets), -1)
+    if speed_only:
+        targets = np.linalg.norm(targets, axis=1, keepdims=True)
     if alive_bonus == "per-target":
         return 1.0 + smooth_l1(targets, penalty_beta).sum(axis=1)
     return np.full(len(targets), float(alive_bonus))
@@ -118,12 +122,19 @@ class TargetVelocityWrapper(gym.Wrapper):
     the root's z axis tilts further than that from the vertical: an Ant on its back cannot get up, and
     without this its reward there equals standing still on its feet (measured: a 230k-step Ant expert
     flipped within 50-500 steps on every speed above 1 m/s and stayed on its back).
+    ``speed_only`` (x-y robots; decision, default False) tracks the speed ``|v_target|`` in any direction:
+    the penalty is ``penalty(|v_target| - |v|)`` and ``info["velocity_error"]`` is ``|v_turned - v_target|``
+    per axis, ``v`` turned about the vertical onto the target's direction (``(||v| - |v_target||, 0)`` for a
+    target along +x). A free-root robot on a flat floor moves the same whichever way it faces, so a state at
+    speed ``|v_target|`` turned to the target's direction is at the target (``collect`` turns each state by its
+    own velocity's direction); the expert need not hold a heading (an Ant drifts sideways as it speeds up).
     ``info["observation"]`` holds the env's whole observation, ``info["tilt_deg"]`` the tilt when ``max_tilt`` is set.
     """
 
     def __init__(self, env: gym.Env, layout: VelocityLayout, alive_bonus: Union[float, str] = 1.0,
                  obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
-                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0):
+                 max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0,
+                 speed_only: bool = False):
         super().__init__(env)
         if ctrl_cost == "env" and not hasattr(env.unwrapped, "_ctrl_cost_weight"):
             raise ValueError("ctrl_cost='env': the env has no control cost weight of its own")
@@ -134,6 +145,9 @@ class TargetVelocityWrapper(gym.Wrapper):
         self.max_tilt = None if max_tilt is None else float(max_tilt)
         self.layout = layout
         n_axes = len(layout.info_keys)
+        if speed_only and n_axes != 2:
+            raise ValueError(f"speed_only=True: the env has {n_axes} velocity axis; a speed in any direction needs x-y")
+        self.speed_only = bool(speed_only)
         self.targets = target_velocities(n_axes) if targets is None else np.asarray(targets, dtype=np.float32).reshape(-1, n_axes)
         if not (isinstance(alive_bonus, (int, float)) or alive_bonus in ALIVE_BONUS_RULES):
             raise ValueError(f"alive_bonus={alive_bonus!r}: a number or one of {', '.join(ALIVE_BONUS_RULES)}")
@@ -165,7 +179,7 @@ class TargetVelocityWrapper(gym.Wrapper):
     def _set_target(self, target: np.ndarray) -> None:
         """The episode's target ``(axes,)`` and its alive bonus, computed once per episode."""
         self.target = target
-        self._bonus = float(alive_bonuses(self.alive_bonus, target[None], self.penalty_beta)[0])
+        self._bonus = float(alive_bonuses(self.alive_bonus, target[None], self.penalty_beta, self.speed_only)[0])
 
     def _obs(self, obs: np.ndarray) -> np.ndarray:
         return np.concatenate([obs[: self.obs_dim], self.target]).astype(np.float32)
@@ -173,9 +187,13 @@ class TargetVelocityWrapper(gym.Wrapper):
     def step(self, action):
         obs, _, terminated, truncated, info = self.env.step(action)
         velocity = np.array([info[key] for key in self.layout.info_keys])
+        if self.speed_only:
+            velocity = turned_onto(velocity, self.target)
         info["velocity_error"] = np.abs(self.target - velocity)
         info["observation"] = obs
-        reward = self._bonus - float(smooth_l1(self.target - velocity, self.penalty_beta).sum())
+        penalty = (smooth_l1(np.linalg.norm(self.target) - np.linalg.norm(velocity), self.penalty_beta) if self.speed_only
+                   else smooth_l1(self.target - velocity, self.penalty_beta).sum())
+        reward = self._bonus - float(penalty)
         if self.ctrl_cost_weight:
             reward -= self.ctrl_cost_weight * float(np.sum(np.square(action)))
         if self.max_tilt is not None:
@@ -184,16 +202,23 @@ class TargetVelocityWrapper(gym.Wrapper):
         return self._obs(obs), reward, terminated, truncated, info
 
 
+def turned_onto(velocity: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """An x-y ``velocity`` ``(2,)`` turned about the vertical onto ``target``'s direction (as it is when either is 0)."""
+    if not (np.any(velocity) and np.any(target)):
+        return np.asarray(velocity, dtype=np.float64)
+    return np.asarray(target, dtype=np.float64) * (np.linalg.norm(velocity) / np.linalg.norm(target))
+
+
 def make_task_env(env_id: str, obs_dim: Optional[int] = None, targets: Optional[np.ndarray] = None,
                   alive_bonus: Union[float, str] = 1.0, max_tilt: Optional[float] = None, penalty_beta: float = 1.0,
-                  ctrl_cost: Union[float, str] = 0.0, **kwargs: Any) -> TargetVelocityWrapper:
+                  ctrl_cost: Union[float, str] = 0.0, speed_only: bool = False, **kwargs: Any) -> TargetVelocityWrapper:
     """The task on ``gym.make(env_id, **kwargs)``; the expert reads ``obs_dim`` entries (by default
     :func:`expert_obs_dim`'s prefix) and is asked for ``targets`` (default: the paper's grid)."""
     env = gym.make(env_id, **kwargs)
     assert env.observation_space.shape is not None
     obs_dim = expert_obs_dim(env_id, env.observation_space.shape[0]) if obs_dim is None else obs_dim
     return TargetVelocityWrapper(env, velocity_layout(env_id), alive_bonus=alive_bonus, obs_dim=obs_dim, targets=targets,
-                                 max_tilt=max_tilt, penalty_beta=penalty_beta, ctrl_cost=ctrl_cost)
+                                 max_tilt=max_tilt, penalty_beta=penalty_beta, ctrl_cost=ctrl_cost, speed_only=speed_only)
 
 
 class _ExpertCheckpoint(SafeCheckpointCallback):
@@ -230,11 +255,11 @@ EXPERT_OBS_QUATERNION = slice(1, 5)
 def task_record(env: TargetVelocityWrapper, env_kwargs: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """What a stored transition's reward and termination depend on (kept with each checkpoint)."""
     return {"alive_bonus": env.alive_bonus, "max_tilt": env.max_tilt, "env_kwargs": dict(env_kwargs or {}),
-            "penalty_beta": env.penalty_beta, "ctrl_cost_weight": env.ctrl_cost_weight}
+            "penalty_beta": env.penalty_beta, "ctrl_cost_weight": env.ctrl_cost_weight, "speed_only": env.speed_only}
 
 
 #: what a task recorded before a field was added meant by it
-TASK_DEFAULTS = {"penalty_beta": 1.0, "ctrl_cost_weight": 0.0}
+TASK_DEFAULTS = {"penalty_beta": 1.0, "ctrl_cost_weight": 0.0, "speed_only": False}
 
 
 def _bonus_text(alive_bonus: Union[float, str]) -> str:
@@ -251,7 +276,7 @@ def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, A
     action (``action_space`` unscales the stored action, as SAC stores it in [-1, 1]; None: stored as is);
     a new or lower ``max_tilt`` marks as terminal every transition whose
     next state tilts further (its quaternion, :data:`EXPERT_OBS_QUATERNION`). Anything else (other env
-    kwargs or penalty beta, a looser ``max_tilt``) would need what the buffer does not hold: ``ValueError``.
+    kwargs, penalty beta or ``speed_only``, a looser ``max_tilt``) would need what the buffer does not hold: ``ValueError``.
 
     :return: one line saying what was rewritten.
     """
@@ -259,6 +284,10 @@ def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, A
     if delta_before != delta_after:
         raise ValueError(f"penalty_beta: the checkpoint trained with {delta_before}, asked {delta_after}; the penalty "
                          "depends on the step's velocity, which the buffer does not hold: train a new expert")
+    if before.get("speed_only", False) != after.get("speed_only", False):
+        raise ValueError(f"speed_only: the checkpoint trained with {before.get('speed_only', False)}, asked "
+                         f"{after.get('speed_only', False)}; the penalty depends on the step's velocity, which the buffer "
+                         "does not hold: train a new expert")
     if before["env_kwargs"] != after["env_kwargs"]:
         raise ValueError(f"env_kwargs: the checkpoint trained with {before['env_kwargs']}, asked {after['env_kwargs']}; "
                          "a change of the env's termination cannot be relabelled: train a new expert")
@@ -268,8 +297,9 @@ def retask_replay_buffer(buffer: Any, before: Dict[str, Any], after: Dict[str, A
                          "a looser limit needs the steps after those ends: train a new expert")
     n = buffer.buffer_size if buffer.full else buffer.pos
     targets = buffer.observations[:n, :, -n_axes:].reshape(-1, n_axes)
-    shift = (alive_bonuses(after["alive_bonus"], targets, delta_after)
-             - alive_bonuses(before["alive_bonus"], targets, delta_before)).reshape(n, -1)
+    speed_only = bool(after.get("speed_only", False))
+    shift = (alive_bonuses(after["alive_bonus"], targets, delta_after, speed_only)
+             - alive_bonuses(before["alive_bonus"], targets, delta_before, speed_only)).reshape(n, -1)
     said = [f"{n} transitions"]
     if np.any(shift):
         said.append(f"rewards shifted by {shift.min():+.4f} to {shift.max():+.4f} "
@@ -296,9 +326,9 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
                  save_freq: int = 10_000, targets: Optional[np.ndarray] = None, alive_bonus: Union[float, str] = 1.0,
                  checkpoints: Optional[pathlib.Path] = None, env_kwargs: Optional[Dict[str, Any]] = None,
                  max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0,
-                 **sac_kwargs: Any) -> Tuple[SAC, float]:
+                 speed_only: bool = False, **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
-    task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``, ``ctrl_cost``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
+    task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``, ``ctrl_cost``, ``speed_only``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
     ``gym.make``, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
     checkpoint (model and replay buffer) every ``save_freq`` steps in ``checkpoints`` (default
     :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
@@ -313,7 +343,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     out = with_suffix(out, "zip")
     folder = checkpoint_folder(out) if checkpoints is None else pathlib.Path(checkpoints)
     task_env = make_task_env(env_id, targets=targets, alive_bonus=alive_bonus, max_tilt=max_tilt, penalty_beta=penalty_beta,
-                             ctrl_cost=ctrl_cost, **(env_kwargs or {}))
+                             ctrl_cost=ctrl_cost, speed_only=speed_only, **(env_kwargs or {}))
     task = task_record(task_env, env_kwargs)
     env = Monitor(task_env)
     progress_file = folder / "progress.json"
@@ -372,16 +402,31 @@ def state_velocity_errors(observations: np.ndarray, targets: np.ndarray, velocit
     return np.linalg.norm(observations[:, list(velocity_indices)] - targets, axis=1)
 
 
+def state_speed_errors(observations: np.ndarray, targets: np.ndarray, velocity_indices: Sequence[int]) -> np.ndarray:
+    """``| ||s[velocity_indices]|| - ||v*|| |`` per state, ``(n,)`` m/s: the error of a state turned onto its
+    target's direction (a ``speed_only`` expert's)."""
+    return np.abs(np.linalg.norm(observations[:, list(velocity_indices)], axis=1) - np.linalg.norm(targets, axis=1))
+
+
+def _turn_angles(observations: np.ndarray, target: np.ndarray, velocity_indices: Sequence[int]) -> np.ndarray:
+    """Per state ``(n,)``, the angle about the vertical that turns its own x-y velocity onto ``target``'s
+    direction (0 for a target at rest)."""
+    if not np.any(target):
+        return np.zeros(len(observations))
+    velocity = observations[:, list(velocity_indices)]
+    return np.arctan2(target[1], target[0]) - np.arctan2(velocity[:, 1], velocity[:, 0])
+
+
 def _model_obs_dim(env_id: str, model: Any) -> int:
     """How many env observation entries ``model`` (an expert) reads: its input less the target."""
     return int(model.observation_space.shape[0]) - len(velocity_layout(env_id).info_keys)
 
 
 def _expert_env(env_id: str, model: Any, rotate: bool = False, max_tilt: Optional[float] = None,
-                **kwargs: Any) -> TargetVelocityWrapper:
+                speed_only: bool = False, **kwargs: Any) -> TargetVelocityWrapper:
     """The task env whose expert observation has the width ``model`` reads (an expert of either version)."""
     return make_task_env(env_id, obs_dim=_model_obs_dim(env_id, model), targets=speeds_along_x() if rotate else None,
-                         max_tilt=max_tilt, **kwargs)
+                         max_tilt=max_tilt, speed_only=speed_only, **kwargs)
 
 
 @dataclasses.dataclass
@@ -415,16 +460,17 @@ def _episode(env: TargetVelocityWrapper, model: Any, target: np.ndarray, seed: i
     return trace, bool(terminated)
 
 
-def _turned(steps: Sequence[_Step], stepper: Optional[TurnedStepper], angle: float,
+def _turned(steps: Sequence[_Step], stepper: Optional[TurnedStepper], angle: Union[float, np.ndarray],
             position_keys: Sequence[str]) -> Tuple[np.ndarray, np.ndarray]:
     """The observations ``(n, obs_dim)`` and positions ``(n, axes)`` of ``steps``, turned by ``angle``
-    (as recorded when ``stepper`` is None)."""
+    (one for all, or one per step ``(n,)``; as recorded when ``stepper`` is None)."""
     if stepper is None:
         return (np.array([s.observation for s in steps], dtype=np.float32),
                 np.array([s.position for s in steps], dtype=np.float32))
+    angles = np.broadcast_to(np.asarray(angle, dtype=np.float64), (len(steps),))
     observations, positions = [], []
-    for s in steps:
-        obs, info = stepper.step(s.qpos, s.qvel, s.action, angle, s.qacc_warmstart)
+    for s, turn in zip(steps, angles):
+        obs, info = stepper.step(s.qpos, s.qvel, s.action, float(turn), s.qacc_warmstart)
         observations.append(obs)
         positions.append([info[key] for key in position_keys])
     return np.array(observations, dtype=np.float32), np.array(positions, dtype=np.float32)
@@ -439,8 +485,8 @@ def _direction(target: np.ndarray) -> Tuple[np.ndarray, float]:
 def collect_target_states(env_id: str, model: Any, states_per_target: int = STATES_PER_TARGET, episode_steps: int = 1000,
                           seed: int = 0, tolerance: Optional[float] = None, episodes_per_target: int = 5,
                           warmup_steps: Optional[int] = None, rotate: bool = False,
-                          env_kwargs: Optional[Dict[str, Any]] = None,
-                          max_tilt: Optional[float] = None) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
+                          env_kwargs: Optional[Dict[str, Any]] = None, max_tilt: Optional[float] = None,
+                          speed_only: bool = False) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
     """Roll the expert out on each target velocity and keep states of its steady gait that sit at the target.
 
     Per target, up to ``episodes_per_target`` episodes (deterministic policy); steady gait is every step
@@ -457,7 +503,9 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     target's speed along +x (one set of episodes per speed, shared by the targets of that speed), and
     the kept states are turned about the vertical axis to the target's direction
     (:mod:`sb3_vgcrl.envs.rotation`; the targets of one speed get different states of those episodes);
-    a turned state is checked against the tolerance again.
+    a turned state is checked against the tolerance again. ``speed_only`` (a rotating expert trained with
+    ``--speed-only``): a state qualifies when its speed is within the tolerance of the target's, and it is
+    turned by the angle that takes its own velocity onto the target's direction.
 
     :return: the arrays (``observations`` ``(n, obs_dim)``, ``target_velocity`` and ``positions``
         ``(n, axes)``, ``tracking_error`` ``(kept targets, axes)``: mean ``|v - v*|`` of the info velocity over
@@ -468,8 +516,11 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     n_axes = len(layout.info_keys)
     tolerance = TOLERANCES[n_axes] if tolerance is None else float(tolerance)
     warmup = episode_steps // 2 if warmup_steps is None else int(warmup_steps)
-    env = _expert_env(env_id, model, rotate, max_tilt, max_episode_steps=episode_steps, **(env_kwargs or {}))
+    if speed_only and not rotate:
+        raise ValueError("speed_only=True: only for a rotating expert (rotate=True), whose states are turned")
+    env = _expert_env(env_id, model, rotate, max_tilt, speed_only, max_episode_steps=episode_steps, **(env_kwargs or {}))
     stepper = TurnedStepper(env_id, **(env_kwargs or {})) if rotate else None
+    errors_of = state_speed_errors if speed_only else state_velocity_errors
     enough = 20 * states_per_target
     grid = target_velocities(n_axes)
     asked = [_direction(t) if rotate else (t, 0.0) for t in grid]
@@ -486,8 +537,8 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
                 trace, fell = _episode(env, model, velocity, seed + 1000 * index + episodes)
                 new = trace[warmup: len(trace) - (FALL_MARGIN if fell else 0)]
                 if new:
-                    parts.append(state_velocity_errors(np.array([s.observation for s in new], dtype=np.float32),
-                                                       np.tile(velocity, (len(new), 1)), layout.obs_indices))
+                    parts.append(errors_of(np.array([s.observation for s in new], dtype=np.float32),
+                                           np.tile(velocity, (len(new), 1)), layout.obs_indices))
                 steady += new
                 episodes += 1
             rollouts[key] = (steady, np.concatenate(parts) if parts else np.zeros(0), episodes)
@@ -502,7 +553,8 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
         n_sharing, turn = keys.count(key), keys[:index].count(key)
         tracking = np.mean([s.velocity_error for s in steady], axis=0) if steady else None
         # a turn moves Humanoid's velocity by up to 1e-2 m/s (sb3_vgcrl.envs.rotation): keep a margin for it
-        qualifying = np.flatnonzero(state_errors <= tolerance - (TURN_MARGIN if angle else 0.0))
+        turns = bool(angle) or (speed_only and bool(np.any(target)))
+        qualifying = np.flatnonzero(state_errors <= tolerance - (TURN_MARGIN if turns else 0.0))
         report = {"episodes": episodes, "steady_states": len(steady), "qualifying_states": int(len(qualifying)),
                   "steady_tracking_error": tracking.round(4).tolist() if tracking is not None else None}
         if rotate:
@@ -514,8 +566,10 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
             continue
         # the targets of one speed deal evenly spaced qualifying states round-robin (the same ones when too few)
         spread = qualifying[np.linspace(0, len(qualifying) - 1, n_sharing * states_per_target).round().astype(int)]
-        chosen = spread[turn::n_sharing][:states_per_target]
-        obs, pos = _turned([steady[i] for i in chosen], stepper, angle, layout.position_keys)
+        chosen = [steady[i] for i in spread[turn::n_sharing][:states_per_target]]
+        if speed_only:
+            angle = _turn_angles(np.array([s.observation for s in chosen]), target, layout.obs_indices)  # type: ignore[assignment]
+        obs, pos = _turned(chosen, stepper, angle, layout.position_keys)
         kept_errors = state_velocity_errors(obs, np.tile(target, (len(obs), 1)), layout.obs_indices)
         if (kept_errors > tolerance).any():  # a turned state must still sit at its target
             dropped.append([float(v) for v in target])
@@ -538,17 +592,18 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
     }
     report = {"tolerance": tolerance, "episodes_per_target": episodes_per_target, "warmup_steps": warmup,
               "targets_kept": len(grid) - len(dropped), "targets_total": len(grid),
-              "dropped_targets": dropped, "per_target": per_target, "rotated": rotate}
+              "dropped_targets": dropped, "per_target": per_target, "rotated": rotate, "speed_only": speed_only}
     return data, report
 
 
 def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_steps: int = 1000,
                        seed: int = 0, rotate: bool = False, env_kwargs: Optional[Dict[str, Any]] = None,
-                       max_tilt: Optional[float] = None) -> Dict[str, np.ndarray]:
+                       max_tilt: Optional[float] = None, speed_only: bool = False) -> Dict[str, np.ndarray]:
     """The last ``metrics.LAST_FRACTION`` of one episode of the zero-action policy and one of the expert
     per target ``(k, axes)``: the steps LGR reads, for the reference scores of :meth:`TargetStates.reference_scores`.
     A rotating expert's episode runs along +x at the target's speed and its steps are turned to the
-    target's direction, as :func:`collect_target_states` turns the states. ``env_kwargs`` and ``max_tilt``:
+    target's direction, as :func:`collect_target_states` turns the states (``speed_only``: by the angle that takes
+    the mean velocity of those steps onto it, one turn for the whole segment). ``env_kwargs`` and ``max_tilt``:
     the expert's training env, as for :func:`collect_target_states`.
 
     :return: ``reference_zero_observations`` ``(L, obs_dim)`` and ``reference_zero_positions`` ``(L, axes)``;
@@ -556,13 +611,17 @@ def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_ste
         ``reference_expert_lengths`` ``(k,)``.
     """
     layout = velocity_layout(env_id)
-    env = _expert_env(env_id, model, rotate, max_tilt, max_episode_steps=episode_steps, **(env_kwargs or {}))
+    env = _expert_env(env_id, model, rotate, max_tilt, speed_only, max_episode_steps=episode_steps, **(env_kwargs or {}))
     stepper = TurnedStepper(env_id, **(env_kwargs or {})) if rotate else None
 
     def last(policy: Any, target: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         velocity, angle = _direction(target) if rotate and policy is not None else (target, 0.0)
         trace, _ = _episode(env, policy, velocity, seed)
-        return _turned(metrics.last_steps(trace), stepper if angle else None, angle, layout.position_keys)  # type: ignore[arg-type]
+        steps = metrics.last_steps(trace)
+        if speed_only and policy is not None and np.any(target):
+            mean = np.mean([s.observation for s in steps], axis=0, keepdims=True)
+            angle = float(_turn_angles(mean, target, layout.obs_indices)[0])
+        return _turned(steps, stepper if angle else None, angle, layout.position_keys)  # type: ignore[arg-type]
 
     zero_obs, zero_pos = last(None, np.asarray(targets[0]))
     expert = [last(model, np.asarray(t)) for t in targets]
@@ -575,24 +634,26 @@ def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_ste
 
 
 def probe_expert(env_id: str, model: Any, targets: np.ndarray, episode_steps: int = 1000, seed: int = 0,
-                 env_kwargs: Optional[Dict[str, Any]] = None, max_tilt: Optional[float] = None) -> List[Dict[str, Any]]:
+                 env_kwargs: Optional[Dict[str, Any]] = None, max_tilt: Optional[float] = None,
+                 speed_only: bool = False) -> List[Dict[str, Any]]:
     """Where an expert stands: one deterministic episode per asked velocity ``targets`` ``(k, axes)`` in
-    its training env (``env_kwargs``, ``max_tilt``), as ``collect`` rolls it out but without turning or
-    keeping anything.
+    its training env (``env_kwargs``, ``max_tilt``, ``speed_only``: its errors are of the speed), as ``collect``
+    rolls it out but without turning or keeping anything.
 
     :return: per target: ``steps``, ``fell`` (ended by a termination), ``mean_velocity_error`` (mean
         ``|v - v*|`` per axis of the info velocity over the episode's second half, m/s) and ``within_tolerance``
         (the share of those steps whose observation's velocity is within :data:`TOLERANCES` of the target).
     """
     layout = velocity_layout(env_id)
-    env = _expert_env(env_id, model, False, max_tilt, max_episode_steps=episode_steps, **(env_kwargs or {}))
+    env = _expert_env(env_id, model, False, max_tilt, speed_only, max_episode_steps=episode_steps, **(env_kwargs or {}))
     tolerance = TOLERANCES[len(layout.info_keys)]
+    errors_of = state_speed_errors if speed_only else state_velocity_errors
     rows = []
     for target in np.asarray(targets, dtype=np.float32):
         trace, fell = _episode(env, model, target, seed)
         steady = trace[len(trace) // 2:]
-        errors = state_velocity_errors(np.array([s.observation for s in steady], dtype=np.float32),
-                                       np.tile(target, (len(steady), 1)), layout.obs_indices)
+        errors = errors_of(np.array([s.observation for s in steady], dtype=np.float32),
+                           np.tile(target, (len(steady), 1)), layout.obs_indices)
         rows.append({"target": target.tolist(), "steps": len(trace), "fell": fell,
                      "mean_velocity_error": np.mean([s.velocity_error for s in steady], axis=0).round(3).tolist(),
                      "within_tolerance": round(float(np.mean(errors <= tolerance)), 3)})
@@ -763,6 +824,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "on the episode's own target, so that standing still earns exactly 1 on every target")
     train_p.add_argument("--penalty-beta", type=float, default=1.0,
                          help="m/s where the tracking penalty turns from quadratic to linear (small: about |v* - v|)")
+    train_p.add_argument("--speed-only", action="store_true",
+                         help="with --rotate: track the speed in any direction (collect turns each state by its own "
+                              "velocity's direction onto its target's)")
     train_p.add_argument("--ctrl-cost", default="0", help="weight w of a control cost w sum(action^2) in the reward, "
                          "or 'env': the env's own weight (Ant-v4 0.5)")
     collect_p.add_argument("--model", type=pathlib.Path, required=True, help="expert .zip from 'train'")
@@ -789,6 +853,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             parser.error(f"--rotate: {args.env} has {n_axes} velocity axis; rotation needs the two of x-y")
         if args.max_speed is not None and not args.rotate:
             parser.error("--max-speed: only with --rotate")
+        if args.speed_only and not args.rotate:
+            parser.error("--speed-only: only with --rotate (its states are turned onto their targets)")
         try:
             alive_bonus: Union[float, str] = args.alive_bonus if args.alive_bonus in ALIVE_BONUS_RULES else float(args.alive_bonus)
         except ValueError:
@@ -818,7 +884,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
                                       checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
-                                      penalty_beta=args.penalty_beta, ctrl_cost=ctrl_cost,
+                                      penalty_beta=args.penalty_beta, ctrl_cost=ctrl_cost, speed_only=args.speed_only,
                                       learning_starts=args.learning_starts)
         task = model.get_env()  # what it trained on, for the record
         assert task is not None
@@ -826,7 +892,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 "learning_starts": args.learning_starts, "algorithm": "LeanSAC (SB3 SAC's update), SB3 defaults",
                 "expert_obs_dim": _model_obs_dim(args.env, model), "rotate": bool(args.rotate),
                 "train_env_kwargs": env_kwargs, "max_tilt": args.max_tilt, "penalty_beta": args.penalty_beta,
-                "ctrl_cost_weight": task.get_attr("ctrl_cost_weight")[0],
+                "ctrl_cost_weight": task.get_attr("ctrl_cost_weight")[0], "speed_only": bool(args.speed_only),
                 "train_targets": task.get_attr("targets")[0].tolist(), "alive_bonus": task.get_attr("alive_bonus")[0]}
         with atomic_open(args.out.with_suffix(".json"), "w") as file:
             file.write(json.dumps(meta, indent=2) + "\n")
@@ -843,7 +909,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         targets = speeds_along_x(args.max_speed) if args.rotate else target_velocities(len(velocity_layout(args.env).info_keys))
         print(f"{progress['checkpoint']} ({progress['num_timesteps']} steps, {progress['seconds']:.0f} s), "
               f"env kwargs {recorded['env_kwargs']}, max tilt {recorded['max_tilt']}:")
-        for row in probe_expert(args.env, model, targets, args.episode_steps, args.seed, recorded["env_kwargs"], recorded["max_tilt"]):
+        for row in probe_expert(args.env, model, targets, args.episode_steps, args.seed, recorded["env_kwargs"], recorded["max_tilt"],
+                                bool(recorded.get("speed_only", False))):
             print(f"  v* {','.join(f'{v:.2f}' for v in row['target'])}: {row['steps']} steps"
                   f"{' (fell)' if row['fell'] else ''}, mean |v - v*| {row['mean_velocity_error']} m/s, "
                   f"{100 * row['within_tolerance']:.0f} % of the second half within tolerance")
@@ -856,7 +923,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     budget = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
     rotate = bool(args.rotate or budget.get("rotate", False))
     started = time.time()
-    rollout_env: Dict[str, Any] = {"env_kwargs": budget.get("train_env_kwargs") or {}, "max_tilt": budget.get("max_tilt")}
+    rollout_env: Dict[str, Any] = {"env_kwargs": budget.get("train_env_kwargs") or {}, "max_tilt": budget.get("max_tilt"),
+                                   "speed_only": bool(budget.get("speed_only", False))}
     data, report = collect_target_states(args.env, model, args.states_per_target, args.episode_steps, args.seed,
                                          args.tolerance, args.episodes_per_target, rotate=rotate, **rollout_env)
     if report["targets_kept"] < args.min_targets:
@@ -870,7 +938,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                   "one SAC policy conditioned on the target speed along +x (the grid's 2-D speeds); its steady-gait "
                   "states turned about the vertical axis to each target's direction (sb3_vgcrl.envs.rotation)",
         "expert_train_targets": budget.get("train_targets"), "expert_alive_bonus": budget.get("alive_bonus"),
-        "expert_penalty_beta": budget.get("penalty_beta"),
+        "expert_penalty_beta": budget.get("penalty_beta"), "expert_speed_only": budget.get("speed_only", False),
         "expert_train_env_kwargs": budget.get("train_env_kwargs"), "expert_max_tilt": budget.get("max_tilt"),
         "expert_env_id": budget.get("env_id"), "expert_obs_dim": budget.get("expert_obs_dim"),
         "expert_budget_timesteps": budget.get("n_timesteps"), "expert_train_seconds": budget.get("seconds"),

@@ -34,6 +34,7 @@ from sb3_vgcrl.experts import (
     target_states_for,
     target_velocities,
     train_expert,
+    turned_onto,
 )
 
 
@@ -504,3 +505,45 @@ def test_the_control_cost_is_the_envs_own_and_a_changed_one_rewrites_the_buffer(
     said = retask_replay_buffer(buffer, task, {**task, "ctrl_cost_weight": 0.1}, action_space=box)
     np.testing.assert_allclose(buffer.rewards[:2, 0], [-0.1 * 0.16, -0.1 * 0.32], rtol=1e-5)
     assert "control cost weight 0 -> 0.1" in said
+
+
+def test_a_speed_only_task_pays_for_the_speed_in_any_direction():
+    env = make_task_env("Ant-v4", speed_only=True, alive_bonus="per-target", penalty_beta=0.1)
+    env.reset(seed=1, options={"target_velocity": np.array([1.0, 0.0])})
+    assert env._bonus == pytest.approx(1.0 + smooth_l1(np.array(1.0), 0.1))
+    _, reward, _, _, info = env.step(env.action_space.sample())
+    velocity = np.array([info["x_velocity"], info["y_velocity"]])
+    speed = np.linalg.norm(velocity)
+    assert reward == pytest.approx(env._bonus - smooth_l1(np.array(1.0 - speed), 0.1))
+    np.testing.assert_allclose(info["velocity_error"], [abs(speed - 1.0), 0.0], atol=1e-12)
+    assert turned_onto(np.array([0.0, -2.0]), np.array([0.0, 0.5])).tolist() == [0.0, 2.0]
+    assert turned_onto(np.array([0.3, 0.4]), np.zeros(2)).tolist() == [0.3, 0.4], "a target at rest: as it is"
+    # the per-target bonus of a speed-only task is that of the target's speed, in whatever direction
+    np.testing.assert_allclose(alive_bonuses("per-target", np.array([[0.6, 0.8], [1.0, 0.0]]), 0.1, speed_only=True),
+                               1.0 + smooth_l1(np.array([1.0, 1.0]), 0.1))
+    with pytest.raises(ValueError, match="speed_only=True: the env has 1 velocity axis"):
+        make_task_env("HalfCheetah-v4", speed_only=True)
+    task = {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {}, "penalty_beta": 1.0, "ctrl_cost_weight": 0.0}
+    with pytest.raises(ValueError, match="speed_only: the checkpoint trained with False, asked True"):
+        retask_replay_buffer(None, task, {**task, "speed_only": True})
+
+
+def test_a_speed_only_experts_states_are_turned_by_their_own_velocity_onto_their_targets(tmp_path):
+    model, _ = train_expert("Ant-v4", 150, tmp_path / "expert.zip", learning_starts=100, batch_size=32,
+                            policy_kwargs=dict(net_arch=[32, 32]), targets=speeds_along_x(), speed_only=True)
+    loose = 10.0  # an untrained policy: every steady state qualifies
+    data, report = collect_target_states("Ant-v4", model, episode_steps=16, tolerance=loose, rotate=True,
+                                         episodes_per_target=1, speed_only=True)
+    assert report["targets_kept"] == 49 and report["speed_only"]
+    velocity = data["observations"][:, [13, 14]]
+    moving = np.linalg.norm(data["target_velocity"], axis=1) > 0
+    # each kept state now moves along its target's direction (its speed is its own)
+    cosine = (velocity[moving] * data["target_velocity"][moving]).sum(axis=1) / (
+        np.linalg.norm(velocity[moving], axis=1) * np.linalg.norm(data["target_velocity"][moving], axis=1))
+    np.testing.assert_allclose(cosine, 1.0, atol=1e-6)
+    reference = reference_rollouts("Ant-v4", model, np.array([[0.0, 1.0]], np.float32), episode_steps=30,
+                                   rotate=True, speed_only=True)
+    mean = reference["reference_expert_observations"][:, [13, 14]].mean(axis=0)
+    assert abs(mean[0]) < 1e-6 * np.linalg.norm(mean) + 1e-9 and mean[1] > 0, "its mean velocity turned onto +y"
+    with pytest.raises(ValueError, match="speed_only=True: only for a rotating expert"):
+        collect_target_states("Ant-v4", model, episode_steps=16, speed_only=True)
