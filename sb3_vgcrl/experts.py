@@ -221,12 +221,20 @@ def make_task_env(env_id: str, obs_dim: Optional[int] = None, targets: Optional[
                                  max_tilt=max_tilt, penalty_beta=penalty_beta, ctrl_cost=ctrl_cost, speed_only=speed_only)
 
 
-class _ExpertCheckpoint(SafeCheckpointCallback):
-    """Checkpoints (model and replay buffer, the newest only) that also record the training seconds spent so far."""
+#: Steps of a loaded expert's own policy that refill its replay buffer when a checkpoint is continued without it
+#: (at most the buffer's size). A few thousand are not enough: a Humanoid expert continued at 830k steps with a
+#: 5,000-step refill fell from 707-step episodes to 95 within 30k steps of training on so narrow a buffer.
+REFILL_STEPS = 100_000
 
-    def __init__(self, *args: Any, seconds_before: float = 0.0, task: Optional[Dict[str, Any]] = None, **kwargs: Any):
+
+class _ExpertCheckpoint(SafeCheckpointCallback):
+    """Checkpoints (model and replay buffer, the newest only) that also record the training seconds spent so far
+    and the refill steps taken over all calls (``refill_steps``)."""
+
+    def __init__(self, *args: Any, seconds_before: float = 0.0, task: Optional[Dict[str, Any]] = None,
+                 refill_steps: int = 0, **kwargs: Any):
         super().__init__(*args, **kwargs)
-        self.seconds_before, self.started, self.task = seconds_before, time.time(), task
+        self.seconds_before, self.started, self.task, self.refill_steps = seconds_before, time.time(), task, refill_steps
 
     def seconds(self) -> float:
         return self.seconds_before + time.time() - self.started
@@ -235,7 +243,7 @@ class _ExpertCheckpoint(SafeCheckpointCallback):
         path = super().save_checkpoint()
         with atomic_open(pathlib.Path(self.save_path) / "progress.json", "w") as file:
             json.dump({"num_timesteps": self.model.num_timesteps, "seconds": round(self.seconds(), 1),
-                       "checkpoint": path.name, "task": self.task}, file)
+                       "checkpoint": path.name, "task": self.task, "refill_steps": self.refill_steps}, file)
         for older in path.parent.glob(f"{self.name_prefix}_*_steps.zip"):
             if older != path:  # the newest one is all that resuming reads
                 older.unlink(missing_ok=True)
@@ -326,7 +334,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
                  save_freq: int = 10_000, targets: Optional[np.ndarray] = None, alive_bonus: Union[float, str] = 1.0,
                  checkpoints: Optional[pathlib.Path] = None, env_kwargs: Optional[Dict[str, Any]] = None,
                  max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0,
-                 speed_only: bool = False, **sac_kwargs: Any) -> Tuple[SAC, float]:
+                 speed_only: bool = False, refill_steps: int = REFILL_STEPS, **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
     task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``, ``ctrl_cost``, ``speed_only``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
     ``gym.make``, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
@@ -334,7 +342,9 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
     ``n_timesteps`` in all (``sac_kwargs`` then apply only to a new model). A checkpoint without its
     replay buffer (one committed without it, which is as large as the filled buffer) continues after
-    ``learning_starts`` steps of the loaded policy refill the buffer, without updates (they count as steps).
+    ``refill_steps`` (at least ``learning_starts``, at most the buffer's size) steps of the loaded policy refill
+    the buffer, without updates; they are not training steps (``num_timesteps`` and the budget count only those)
+    and ``progress.json`` adds them up in ``refill_steps``.
     A checkpoint made under another alive bonus, control cost or a looser ``max_tilt`` continues with its buffer
     rewritten for the new task (:func:`retask_replay_buffer`).
 
@@ -349,7 +359,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     progress_file = folder / "progress.json"
     progress = json.loads(progress_file.read_text()) if progress_file.is_file() else None
     newest = folder / progress["checkpoint"] if progress is not None else None
-    refill = 0
+    refill, refilled_before = 0, 0
     if progress is not None and newest is not None and newest.is_file():
         model = LeanSAC.load(newest, env=env, device="cpu")
         step = checkpoint_step(newest)
@@ -364,8 +374,8 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
                 if verbose:
                     print(f"expert: the task changed since {newest.name}: {said}")
         else:
-            refill = int(model.learning_starts)
-        seconds_before = float(progress["seconds"])
+            refill = min(max(int(refill_steps), int(model.learning_starts)), int(model.buffer_size))
+        seconds_before, refilled_before = float(progress["seconds"]), int(progress.get("refill_steps", 0))
         if verbose:
             print(f"expert: continuing {newest} ({model.num_timesteps} of {n_timesteps} steps"
                   + (f"; no replay buffer, {refill} steps of the policy refill it)" if refill else ")"))
@@ -373,11 +383,12 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         model = LeanSAC("MlpPolicy", env, seed=seed, verbose=verbose, device="cpu", **sac_kwargs)
         seconds_before = 0.0
     checkpoints_cb = _ExpertCheckpoint(save_freq, str(folder), CHECKPOINT_PREFIX, save_replay_buffer=True,
-                                       seconds_before=seconds_before, task=task)
+                                       seconds_before=seconds_before, task=task, refill_steps=refilled_before)
     if refill and model.num_timesteps < n_timesteps:
-        gradient_steps, model.gradient_steps = model.gradient_steps, 0
+        gradient_steps, model.gradient_steps, trained = model.gradient_steps, 0, model.num_timesteps
         model.learn(refill, reset_num_timesteps=False, progress_bar=False)
-        model.gradient_steps = gradient_steps
+        model.gradient_steps, model.num_timesteps = gradient_steps, trained
+        checkpoints_cb.refill_steps += refill
     remaining = n_timesteps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=checkpoints_cb, reset_num_timesteps=False, progress_bar=False)
@@ -807,6 +818,8 @@ def build_parser() -> argparse.ArgumentParser:
     train_p.add_argument("-o", "--out", type=pathlib.Path, required=True, help="expert .zip")
     train_p.add_argument("--learning-starts", type=int, default=10_000)
     train_p.add_argument("--save-freq", type=int, default=10_000, help="checkpoint every N steps (the same command continues)")
+    train_p.add_argument("--refill-steps", type=int, default=REFILL_STEPS,
+                         help="continuing a checkpoint without its replay buffer: steps of its policy that refill it first")
     train_p.add_argument("--checkpoints", type=pathlib.Path, default=None,
                          help="checkpoint folder (default: next to --out, <out>_checkpoints)")
     train_p.add_argument("--rotate", action="store_true",
@@ -885,6 +898,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                                       save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
                                       checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
                                       penalty_beta=args.penalty_beta, ctrl_cost=ctrl_cost, speed_only=args.speed_only,
+                                      refill_steps=args.refill_steps,
                                       learning_starts=args.learning_starts)
         task = model.get_env()  # what it trained on, for the record
         assert task is not None

@@ -336,10 +336,11 @@ def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_pa
     train_expert("HalfCheetah-v4", 100, tmp_path / "expert.zip", **kwargs)
     assert sorted(p.name for p in folder.glob("*.zip")) == ["rl_model_100_steps.zip"], "only the newest is kept"
     (folder / "rl_model_replay_buffer_100_steps.pkl").unlink()  # as committed between sessions
-    model, _ = train_expert("HalfCheetah-v4", 200, tmp_path / "expert.zip", **kwargs)
-    assert model.num_timesteps == 200
-    assert model.replay_buffer.size() == 100, "50 refill steps of the loaded policy, then 50 of training"
+    model, _ = train_expert("HalfCheetah-v4", 200, tmp_path / "expert.zip", refill_steps=80, **kwargs)
+    assert model.num_timesteps == 200, "the refill steps are not training steps"
+    assert model.replay_buffer.size() == 180, "80 refill steps of the loaded policy, then 100 of training"
     assert model.learning_starts == 50 and model.gradient_steps == 1
+    assert json.loads((folder / "progress.json").read_text())["refill_steps"] == 80
 
 
 @pytest.mark.parametrize("flags, message", [
