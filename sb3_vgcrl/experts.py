@@ -191,7 +191,7 @@ class TargetVelocityWrapper(gym.Wrapper):
             velocity = turned_onto(velocity, self.target)
         info["velocity_error"] = np.abs(self.target - velocity)
         info["observation"] = obs
-        penalty = (smooth_l1(np.linalg.norm(self.target) - np.linalg.norm(velocity), self.penalty_beta) if self.speed_only
+        penalty = (smooth_l1(np.array(np.linalg.norm(self.target) - np.linalg.norm(velocity)), self.penalty_beta) if self.speed_only
                    else smooth_l1(self.target - velocity, self.penalty_beta).sum())
         reward = self._bonus - float(penalty)
         if self.ctrl_cost_weight:
@@ -336,7 +336,8 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
                  max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0,
                  speed_only: bool = False, refill_steps: int = REFILL_STEPS, **sac_kwargs: Any) -> Tuple[SAC, float]:
     """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
-    task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``, ``ctrl_cost``, ``speed_only``: :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
+    task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``, ``ctrl_cost``, ``speed_only``:
+    :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
     ``gym.make``, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a
     checkpoint (model and replay buffer) every ``save_freq`` steps in ``checkpoints`` (default
     :func:`checkpoint_folder`), of which only the newest is kept; the same call continues from it to
@@ -628,11 +629,11 @@ def reference_rollouts(env_id: str, model: Any, targets: np.ndarray, episode_ste
     def last(policy: Any, target: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         velocity, angle = _direction(target) if rotate and policy is not None else (target, 0.0)
         trace, _ = _episode(env, policy, velocity, seed)
-        steps = metrics.last_steps(trace)
+        steps: List[_Step] = metrics.last_steps(trace)  # type: ignore[arg-type,assignment]  # a list slices as an array does
         if speed_only and policy is not None and np.any(target):
             mean = np.mean([s.observation for s in steps], axis=0, keepdims=True)
             angle = float(_turn_angles(mean, target, layout.obs_indices)[0])
-        return _turned(steps, stepper if angle else None, angle, layout.position_keys)  # type: ignore[arg-type]
+        return _turned(steps, stepper if angle else None, angle, layout.position_keys)
 
     zero_obs, zero_pos = last(None, np.asarray(targets[0]))
     expert = [last(model, np.asarray(t)) for t in targets]
@@ -950,7 +951,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     metadata = {
         "expert": "one SAC policy conditioned on the target velocity, trained across all targets" if not rotate else
                   "one SAC policy conditioned on the target speed along +x (the grid's 2-D speeds); its steady-gait "
-                  "states turned about the vertical axis to each target's direction (sb3_vgcrl.envs.rotation)",
+                  "states turned about the vertical axis to each target's direction (sb3_vgcrl.envs.rotation)"
+                  if not rollout_env["speed_only"] else
+                  "one SAC policy conditioned on the target speed, in any direction (the grid's 2-D speeds); each "
+                  "steady-gait state at its target's speed turned about the vertical axis so that its own velocity "
+                  "points in its target's direction (sb3_vgcrl.envs.rotation)",
         "expert_train_targets": budget.get("train_targets"), "expert_alive_bonus": budget.get("alive_bonus"),
         "expert_penalty_beta": budget.get("penalty_beta"), "expert_speed_only": budget.get("speed_only", False),
         "expert_train_env_kwargs": budget.get("train_env_kwargs"), "expert_max_tilt": budget.get("max_tilt"),
