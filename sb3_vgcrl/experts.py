@@ -852,6 +852,9 @@ def build_parser() -> argparse.ArgumentParser:
     collect_p.add_argument("--episodes-per-target", type=int, default=5)
     collect_p.add_argument("--rotate", action="store_true",
                            help="the expert was trained with --rotate (read from its .json sidecar when there is one)")
+    collect_p.add_argument("--max-expert-ratio", type=float, default=1.0,
+                           help="write no set on whose targets the expert's LGR_v(s) is not below this share of a "
+                                "zero-action policy's (1: the expert must beat standing still)")
     collect_p.add_argument("--min-targets", type=int, default=2,
                            help="write no set that keeps fewer targets (one target at rest scores a motionless agent perfect)")
     return parser
@@ -968,10 +971,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     states = TargetStates(data["observations"], data["target_velocity"], data["positions"], data["tracking_error"],
                           metadata, {k: v for k, v in data.items() if k.startswith("reference_")})
     metadata["reference_scores"] = {k: v for k, v in states.reference_scores().items() if v is not None}
+    refs = metadata["reference_scores"]
+    if not refs["LGR_v_expert"] < args.max_expert_ratio * refs["LGR_v_zero"]:
+        print(f"error: on the {len(kept)} kept targets of {args.env} the expert's LGR_v(s) {refs['LGR_v_expert']:.3f} is not below "
+              f"{args.max_expert_ratio:g} x a zero-action policy's {refs['LGR_v_zero']:.3f} (--max-expert-ratio): "
+              "these states would not tell reaching from standing still; nothing written", file=sys.stderr)
+        return 1
     metadata["reference_episode_steps"] = args.episode_steps
     metadata["collect_seconds"] = round(time.time() - started, 1)
     save_target_states(args.out, args.env, data, metadata)
-    refs = metadata["reference_scores"]
     print(f"{len(data['observations'])} target states ({report['targets_kept']}/{report['targets_total']} targets within "
           f"{report['tolerance']} m/s) -> {args.out}; LGR_v(s) of a zero-action policy {refs['LGR_v_zero']:.3f}, "
           f"of the expert {refs['LGR_v_expert']:.3f}; dropped: {report['dropped_targets'] or 'none'}")

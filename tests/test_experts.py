@@ -163,8 +163,8 @@ def test_the_command_line(tmp_path):
     assert json.loads(expert.with_suffix(".json").read_text())["n_timesteps"] == 120
     out = tmp_path / "states.npz"
     done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "collect", "--env", "HalfCheetah-v4", "--model",
-                           str(expert), "-o", str(out), "--episode-steps", "10", "--tolerance", "inf"],
-                          check=True, env=env, capture_output=True, text=True)
+                           str(expert), "-o", str(out), "--episode-steps", "10", "--tolerance", "inf",
+                           "--max-expert-ratio", "inf"], check=True, env=env, capture_output=True, text=True)
     states = load_target_states(str(out))
     assert states.metadata["expert_budget_timesteps"] == 120 and "LGR_v(s) of a zero-action policy" in done.stdout
     assert set(states.metadata["reference_scores"]) == {"LGR_v_zero", "LGR_v_expert"}
@@ -174,6 +174,12 @@ def test_the_command_line(tmp_path):
                               str(expert), "-o", str(tmp_path / "none.npz"), "--episode-steps", "10", "--tolerance", "0"],
                              env=env, capture_output=True, text=True)
     assert nothing.returncode == 1 and "nothing written" in nothing.stderr and not (tmp_path / "none.npz").exists()
+    # an expert that does not beat standing still on its kept targets (a ratio of 0 no expert meets): no set either
+    worse = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "collect", "--env", "HalfCheetah-v4", "--model",
+                            str(expert), "-o", str(tmp_path / "worse.npz"), "--episode-steps", "10", "--tolerance", "inf",
+                            "--max-expert-ratio", "0"], env=env, capture_output=True, text=True)
+    assert worse.returncode == 1 and "--max-expert-ratio" in worse.stderr and not (tmp_path / "worse.npz").exists()
+    assert len([line for line in worse.stderr.splitlines() if line.startswith("error:")]) == 1, worse.stderr
 
 
 def test_unknown_set_name():
