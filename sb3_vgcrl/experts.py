@@ -800,6 +800,23 @@ def target_states_for(env_id: str, name: Optional[str] = None) -> Optional[Targe
     return states
 
 
+def checkpoint_budget(model_path: pathlib.Path) -> Dict[str, Any]:
+    """What ``experts train``'s sidecar would say of a checkpoint, read from the ``progress.json`` beside it when
+    that names this checkpoint (its steps, seconds and task; whether it rotates is not recorded there, but a
+    ``speed_only`` expert always does); else ``{}``."""
+    progress_file = model_path.parent / "progress.json"
+    if not progress_file.is_file():
+        return {}
+    progress = json.loads(progress_file.read_text())
+    if progress.get("checkpoint") != model_path.name:
+        return {}
+    task = {**TASK_DEFAULTS, **(progress.get("task") or {"env_kwargs": {}, "max_tilt": None})}
+    return {"n_timesteps": progress["num_timesteps"], "seconds": progress["seconds"], "checkpoint": model_path.name,
+            "train_env_kwargs": task["env_kwargs"], "max_tilt": task["max_tilt"], "penalty_beta": task["penalty_beta"],
+            "ctrl_cost_weight": task["ctrl_cost_weight"], "speed_only": task["speed_only"],
+            "alive_bonus": task.get("alive_bonus"), "refill_steps": progress.get("refill_steps", 0)}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.experts", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -851,7 +868,8 @@ def build_parser() -> argparse.ArgumentParser:
                            help="m/s a kept state's own velocity may be off its target (default 0.15 for x, 0.3 for x-y)")
     collect_p.add_argument("--episodes-per-target", type=int, default=5)
     collect_p.add_argument("--rotate", action="store_true",
-                           help="the expert was trained with --rotate (read from its .json sidecar when there is one)")
+                           help="the expert was trained with --rotate (read from its .json sidecar when there is one; "
+                                "a checkpoint's task is read from the progress.json beside it)")
     collect_p.add_argument("--max-expert-ratio", type=float, default=1.0,
                            help="write no set on whose targets the expert's LGR_v(s) is not below this share of a "
                                 "zero-action policy's (1: the expert must beat standing still)")
@@ -938,8 +956,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     model = SAC.load(args.model, device="cpu")
     sidecar = args.model.with_suffix(".json")
-    budget = json.loads(sidecar.read_text()) if sidecar.is_file() else {}
-    rotate = bool(args.rotate or budget.get("rotate", False))
+    budget = json.loads(sidecar.read_text()) if sidecar.is_file() else checkpoint_budget(args.model)
+    rotate = bool(args.rotate or budget.get("rotate", False) or budget.get("speed_only", False))
     started = time.time()
     rollout_env: Dict[str, Any] = {"env_kwargs": budget.get("train_env_kwargs") or {}, "max_tilt": budget.get("max_tilt"),
                                    "speed_only": bool(budget.get("speed_only", False))}
@@ -964,6 +982,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         "expert_train_env_kwargs": budget.get("train_env_kwargs"), "expert_max_tilt": budget.get("max_tilt"),
         "expert_env_id": budget.get("env_id"), "expert_obs_dim": budget.get("expert_obs_dim"),
         "expert_budget_timesteps": budget.get("n_timesteps"), "expert_train_seconds": budget.get("seconds"),
+        "expert_checkpoint": budget.get("checkpoint"),
         "states_per_target": args.states_per_target, "episode_steps": args.episode_steps, "seed": args.seed,
         "collection": report, "collect_seconds": None, "velocity_obs_indices": list(velocity_layout(args.env).obs_indices),
         "tracking_error_per_target": {",".join(f"{v:g}" for v in t): e.tolist() for t, e in zip(kept, data["tracking_error"])},

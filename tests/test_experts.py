@@ -20,6 +20,7 @@ from sb3_vgcrl.experts import (
     TargetVelocityWrapper,
     alive_bonuses,
     available_target_states,
+    checkpoint_budget,
     checkpoint_folder,
     collect_target_states,
     huber,
@@ -554,3 +555,23 @@ def test_a_speed_only_experts_states_are_turned_by_their_own_velocity_onto_their
     assert abs(mean[0]) < 1e-6 * np.linalg.norm(mean) + 1e-9 and mean[1] > 0, "its mean velocity turned onto +y"
     with pytest.raises(ValueError, match="speed_only=True: only for a rotating expert"):
         collect_target_states("Ant-v4", model, episode_steps=16, speed_only=True)
+
+
+def test_collect_on_a_checkpoint_reads_its_task_from_progress_json(tmp_path):
+    folder = tmp_path / "checkpoints"
+    train_expert("Ant-v4", 120, tmp_path / "expert.zip", learning_starts=100, batch_size=16, save_freq=60,
+                 policy_kwargs=dict(net_arch=[16]), checkpoints=folder, targets=speeds_along_x(), speed_only=True,
+                 env_kwargs={"terminate_when_unhealthy": False})
+    budget = checkpoint_budget(folder / "rl_model_120_steps.zip")
+    assert budget["speed_only"] is True and budget["n_timesteps"] == 120
+    assert budget["train_env_kwargs"] == {"terminate_when_unhealthy": False} and budget["max_tilt"] is None
+    assert checkpoint_budget(folder / "rl_model_60_steps.zip") == {}, "progress.json names another checkpoint"
+    out = tmp_path / "s.npz"
+    done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "collect", "--env", "Ant-v4", "--model",
+                           str(folder / "rl_model_120_steps.zip"), "-o", str(out), "--episode-steps", "16",
+                           "--tolerance", "10", "--episodes-per-target", "1", "--max-expert-ratio", "inf"],
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"}, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    metadata = load_target_states(str(out)).metadata
+    assert metadata["collection"]["speed_only"] and metadata["collection"]["rotated"], "speed_only implies rotate"
+    assert metadata["expert_checkpoint"] == "rl_model_120_steps.zip" and metadata["expert_budget_timesteps"] == 120
