@@ -232,6 +232,17 @@ def test_the_cheetah_sets_cover_the_paper_grid_and_the_expert_beats_standing_sti
     assert scores["LGR_v_zero"] == pytest.approx(np.abs(states.observations[:, 8]).mean(), abs=0.05)
 
 
+@pytest.mark.parametrize("env_id", ["Ant-v4", "Ant-v5"])
+def test_the_ant_sets_cover_the_grid_and_the_expert_beats_standing_still(env_id):
+    states = load_target_states(env_id)
+    assert len(np.unique(states.target_velocity, axis=0)) >= 45, "issue 21: at least 45 of the 49 targets"
+    assert states.metadata["collection"]["speed_only"], "a speed-only expert's states, turned onto their targets"
+    scores = states.reference_scores()
+    # the 250k-step expert tracks 0.5-1.4 m/s but not 2-2.8 m/s steadily: better than standing still, not by much
+    # (benchmarks/results/experts/README.md)
+    assert scores["LGR_v_expert"] < scores["LGR_v_zero"], scores
+
+
 def test_target_states_for_an_env():
     assert target_states_for("WindyPointMass2D-v0") is None, "no set is shipped for it: LGR is skipped"
     assert target_states_for("HalfCheetah-v4").observations.shape[0] == 42
