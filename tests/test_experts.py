@@ -475,7 +475,7 @@ def test_an_expert_continued_under_a_new_alive_bonus_relabels_its_buffer(tmp_pat
     first, _ = train_expert("Ant-v4", 40, tmp_path / "expert.zip", alive_bonus=1.0, **kwargs)
     progress = json.loads((tmp_path / "checkpoints" / "progress.json").read_text())
     assert progress["task"] == {"alive_bonus": 1.0, "max_tilt": None, "env_kwargs": {"terminate_when_unhealthy": False},
-                                "penalty_beta": 1.0, "ctrl_cost_weight": 0.0}
+                                "penalty_beta": 1.0, "ctrl_cost_weight": 0.0, "speed_only": False}
     second, _ = train_expert("Ant-v4", 50, tmp_path / "expert.zip", alive_bonus=4.0, max_tilt=90.0, **kwargs)
     np.testing.assert_allclose(second.replay_buffer.rewards[:40], first.replay_buffer.rewards[:40] + 3.0, rtol=1e-6)
     assert json.loads((tmp_path / "checkpoints" / "progress.json").read_text())["task"]["max_tilt"] == 90.0
