@@ -270,6 +270,12 @@ def task_record(env: TargetVelocityWrapper, env_kwargs: Optional[Dict[str, Any]]
 TASK_DEFAULTS = {"penalty_beta": 1.0, "ctrl_cost_weight": 0.0, "speed_only": False}
 
 
+def recorded_task(progress: Dict[str, Any]) -> Dict[str, Any]:
+    """The task a ``progress.json`` records, every field present (a checkpoint from before tasks were
+    recorded trained in the env's own termination, without a tilt limit)."""
+    return {**TASK_DEFAULTS, "env_kwargs": {}, "max_tilt": None, **(progress.get("task") or {})}
+
+
 def _bonus_text(alive_bonus: Union[float, str]) -> str:
     return alive_bonus if isinstance(alive_bonus, str) else f"{alive_bonus:.4f}"
 
@@ -579,9 +585,9 @@ def collect_target_states(env_id: str, model: Any, states_per_target: int = STAT
         # the targets of one speed deal evenly spaced qualifying states round-robin (the same ones when too few)
         spread = qualifying[np.linspace(0, len(qualifying) - 1, n_sharing * states_per_target).round().astype(int)]
         chosen = [steady[i] for i in spread[turn::n_sharing][:states_per_target]]
-        if speed_only:
-            angle = _turn_angles(np.array([s.observation for s in chosen]), target, layout.obs_indices)  # type: ignore[assignment]
-        obs, pos = _turned(chosen, stepper, angle, layout.position_keys)
+        turn_by = (_turn_angles(np.array([s.observation for s in chosen]), target, layout.obs_indices) if speed_only
+                   else angle)
+        obs, pos = _turned(chosen, stepper, turn_by, layout.position_keys)
         kept_errors = state_velocity_errors(obs, np.tile(target, (len(obs), 1)), layout.obs_indices)
         if (kept_errors > tolerance).any():  # a turned state must still sit at its target
             dropped.append([float(v) for v in target])
@@ -810,7 +816,7 @@ def checkpoint_budget(model_path: pathlib.Path) -> Dict[str, Any]:
     progress = json.loads(progress_file.read_text())
     if progress.get("checkpoint") != model_path.name:
         return {}
-    task = {**TASK_DEFAULTS, **(progress.get("task") or {"env_kwargs": {}, "max_tilt": None})}
+    task = recorded_task(progress)
     return {"n_timesteps": progress["num_timesteps"], "seconds": progress["seconds"], "checkpoint": model_path.name,
             "train_env_kwargs": task["env_kwargs"], "max_tilt": task["max_tilt"], "penalty_beta": task["penalty_beta"],
             "ctrl_cost_weight": task["ctrl_cost_weight"], "speed_only": task["speed_only"],
@@ -940,13 +946,13 @@ def main(argv: Optional[List[str]] = None) -> int:
             print(f"error: --checkpoints: no progress.json in {args.checkpoints}", file=sys.stderr)
             return 2
         progress = json.loads(progress_file.read_text())
-        recorded = progress.get("task") or {"env_kwargs": {}, "max_tilt": None}
+        recorded = recorded_task(progress)
         model = SAC.load(args.checkpoints / progress["checkpoint"], device="cpu")
         targets = speeds_along_x(args.max_speed) if args.rotate else target_velocities(len(velocity_layout(args.env).info_keys))
         print(f"{progress['checkpoint']} ({progress['num_timesteps']} steps, {progress['seconds']:.0f} s), "
               f"env kwargs {recorded['env_kwargs']}, max tilt {recorded['max_tilt']}:")
         for row in probe_expert(args.env, model, targets, args.episode_steps, args.seed, recorded["env_kwargs"], recorded["max_tilt"],
-                                bool(recorded.get("speed_only", False))):
+                                recorded["speed_only"]):
             print(f"  v* {','.join(f'{v:.2f}' for v in row['target'])}: {row['steps']} steps"
                   f"{' (fell)' if row['fell'] else ''}, mean |v - v*| {row['mean_velocity_error']} m/s, "
                   f"{100 * row['within_tolerance']:.0f} % of the second half within tolerance")
