@@ -15,14 +15,17 @@ and how well the expert tracked each target::
 """
 
 import argparse
+import contextlib
 import dataclasses
 import importlib.resources
 import itertools
 import json
 import pathlib
+import signal
 import sys
+import threading
 import time
-from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -37,6 +40,7 @@ from sb3_vgcrl.envs.layouts import VELOCITY_LAYOUTS, VelocityLayout, velocity_la
 from sb3_vgcrl.envs.rotation import TurnedStepper, has_free_root, tilt_degrees
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.runs import CHECKPOINT_PREFIX, checkpoint_step
+from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal
 
 FORMAT_VERSION = 2
 #: formats ``load_target_states`` reads (1: no reference rollouts)
@@ -354,6 +358,8 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
     and ``progress.json`` adds them up in ``refill_steps``.
     A checkpoint made under another alive bonus, control cost or a looser ``max_tilt`` continues with its buffer
     rewritten for the new task (:func:`retask_replay_buffer`).
+    SIGINT or SIGTERM stops it at the next env step with a checkpoint of that step, then raises
+    :class:`ExpertStopped` (``experts train``: one line, exit 130 or 143); during a refill nothing is saved.
 
     :return: the model and the training seconds over all calls.
     """
@@ -391,18 +397,50 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         seconds_before = 0.0
     checkpoints_cb = _ExpertCheckpoint(save_freq, str(folder), CHECKPOINT_PREFIX, save_replay_buffer=True,
                                        seconds_before=seconds_before, task=task, refill_steps=refilled_before)
-    if refill and model.num_timesteps < n_timesteps:
-        gradient_steps, model.gradient_steps, trained = model.gradient_steps, 0, model.num_timesteps
-        model.learn(refill, reset_num_timesteps=False, progress_bar=False)
-        model.gradient_steps, model.num_timesteps = gradient_steps, trained
-        checkpoints_cb.refill_steps += refill
-    remaining = n_timesteps - model.num_timesteps
-    if remaining > 0:
-        model.learn(remaining, callback=checkpoints_cb, reset_num_timesteps=False, progress_bar=False)
-        checkpoints_cb.save_checkpoint()  # the next call continues from exactly here
+    with _stopping_at_a_step() as stop:
+        if refill and model.num_timesteps < n_timesteps:
+            gradient_steps, model.gradient_steps, trained = model.gradient_steps, 0, model.num_timesteps
+            model.learn(refill, callback=stop, reset_num_timesteps=False, progress_bar=False)
+            model.gradient_steps, model.num_timesteps = gradient_steps, trained
+            if stop.signum is not None:  # a part-refilled buffer is not saved: the checkpoint stays as it was
+                raise ExpertStopped(stop.signum, model.num_timesteps, newest)
+            checkpoints_cb.refill_steps += refill
+        remaining = n_timesteps - model.num_timesteps
+        if remaining > 0:
+            model.learn(remaining, callback=[checkpoints_cb, stop], reset_num_timesteps=False, progress_bar=False)
+            path = checkpoints_cb.save_checkpoint()  # the next call continues from exactly here
+            if stop.signum is not None:
+                raise ExpertStopped(stop.signum, model.num_timesteps, path)
     with atomic_open(out) as file:
         model.save(file)  # type: ignore[arg-type]  # a binary file
     return model, checkpoints_cb.seconds()
+
+
+class ExpertStopped(Exception):
+    """``train_expert`` stopped by a signal (SIGINT, SIGTERM) at ``step``, after saving ``checkpoint`` (the
+    checkpoint it continues from; during a refill, the one it had loaded, unchanged)."""
+
+    def __init__(self, signum: int, step: int, checkpoint: Optional[pathlib.Path]):
+        super().__init__(f"{signal.Signals(signum).name}: stopped at step {step}")
+        self.signum, self.step, self.checkpoint = signum, step, checkpoint
+
+
+@contextlib.contextmanager
+def _stopping_at_a_step() -> Iterator[StopOnSignal]:
+    """SIGINT and SIGTERM stop ``learn()`` at the next env step (:class:`~sb3_vgcrl.stopping.StopOnSignal`),
+    so that the run saves a checkpoint at that step instead of dying inside an update; the handlers are restored after."""
+    stop = StopOnSignal()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, stop.handle)
+    try:
+        yield stop
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 #: How close a kept state's own velocity (its observation's velocity entries) is to its target, m/s:
@@ -922,12 +960,17 @@ def main(argv: Optional[List[str]] = None) -> int:
         if args.max_tilt is not None and not has_free_root(robot):
             parser.error(f"--max-tilt: {args.env}'s robot has no free root joint whose tilt it could read")
         robot.close()
-        model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
-                                      save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
-                                      checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
-                                      penalty_beta=args.penalty_beta, ctrl_cost=ctrl_cost, speed_only=args.speed_only,
-                                      refill_steps=args.refill_steps,
-                                      learning_starts=args.learning_starts)
+        try:
+            model, seconds = train_expert(args.env, args.n_timesteps, args.out, seed=args.seed, verbose=1,
+                                          save_freq=args.save_freq, targets=targets, alive_bonus=alive_bonus,
+                                          checkpoints=args.checkpoints, env_kwargs=env_kwargs, max_tilt=args.max_tilt,
+                                          penalty_beta=args.penalty_beta, ctrl_cost=ctrl_cost, speed_only=args.speed_only,
+                                          refill_steps=args.refill_steps,
+                                          learning_starts=args.learning_starts)
+        except ExpertStopped as stopped:
+            print(f"{stopped}; checkpoint {stopped.checkpoint or 'none yet'}; the same command continues from it",
+                  file=sys.stderr)
+            return 128 + int(stopped.signum)
         task = model.get_env()  # what it trained on, for the record
         assert task is not None
         meta = {"env_id": args.env, "n_timesteps": int(model.num_timesteps), "seconds": round(seconds, 1), "seed": args.seed,

@@ -2,8 +2,10 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -181,6 +183,37 @@ def test_the_command_line(tmp_path):
                             "--max-expert-ratio", "0"], env=env, capture_output=True, text=True)
     assert worse.returncode == 1 and "--max-expert-ratio" in worse.stderr and not (tmp_path / "worse.npz").exists()
     assert len([line for line in worse.stderr.splitlines() if line.startswith("error:")]) == 1, worse.stderr
+
+
+def test_an_expert_stopped_by_sigint_saves_where_it_stopped_and_the_same_command_continues(tmp_path):
+    """SIGINT ends `experts train` at the next step with a checkpoint of that step (not the last periodic
+    one), one line and exit 130; the same command then continues from exactly that step."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "OMP_NUM_THREADS": "1"}
+    folder = tmp_path / "checkpoints"
+    command = [sys.executable, "-m", "sb3_vgcrl.experts", "train", "--env", "HalfCheetah-v4", "-n", "100000",
+               "--learning-starts", "100", "--save-freq", "150", "-o", str(tmp_path / "hc.zip"), "--checkpoints", str(folder)]
+    run = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (folder / "progress.json").is_file():
+        time.sleep(0.2)
+    assert (folder / "progress.json").is_file(), "the first checkpoint (150 steps) was written"
+    time.sleep(1.0)  # some steps past it
+    run.send_signal(signal.SIGINT)
+    stdout, stderr = run.communicate(timeout=120)
+    assert run.returncode == 130, stderr[-2000:]
+    assert "Traceback" not in stderr and "the same command continues" in stderr.splitlines()[-1], stderr[-2000:]
+    progress = json.loads((folder / "progress.json").read_text())
+    stopped = progress["num_timesteps"]
+    assert stopped > 150 and progress["checkpoint"] == f"rl_model_{stopped}_steps.zip", progress
+    assert SAC.load(folder / progress["checkpoint"]).num_timesteps == stopped
+    assert (folder / f"rl_model_replay_buffer_{stopped}_steps.pkl").is_file(), "its buffer beside it"
+    assert f"stopped at step {stopped}" in stderr.splitlines()[-1]
+
+    command[command.index("-n") + 1] = str(stopped + 20)
+    again = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert f"continuing {folder / progress['checkpoint']} ({stopped} of {stopped + 20} steps)" in again.stdout
+    assert json.loads((tmp_path / "hc.json").read_text())["n_timesteps"] == stopped + 20
 
 
 def test_unknown_set_name():
