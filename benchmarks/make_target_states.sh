@@ -24,7 +24,7 @@ declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-
 # rewritten): at 280k it again stood still on every speed, and fell within 50-170 steps whenever it tried to
 # move (full-torque actions).
 # At 510k steps of that run the Ant still stood still on every speed (its checkpoint is in the history, at d78bd94).
-# Fresh start (sixth session): the speed in any direction (--speed-only; collect turns each state by its own velocity
+# Fresh start (fifth session): the speed in any direction (--speed-only; collect turns each state by its own velocity
 # onto its target's direction) under Ant-v4's own termination. With the per-target bonus and penalty beta 0.1 its
 # reward below the target speed is then Ant-v4's own (1 + speed - 0.5 sum a^2), a task SAC is known to learn, capped
 # at the target; the earlier runs also paid for every m/s of sideways drift.
@@ -32,7 +32,7 @@ declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-
 # 410k; from 440k on, its replay buffer rewritten for the new bonus by experts.retask_replay_buffer). That run (speeds
 # up to 1.5 m/s along +x) reached 830k steps, kept 5 targets whose LGR_v was worse than standing still's, and collapsed
 # when continued without its buffer (its checkpoint is in the history, at becc940).
-# Fresh start (seventh session): the speed in any direction, as the Ant's, up to 0.75 m/s (the 9 targets of
+# Fresh start (sixth session, 2026-12-17): the speed in any direction, as the Ant's, up to 0.75 m/s (the 9 targets of
 # {-0.5, 0, 0.5}^2 that the issue asks for at least), its env's healthy reward 5, beta 0.1 and its own control cost.
 declare -A task=([HalfCheetah]="" [Ant]="--rotate --speed-only --alive-bonus per-target --penalty-beta 0.1 --ctrl-cost env"
                  [Humanoid]="--rotate --speed-only --max-speed 0.75 --alive-bonus 5 --penalty-beta 0.1 --ctrl-cost env")
