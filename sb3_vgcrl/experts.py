@@ -15,7 +15,6 @@ and how well the expert tracked each target::
 """
 
 import argparse
-import contextlib
 import dataclasses
 import importlib.resources
 import itertools
@@ -23,9 +22,8 @@ import json
 import pathlib
 import signal
 import sys
-import threading
 import time
-from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -40,7 +38,7 @@ from sb3_vgcrl.envs.layouts import VELOCITY_LAYOUTS, VelocityLayout, velocity_la
 from sb3_vgcrl.envs.rotation import TurnedStepper, has_free_root, tilt_degrees
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.runs import CHECKPOINT_PREFIX, checkpoint_step
-from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal
+from sb3_vgcrl.stopping import stopping_at_a_step
 
 FORMAT_VERSION = 2
 #: formats ``load_target_states`` reads (1: no reference rollouts)
@@ -397,7 +395,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
         seconds_before = 0.0
     checkpoints_cb = _ExpertCheckpoint(save_freq, str(folder), CHECKPOINT_PREFIX, save_replay_buffer=True,
                                        seconds_before=seconds_before, task=task, refill_steps=refilled_before)
-    with _stopping_at_a_step() as stop:
+    with stopping_at_a_step() as stop:
         if refill and model.num_timesteps < n_timesteps:
             gradient_steps, model.gradient_steps, trained = model.gradient_steps, 0, model.num_timesteps
             model.learn(refill, callback=stop, reset_num_timesteps=False, progress_bar=False)
@@ -423,24 +421,6 @@ class ExpertStopped(Exception):
     def __init__(self, signum: int, step: int, checkpoint: Optional[pathlib.Path]):
         super().__init__(f"{signal.Signals(signum).name}: stopped at step {step}")
         self.signum, self.step, self.checkpoint = signum, step, checkpoint
-
-
-@contextlib.contextmanager
-def _stopping_at_a_step() -> Iterator[StopOnSignal]:
-    """SIGINT and SIGTERM stop ``learn()`` at the next env step (:class:`~sb3_vgcrl.stopping.StopOnSignal`),
-    so that the run saves a checkpoint at that step instead of dying inside an update; the handlers are restored after."""
-    stop = StopOnSignal()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
-    for signum in STOP_SIGNALS:
-        signal.signal(signum, stop.handle)
-    try:
-        yield stop
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
 
 
 #: How close a kept state's own velocity (its observation's velocity entries) is to its target, m/s:

@@ -1,5 +1,6 @@
 """How a long run stops, and the lock that makes a run folder one process's: the stop signals, the callback
-that stops ``learn()`` at the next step so that the run can save, and the run folder's lock (used by ``train``)."""
+that stops ``learn()`` at the next step so that the run can save (and ``stopping_at_a_step``, which installs it for a
+block: ``experts train``), and the run folder's lock (used by ``train``)."""
 
 import contextlib
 import pathlib
@@ -73,3 +74,23 @@ def stop_signals_held() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+@contextlib.contextmanager
+def stopping_at_a_step() -> Iterator[StopOnSignal]:
+    """During the block SIGINT and SIGTERM stop ``learn()`` at the next env step (pass the yielded
+    :class:`StopOnSignal` as a callback), so that the caller saves at that step instead of dying inside an update;
+    the previous handlers are restored after. Outside the main thread signals are the caller's: nothing is installed.
+    (``train`` installs its handlers in two phases itself: before ``learn()`` a signal stops at once.)"""
+    stop = StopOnSignal()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {signum: signal.getsignal(signum) for signum in STOP_SIGNALS}
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, stop.handle)
+    try:
+        yield stop
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
