@@ -11,7 +11,7 @@
 # Two cores: run `... HalfCheetah Humanoid` and `... Ant` side by side (one torch thread each).
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
-declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-1000000} [Humanoid]=${STEPS_Humanoid:-1000000})
+declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-400000} [Ant]=${STEPS_Ant:-1000000} [Humanoid]=${STEPS_Humanoid:-1000000})
 # HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
 # speeds up to 1.5 m/s (the 25 targets of {-1, -0.5, 0, 0.5, 1}^2), rotated.
 # Ant trains without the env's termination on its height (with it, its expert learned to stand still on every
@@ -34,7 +34,10 @@ declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-150000} [Ant]=${STEPS_Ant:-
 # when continued without its buffer (its checkpoint is in the history, at becc940).
 # Fresh start (sixth session, 2026-12-17): the speed in any direction, as the Ant's, up to 0.75 m/s (the 9 targets of
 # {-0.5, 0, 0.5}^2 that the issue asks for at least), its env's healthy reward 5, beta 0.1 and its own control cost.
-declare -A task=([HalfCheetah]="" [Ant]="--rotate --speed-only --alive-bonus per-target --penalty-beta 0.1 --ctrl-cost env"
+# HalfCheetah: the shipped sets come from a 150k-step expert with Huber's beta 1 (the paper's HuberLoss), whose
+# forward gaits ran 0.34-0.94 m/s slow at 0.5-2 m/s: 0.5 (v* - v)^2 is 0.06 per step at 0.34 m/s off, too little
+# to track by. Fresh start (seventh session, 2026-12-17): beta 0.1 (about |v* - v|, as Ant and Humanoid), 400k steps.
+declare -A task=([HalfCheetah]="--penalty-beta 0.1" [Ant]="--rotate --speed-only --alive-bonus per-target --penalty-beta 0.1 --ctrl-cost env"
                  [Humanoid]="--rotate --speed-only --max-speed 0.75 --alive-bonus 5 --penalty-beta 0.1 --ctrl-cost env")
 robots=("${@:-HalfCheetah Ant Humanoid}")
 mkdir -p experts benchmarks/results/experts
