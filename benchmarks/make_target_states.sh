@@ -13,7 +13,7 @@ set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
 declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-400000} [Ant]=${STEPS_Ant:-1000000} [Humanoid]=${STEPS_Humanoid:-1000000})
 # HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
-# speeds up to 1.5 m/s (the 25 targets of {-1, -0.5, 0, 0.5, 1}^2), rotated.
+# speeds up to 0.75 m/s (the 9 targets of {-0.5, 0, 0.5}^2; up to 1.5 m/s before the sixth session), rotated.
 # Ant trains without the env's termination on its height (with it, its expert learned to stand still on every
 # speed, 240k steps), ends an episode when the torso tilts past 90 degrees (without that, it tried to move at
 # 1 m/s, flipped onto its back within 50-500 steps and stayed there at no cost, 230k steps), earns exactly 1 per
