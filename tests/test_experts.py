@@ -258,10 +258,9 @@ def test_the_cheetah_sets_cover_the_paper_grid_and_the_expert_beats_standing_sti
     states = load_target_states(env_id)
     assert len(np.unique(states.target_velocity, axis=0)) == 7, "all of {-2, -1, -0.5, 0, 0.5, 1, 2}"
     scores = states.reference_scores()
-    # 0.37 with the 150k-step expert: its backward gaits are on target (0.25-0.29 each, the stride's swing), its
-    # forward ones 0.34-0.94 m/s slow; tracking all as the backward ones gives about 0.23 (issue 21 asks < 0.3;
-    # benchmarks/results/experts/README.md)
-    assert scores["LGR_v_expert"] < 0.4 * scores["LGR_v_zero"], scores
+    # issue 21's bar: 0.23 with the 400k-step expert (penalty beta 0.1), 0.37 with the earlier 150k one whose forward
+    # gaits ran 0.34-0.94 m/s slow (benchmarks/results/experts/README.md)
+    assert scores["LGR_v_expert"] < 0.3 * scores["LGR_v_zero"], scores
     # standing still: the zero-action cheetah's velocity at the end is ~0, so its LGR_v is ~ mean |v*|
     assert scores["LGR_v_zero"] == pytest.approx(np.abs(states.observations[:, 8]).mean(), abs=0.05)
 
