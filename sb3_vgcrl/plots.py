@@ -1,7 +1,7 @@
 """Plots (matplotlib, PNG): learning curves from run folders."""
 
 import pathlib
-from typing import Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import matplotlib
 import numpy as np
@@ -79,6 +79,11 @@ def _group_evaluations(runs: Sequence[pathlib.Path], metric: str):
     return series[0][0][:length], np.stack([s[1][:length] for s in series])
 
 
+def _gap_markers(values: np.ndarray) -> Dict[str, Any]:
+    """Markers for a curve with NaN gaps (evaluations without the metric), whose isolated points a line alone hides."""
+    return {"marker": "o", "markersize": 4} if np.isnan(values).any() else {}
+
+
 def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, metrics: Sequence[str] = ("F",),
                        title: str = "", aggregate: str = "mean") -> pathlib.Path:
     """One panel per metric; per group, against env steps, the mean over its runs (seeds) and, with
@@ -90,7 +95,8 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
     """
     if aggregate not in ("mean", "iqm"):
         raise ValueError(f"aggregate: {aggregate!r} is not one of 'mean', 'iqm'")
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False)
+    # one step axis for all panels: a metric evaluated at fewer steps (NaN elsewhere) is drawn against the same range
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4), squeeze=False, sharex=True)
     drew = False
     for ax, metric in zip(axes[0], metrics):
         for label, runs in groups.items():
@@ -101,12 +107,12 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
             runs = f"{len(values)} run{'s' if len(values) > 1 else ''}"
             if aggregate == "iqm":
                 centre, (low, high) = iqm_curve_interval(values) if len(values) > 1 else (values[0], (None, None))
-                (line,) = ax.plot(steps, centre, label=f"{label} (IQM, {runs})")
+                (line,) = ax.plot(steps, centre, label=f"{label} (IQM, {runs})", **_gap_markers(centre))
             else:
                 centre = np.nanmean(values, axis=0)
                 spread = np.nanstd(values, axis=0)
                 low, high = centre - spread, centre + spread
-                (line,) = ax.plot(steps, centre, label=f"{label} ({runs})")
+                (line,) = ax.plot(steps, centre, label=f"{label} ({runs})", **_gap_markers(centre))
             if len(values) > 1:
                 ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
             drew = True
