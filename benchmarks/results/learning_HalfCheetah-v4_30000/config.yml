@@ -3,8 +3,10 @@ env_kwargs: {}
 goal_selection_strategy: future
 latent_dim: 2
 learning_starts: 10000
+n_envs: 1
 n_sampled_goal: 4
 n_timesteps: 30000
+normalize: false
 policy: MultiInputPolicy
 posterior:
   family: gaussian
