@@ -56,13 +56,11 @@ def main() -> int:
     parser.add_argument("-o", "--output", required=True)
     args = parser.parse_args()
     env_id = args.env or pathlib.Path(args.evaluations).stem.removeprefix("evaluations_").split("_G")[0]
-    data = dict(np.load(args.evaluations))
-    target_states = target_states_for(env_id, args.target_states)
-    for key in LGR_KEYS:
-        data[key] = np.full(len(data["timesteps"]), np.nan)
-    done = np.zeros(len(data["timesteps"]), dtype=np.int8)
     recorded = dict(np.load(args.evaluations))
-    for i, step in enumerate(data["timesteps"].tolist()):
+    target_states = target_states_for(env_id, args.target_states)
+    data = {**recorded, **{key: np.full(len(recorded["timesteps"]), np.nan) for key in LGR_KEYS}}
+    done = np.zeros(len(recorded["timesteps"]), dtype=np.int8)
+    for i, step in enumerate(recorded["timesteps"].tolist()):
         run = checkpoint_run(args.models, env_id, step, last=i == len(done) - 1)
         if run is None:
             print(f"{step}: no checkpoint, LGR left NaN", flush=True)

@@ -36,19 +36,21 @@ def test_throughput_update_parts_and_flops_run_on_a_tiny_budget(tmp_path):
 
 def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_checkpoint(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
-    subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path),
-                    "--eval-freq", "150", "--eval-episodes", "2", "--save-freq", "150", "--verbose", "0",
-                    "--env-kwargs", "max_episode_steps:50", "-params", "learning_starts:100", "batch_size:16",
-                    "policy_kwargs:dict(net_arch=[32, 32])"], check=True, env=env, timeout=300, capture_output=True)
+    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path),
+                              "--eval-freq", "150", "--eval-episodes", "2", "--save-freq", "150", "--verbose", "0",
+                              "--env-kwargs", "max_episode_steps:50", "-params", "learning_starts:100", "batch_size:16",
+                              "policy_kwargs:dict(net_arch=[32, 32])"], env=env, timeout=300, capture_output=True, text=True)
+    assert trained.returncode == 0, trained.stderr[-2000:]
     run = tmp_path / "vgcrl_sac" / "HalfCheetah-v4_1"
 
-    def reevaluate(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, str(BENCHMARKS / "reevaluate_lgr.py"), str(run / "evaluations.npz"),
+    def reevaluate(*args: str) -> None:
+        done = subprocess.run([sys.executable, str(BENCHMARKS / "reevaluate_lgr.py"), str(run / "evaluations.npz"),
                                "--models", str(tmp_path), "--env", "HalfCheetah-v4", "--target-states", "HalfCheetah-v4",
                                "-o", str(tmp_path / "out.npz"), *args], capture_output=True, text=True, env=env, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
 
     # on the set the run was evaluated on, every evaluation comes back as recorded (asserted inside with --check)
-    assert reevaluate("--check").returncode == 0
+    reevaluate("--check")
     recorded, redone = np.load(run / "evaluations.npz"), np.load(tmp_path / "out.npz")
     for key in ("LGR_v", "LGR_z", "LGR_v_zero", "LGR_v_expert", "LGR_z_zero", "LGR_z_expert"):
         np.testing.assert_allclose(redone[key], recorded[key], rtol=1e-5, err_msg=key)
@@ -58,7 +60,7 @@ def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_c
     # without the checkpoints: NaN where none is left, the final model for the last evaluation
     for step in (150, 300):
         (run / f"rl_model_{step}_steps.zip").unlink()
-    assert reevaluate().returncode == 0
+    reevaluate()
     redone = np.load(tmp_path / "out.npz")
     assert np.isnan(redone["LGR_v"][0]) and np.isfinite(redone["LGR_v"][1])
     np.testing.assert_array_equal(redone["LGR_reevaluated"], [0, 2])
