@@ -1,0 +1,18 @@
+batch_size: 256
+env_kwargs: {}
+goal_selection_strategy: future
+latent_dim: 2
+learning_starts: 10000
+n_envs: 1
+n_sampled_goal: 4
+n_timesteps: 200000
+normalize: false
+policy: MultiInputPolicy
+posterior:
+  family: gaussian
+  std: fixed
+  fixed_log_std: 0.0
+  mapping: mlp
+prior: uniform
+relabel_latent: sample
+spectral_norm: 0.0
