@@ -26,11 +26,12 @@ import time
 import numpy as np
 
 from sb3_vgcrl.atomic import atomic_open
-from sb3_vgcrl.experts import target_states_for
+from sb3_vgcrl.experts import REFERENCE_KEYS, target_states_for
 from sb3_vgcrl.metrics import model_metrics
 from sb3_vgcrl.runs import RunNotFound, load_run
 
-LGR_KEYS = ("LGR_v", "LGR_z", "LGR_v_zero", "LGR_v_expert", "LGR_z_zero", "LGR_z_expert")
+#: what a target-state set changes: LGR and the set's reference scores (the keys model_metrics returns)
+LGR_KEYS = ("LGR_v", "LGR_z", *REFERENCE_KEYS)
 
 
 def checkpoint_run(models: str, env_id: str, step: int, last: bool):
