@@ -233,13 +233,28 @@ class TrainedRun:
         """One env built as the run's hyperparameters say."""
         return make_latent_env(self.env_id, self.config, **make_kwargs)
 
+    def vecnormalize_path(self) -> Optional[pathlib.Path]:
+        """The VecNormalize statistics saved together with this model (:func:`saved_with`: a checkpoint's
+        own ``rl_model_vecnormalize_<T>_steps.pkl``, not the end of training's); None without ``normalize``.
+
+        :raises RunNotFound: the run was trained with ``normalize`` and they are missing (any other
+            statistics would feed the policy observations scaled unlike the ones it was trained on).
+        """
+        path = saved_with(self.model_path, self.env_id)[1]
+        if path.is_file():
+            return path
+        if self.config.normalize:
+            raise RunNotFound(f"no {path}: the VecNormalize statistics saved with {self.model_path.name} "
+                              f"(the run was trained with normalize)")
+        return None
+
     def observation_normalizer(self, env: Optional[LatentGoalWrapper] = None):
         """The run's ``VecNormalize`` (not training) when it was trained with ``normalize``, else None.
 
         The policy must see ``normalizer.normalize_obs(obs)``; q reads the raw goal features.
         """
-        path = self.folder / self.env_id / "vecnormalize.pkl"
-        if not path.is_file():
+        path = self.vecnormalize_path()
+        if path is None:
             return None
         env = self.make_env() if env is None else env
         normalizer = VecNormalize.load(str(path), DummyVecEnv([lambda: env]))
@@ -263,8 +278,8 @@ class TrainedRun:
         not training, when it was trained with ``normalize``), with the run's ``--eval-env-kwargs``."""
         config = eval_env_config(self.config, self.recorded_flags().get("eval_env_kwargs"))
         venv = make_vec_envs(self.env_id, config, n_envs, seed, None, "dummy")
-        path = self.folder / self.env_id / "vecnormalize.pkl"
-        if path.is_file():
+        path = self.vecnormalize_path()
+        if path is not None:
             venv = VecNormalize.load(str(path), venv)
             venv.training = False
         return venv

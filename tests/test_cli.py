@@ -2,6 +2,7 @@
 
 import json
 import os
+import pickle
 import subprocess
 import sys
 
@@ -10,7 +11,7 @@ import pytest
 import yaml
 
 from sb3_vgcrl import VGCRLSAC
-from sb3_vgcrl.runs import load_run
+from sb3_vgcrl.runs import RunNotFound, load_run
 from tests.helpers import pendulum
 
 ENV = "WindyPointMass2D-v0"
@@ -250,6 +251,25 @@ def test_normalize_writes_statistics_used_by_evaluate(tmp_path):
     obs, _ = trained.make_env().reset(seed=0)
     expected, _ = trained.model.predict(normalizer.normalize_obs(obs), deterministic=True)
     np.testing.assert_array_equal(trained.policy().predict(obs, deterministic=True)[0], expected)
+
+
+def test_a_checkpoint_is_evaluated_with_the_statistics_saved_beside_it(tmp_path):
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--eval-freq", "-1", "--save-freq", "200",
+        "--verbose", "0", *TINY, "normalize:true")
+    folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
+    at_200 = pickle.loads((folder / "rl_model_vecnormalize_200_steps.pkl").read_bytes())
+    final = pickle.loads((folder / ENV / "vecnormalize.pkl").read_bytes())
+    assert at_200.obs_rms["observation"].count < final.obs_rms["observation"].count
+    checkpoint = load_run(str(tmp_path), ENV, load_checkpoint=200)
+    for normalizer in (checkpoint.observation_normalizer(), checkpoint.eval_env()):
+        np.testing.assert_array_equal(normalizer.obs_rms["observation"].mean, at_200.obs_rms["observation"].mean)
+        assert not normalizer.training
+    (folder / "rl_model_vecnormalize_200_steps.pkl").unlink()
+    with pytest.raises(RunNotFound, match="rl_model_vecnormalize_200_steps.pkl: the VecNormalize statistics saved "
+                                          "with rl_model_200_steps.zip"):
+        checkpoint.observation_normalizer()
+    bad = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--load-checkpoint", "200", check=False)
+    assert bad.returncode == 2 and "rl_model_vecnormalize_200_steps.pkl" in bad.stderr
 
 
 def train_tiny(folder, *extra, n="400", seed="5"):
