@@ -1,6 +1,7 @@
 """Metadata stamped on every benchmark result: command, machine, date, commit, versions."""
 
 import datetime
+import importlib.metadata
 import os
 import platform
 import subprocess
@@ -25,6 +26,11 @@ def run_metadata() -> Dict[str, Any]:
     import stable_baselines3
     import torch
 
+    try:  # MuJoCo's contact dynamics differ between its releases (and CPUs): chaotic rollouts differ with them
+        mujoco = importlib.metadata.version("mujoco")
+    except importlib.metadata.PackageNotFoundError:
+        mujoco = "not installed"
+
     return {
         "command": " ".join(["python", *sys.argv]),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -32,6 +38,7 @@ def run_metadata() -> Dict[str, Any]:
         # Changes to results files (an earlier run of the same batch) do not make the code dirty.
         "dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!benchmarks/results")),
         "machine": {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
-        "versions": {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__},
+        "versions": {"torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__,
+                     "mujoco": mujoco},
         "torch_threads": torch.get_num_threads(),
     }
