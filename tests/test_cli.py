@@ -237,9 +237,9 @@ def test_plot_curves_and_skills(trained, tmp_path):
     assert bad.returncode == 2 and "no run folder with an evaluations.npz matches" in bad.stderr
 
 
-def test_normalize_writes_statistics_used_by_evaluate(tmp_path):
-    run("sb3_vgcrl.train", "--env", ENV, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
-        *TINY, "normalize:true")
+def test_normalize_writes_statistics_that_evaluate_uses_for_the_final_model_and_each_checkpoint(tmp_path):
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--eval-freq", "-1", "--save-freq", "200",
+        "--verbose", "0", *TINY, "normalize:true")
     assert (tmp_path / "vgcrl_sac" / f"{ENV}_1" / ENV / "vecnormalize.pkl").is_file()
     out = tmp_path / "m.json"
     run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--n-episodes", "2", "--json", str(out))
@@ -251,11 +251,7 @@ def test_normalize_writes_statistics_used_by_evaluate(tmp_path):
     obs, _ = trained.make_env().reset(seed=0)
     expected, _ = trained.model.predict(normalizer.normalize_obs(obs), deterministic=True)
     np.testing.assert_array_equal(trained.policy().predict(obs, deterministic=True)[0], expected)
-
-
-def test_a_checkpoint_is_evaluated_with_the_statistics_saved_beside_it(tmp_path):
-    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--eval-freq", "-1", "--save-freq", "200",
-        "--verbose", "0", *TINY, "normalize:true")
+    # A checkpoint is evaluated with the statistics saved beside it, not with the end of training's.
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     at_200 = pickle.loads((folder / "rl_model_vecnormalize_200_steps.pkl").read_bytes())
     final = pickle.loads((folder / ENV / "vecnormalize.pkl").read_bytes())
