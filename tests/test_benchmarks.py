@@ -1,5 +1,5 @@
 """The throughput benchmarks run end to end on a tiny budget (they share throughput.build's settings), and
-``reevaluate_lgr.py`` on a tiny run."""
+``reevaluate_lgr.py`` and ``q_diagnostics.py`` on a tiny run."""
 
 import json
 import os
@@ -64,3 +64,15 @@ def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_c
     redone = np.load(tmp_path / "out.npz")
     assert np.isnan(redone["LGR_v"][0]) and np.isfinite(redone["LGR_v"][1])
     np.testing.assert_array_equal(redone["LGR_reevaluated"], [0, 2])
+    # q_diagnostics.py on the same run (its final model)
+    done = subprocess.run([sys.executable, str(BENCHMARKS / "q_diagnostics.py"), str(run), "--latents", "4",
+                           "--steps", "20", "--out", str(tmp_path / "q.json")], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    (row,) = json.loads((tmp_path / "q.json").read_text())["results"]
+    assert row["env"] == "HalfCheetah-v4" and row["num_timesteps"] == 300 and row["episodes"] == 4
+    assert row["steps"] == 4 * 20  # max_episode_steps 50: every episode runs its 20 steps
+    assert len(row["q_std"]) == len(row["q_mean_spread"]) == len(row["z_vs_mode_corr"]) == 2
+    assert all(0.3 - 1e-4 <= s <= 10 + 1e-4 for s in row["q_std"])  # SPEC's clip of the learned std
+    assert all(-1 <= c <= 1 for c in row["z_vs_mode_corr"]) and row["displacement"] >= 0
+    assert np.isfinite(row["F"])
