@@ -1,6 +1,7 @@
 """Plots (matplotlib, PNG): learning curves from run folders."""
 
 import pathlib
+import warnings
 from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import matplotlib
@@ -109,8 +110,10 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
                 centre, (low, high) = iqm_curve_interval(values) if len(values) > 1 else (values[0], (None, None))
                 (line,) = ax.plot(steps, centre, label=f"{label} (IQM, {runs})", **_gap_markers(centre))
             else:
-                centre = np.nanmean(values, axis=0)
-                spread = np.nanstd(values, axis=0)
+                with warnings.catch_warnings():  # a step no run evaluated stays NaN: a gap in the curve
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    centre = np.nanmean(values, axis=0)
+                    spread = np.nanstd(values, axis=0)
                 low, high = centre - spread, centre + spread
                 (line,) = ax.plot(steps, centre, label=f"{label} ({runs})", **_gap_markers(centre))
             if len(values) > 1:

@@ -1,10 +1,14 @@
-"""IQM and its stratified-bootstrap interval over seeds (issue 23, item 3): equal to rliable's own call."""
+"""IQM and its stratified-bootstrap interval over seeds (issue 23, item 3): equal to rliable's own call; the curves
+over seeds drawn from them."""
+
+import warnings
 
 import numpy as np
 import pytest
 from rliable import library, metrics
 
 from sb3_vgcrl.aggregate import BOOTSTRAP_REPS, iqm_curve_interval, iqm_interval, mean_std
+from sb3_vgcrl.plots import plot_metric_curves
 
 
 def rliable_iqm(scores, seed):
@@ -44,3 +48,19 @@ def test_few_or_missing_runs():
     assert mean_std(np.array([1.0, 3.0, np.nan])) == (2.0, 1.0)
     mean, std = mean_std(np.array([4.0]))
     assert mean == 4.0 and np.isnan(std)
+
+
+@pytest.mark.parametrize("aggregate", ["mean", "iqm"])
+def test_curves_with_a_step_no_run_evaluated_draw_it_as_a_gap_without_warnings(tmp_path, aggregate):
+    # as the seeds grid's SN trials: LGR(z) redone at the last evaluation only, NaN before it in every seed
+    runs = []
+    for seed in range(3):
+        run = tmp_path / f"s{seed}"
+        run.mkdir()
+        np.savez(run / "evaluations.npz", timesteps=np.array([10, 20, 30]), F=np.array([0.1, 0.5, 1.0]) + seed,
+                 LGR_z=np.array([np.nan, np.nan, 0.06 + 0.01 * seed]))
+        runs.append(run)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = plot_metric_curves({"sn": runs}, tmp_path / "curves.png", ("F", "LGR_z"), aggregate=aggregate)
+    assert out.stat().st_size > 5000
