@@ -13,7 +13,7 @@ own env; over the goal features g of every step reached:
   Humanoid, x for HalfCheetah; m);
 - ``F``: the intrinsic objective over these steps (nats per step).
 
-    python benchmarks/q_diagnostics.py benchmarks/results/seeds_200k/*_s0/vgcrl_sac/* \\
+    python benchmarks/q_diagnostics.py benchmarks/results/seeds_200k/*/vgcrl_sac/* \\
         --out benchmarks/results/seeds_200k/q_diagnostics.json
 """
 
