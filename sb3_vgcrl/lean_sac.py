@@ -299,7 +299,8 @@ def _action_log_prob(actor: Any, observations: TensorObs) -> Tuple[th.Tensor, th
     """
     dist = actor.action_dist
     if actor.use_sde or type(dist) is not SquashedDiagGaussianDistribution:
-        return (*actor.action_log_prob(observations), None)
+        actions, log_prob = actor.action_log_prob(observations)
+        return actions, log_prob, None
     # SB3's Actor.get_action_dist_params without gSDE, keeping the features
     features = actor.extract_features(observations, actor.features_extractor)
     latent_pi = actor.latent_pi(features)

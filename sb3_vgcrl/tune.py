@@ -173,7 +173,7 @@ def check_space(spec: Dict[str, Any], log_folder: str) -> None:
     """The base entry, and the base entry with each end or choice of each distribution, checked as
     ``train`` checks them (through a hyperparameter file in a temporary folder)."""
     entry = base_entry(spec)
-    tries = [("the base entry", {})] + [(f"space: {key} = {value!r}", {key: value})
+    tries: List[Tuple[str, Dict[str, Any]]] = [("the base entry", {})] + [(f"space: {key} = {value!r}", {key: value})
                                         for key, dist in spec["space"].items() for value in candidates(dist)]
     with tempfile.TemporaryDirectory() as folder:
         conf = pathlib.Path(folder) / "check.yml"
