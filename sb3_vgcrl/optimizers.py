@@ -29,9 +29,10 @@ def fused_adam(optimizer: OptimizerType) -> OptimizerType:
     if not params or not all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params):
         return optimizer
     accepted = inspect.signature(type(optimizer).__init__).parameters  # AdamW takes no decoupled_weight_decay
-    defaults = {key: value for key, value in optimizer.defaults.items() if key in accepted}
+    defaults: Dict[str, Any] = {key: value for key, value in optimizer.defaults.items() if key in accepted}
     groups = [{**group, "fused": True, "foreach": None} for group in optimizer.param_groups]
-    return type(optimizer)(groups, **{**defaults, "fused": True, "foreach": None})
+    defaults.update(fused=True, foreach=None)
+    return type(optimizer)(groups, **defaults)
 
 
 def keep_fused(optimizer: th.optim.Optimizer) -> None:
@@ -90,8 +91,6 @@ def _functional_adam_missing() -> Optional[str]:
     missing = [f"adam({a}=...)" for a in _ADAM_ARGUMENTS if a not in accepted]
     missing += [f"torch.optim.optimizer.{h}" for h in ("_global_optimizer_pre_hooks", "_global_optimizer_post_hooks")
                 if not hasattr(torch_optimizer, h)]
-    missing += [f"Optimizer().{h}" for h in ("_optimizer_step_pre_hooks", "_optimizer_step_post_hooks")
-                if not hasattr(th.optim.SGD([th.zeros(1, requires_grad=True)]), h)]
     return ", ".join(missing) or None
 
 
@@ -109,7 +108,10 @@ def _functional_calls(optimizer: th.optim.Optimizer) -> Optional[List[_Call]]:
     ``optimizer.step()`` does the right thing."""
     if _MISSING is not None or type(optimizer) is not th.optim.Adam:
         return None
-    if optimizer._optimizer_step_pre_hooks or optimizer._optimizer_step_post_hooks:
+    # per-optimizer hooks (missing, in a torch whose internals moved, also means the library path); read here, not
+    # at import: building an optimizer imports torch._dynamo, which would add 1.7 s to every command's start
+    hooks = [getattr(optimizer, h, None) for h in ("_optimizer_step_pre_hooks", "_optimizer_step_post_hooks")]
+    if any(h is None or h for h in hooks):
         return None
     if torch_optimizer._global_optimizer_pre_hooks or torch_optimizer._global_optimizer_post_hooks:
         return None

@@ -10,9 +10,7 @@ import math
 from typing import List, Tuple, Union
 
 import numpy as np
-import scipy.stats
 import torch as th
-from scipy.stats import qmc
 from torch.distributions import Independent, Normal, OneHotCategorical, Uniform
 
 PRIOR_NAMES = ("uniform", "categorical", "normal")
@@ -192,7 +190,9 @@ def spread_latents(prior: Prior, n: int, seed: int = 0) -> np.ndarray:
         raise ValueError(f"n: need n >= 1 latents, got {n}")
     if prior.discrete:
         return np.eye(prior.dim, dtype=np.float32)[np.arange(n) % prior.dim]
+    from scipy.stats import norm, qmc  # on use: scipy.stats takes about a second to import
+
     points = qmc.Halton(d=prior.dim, scramble=True, seed=seed).random(n)
     if prior.bounded:
         return (2.0 * points - 1.0).astype(np.float32)
-    return scipy.stats.norm.ppf(np.clip(points, 1e-6, 1 - 1e-6)).astype(np.float32)
+    return norm.ppf(np.clip(points, 1e-6, 1 - 1e-6)).astype(np.float32)

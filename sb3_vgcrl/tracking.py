@@ -29,10 +29,15 @@ from stable_baselines3.common.logger import KVWriter
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 
-try:  # the [track] extra
-    import wandb
-except ImportError:
-    wandb = None  # type: ignore[assignment]
+
+def _wandb() -> Any:
+    """The ``wandb`` module, or None without the [track] extra. Imported on use: it takes about half a
+    second, which every command line would pay otherwise."""
+    try:
+        import wandb
+    except ImportError:
+        return None
+    return wandb
 
 #: the run's files sent to W&B when it ends (globs below the run folder; ``{env}``: the env id)
 TRACKED_FILES = ("{env}.zip", "evaluations.npz", "learning_curve.png", "{env}/*.yml", "{env}/command.txt")
@@ -52,7 +57,7 @@ def check_tracking(args: argparse.Namespace) -> None:
 
     :raises UserError: one line saying how to install it.
     """
-    if getattr(args, "track", False) and wandb is None:
+    if getattr(args, "track", False) and _wandb() is None:
         raise UserError("--track: needs Weights & Biases; install it with pip install -e \".[track]\" "
                         "(or pip install wandb)")
 
@@ -90,7 +95,7 @@ class TrackingCallback(BaseCallback):
         run_id = id_file.read_text().strip() if id_file.is_file() else uuid.uuid4().hex[:8]
         with atomic_open(id_file, "w") as file:
             file.write(run_id + "\n")
-        self.run = wandb.init(
+        self.run = _wandb().init(
             id=run_id, resume="allow", dir=str(self.run_folder),
             name=f"{self.env_id}__vgcrl_sac__{self.args.seed}__{self.run_folder.name}",
             project=self.args.wandb_project_name, entity=self.args.wandb_entity,

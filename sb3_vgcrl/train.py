@@ -74,7 +74,6 @@ from sb3_vgcrl.hyperparams import (
     uses_default_entry,
 )
 from sb3_vgcrl.metrics import model_metrics
-from sb3_vgcrl.plots import plot_learning_curve
 from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.runs import (
     ALGO,
@@ -558,6 +557,8 @@ def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.
         finish_tracking(callbacks)
         raise
     model_path = save_run(model, env, run, args)
+    from sb3_vgcrl.plots import plot_learning_curve  # on use: matplotlib takes a second of every start
+
     plot = plot_learning_curve([run], run / "learning_curve.png", title=args.env)
     finish_tracking(callbacks)
     if args.verbose:

@@ -33,8 +33,14 @@ def imports_of(path: pathlib.Path):
             modules = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
             names |= {m for m in modules if m.startswith("sb3_vgcrl.") or m == "sb3_vgcrl"}
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-            local += [n.lineno for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))]
+            local += [n.lineno for n in ast.walk(node) if isinstance(n, (ast.Import, ast.ImportFrom))
+                      and not ({a.name for a in n.names} if isinstance(n, ast.Import) else {n.module}) <= DEFERRED]
     return names, local
+
+
+#: the only modules imported inside functions, on use: each adds 0.5-1 s to the start of every command
+#: (``test_a_command_starts_without_the_slow_imports``)
+DEFERRED = {"sb3_vgcrl.plots", "scipy.stats", "wandb"}
 
 
 def module_name(path: pathlib.Path) -> str:
@@ -65,6 +71,15 @@ def test_every_module_imports_at_module_level():
     for path in sorted(PACKAGE.rglob("*.py")):
         _, local = imports_of(path)
         assert not local, f"{path.name} imports inside functions at lines {local}"
+
+
+def test_a_command_starts_without_the_slow_imports():
+    """train's and evaluate's start (bad input is refused in about 2.5 s here, not 7.4 s) imports neither
+    matplotlib, scipy.stats, wandb nor torch._dynamo (which building any torch optimizer imports)."""
+    code = ("import sys, sb3_vgcrl.train, sb3_vgcrl.evaluate, sb3_vgcrl.enjoy; "
+            "print(sorted(m for m in ('matplotlib', 'scipy.stats', 'wandb', 'torch._dynamo') if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"
 
 
 def test_one_copy_of_the_hyperparameter_file():
