@@ -1,5 +1,9 @@
 """Small real envs and SAC settings shared by the tests (imported as ``tests.helpers``)."""
 
+import os
+import subprocess
+import sys
+
 import gymnasium as gym
 
 from sb3_vgcrl import LatentGoalWrapper
@@ -26,3 +30,19 @@ TINY_SAC = dict(
     buffer_size=5_000,
     policy_kwargs=dict(net_arch=[32, 32]),
 )
+
+
+# The cheap env of the command-line tests (sb3_vgcrl registers it).
+ENV = "WindyPointMass2D-v0"
+# disc_batch_size:None (the default, spelled as rl-zoo users write it): q trains on SAC's batch.
+TINY = ["-params", "learning_starts:150", "batch_size:32", "disc_batch_size:None", "policy_kwargs:dict(net_arch=[32, 32])"]
+
+
+def run(*args, timeout=300, check=True):
+    """``python -m <args>`` in a subprocess; unless ``check`` is false, an AssertionError with the output's tail
+    when it does not exit 0."""
+    result = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout,
+                            env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    if check and result.returncode != 0:
+        raise AssertionError(f"exit {result.returncode}\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
+    return result

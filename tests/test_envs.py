@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper, SkillEnv, intrinsic_reward
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import Rollouts, coverage, fine_coverage
-from tests.test_cli import run
+from tests.helpers import run
 
 FLAGS = ["--eval-episodes", "2", "--verbose", "0"]
 

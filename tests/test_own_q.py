@@ -14,8 +14,7 @@ from sb3_vgcrl import VGCRLSAC, PosteriorConfig, make_prior
 from sb3_vgcrl.discriminator import Discriminator
 from sb3_vgcrl.sweep import check_trials, trials_of
 from tests.custom_q import LinearGaussianQ
-from tests.helpers import TINY_SAC, pendulum
-from tests.test_cli import ENV, run
+from tests.helpers import ENV, TINY_SAC, pendulum, run
 
 
 def standard_normal_log_prob(z):

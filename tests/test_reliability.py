@@ -20,7 +20,7 @@ from stable_baselines3 import SAC
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 from sb3_vgcrl.atomic import remove_stale_temp_files
 from sb3_vgcrl.runs import newest_checkpoint
-from tests.test_cli import ENV, TINY, run
+from tests.helpers import ENV, TINY, run
 
 SMALL = [*TINY, "--eval-freq", "500", "--eval-episodes", "2", "--verbose", "0"]
 

@@ -11,7 +11,7 @@ from stable_baselines3 import SAC
 
 from sb3_vgcrl import SkillEnv
 from sb3_vgcrl.runs import load_run
-from tests.test_cli import ENV, TINY, run
+from tests.helpers import ENV, TINY, run
 
 
 @pytest.fixture(scope="module")

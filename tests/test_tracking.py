@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import yaml
 
-from tests.test_cli import ENV, TINY
+from tests.helpers import ENV, TINY
 
 
 def wandb_records(path):

@@ -15,7 +15,7 @@ import yaml
 import sb3_vgcrl
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.tune import check_space, load_space, with_sample
-from tests.test_cli import ENV, run
+from tests.helpers import ENV, run
 
 BUDGET = 1200
 SPACE = {"name": "tiny", "env": ENV, "n_timesteps": BUDGET, "eval_freq": 300, "eval_episodes": 2, "seed": 0,
