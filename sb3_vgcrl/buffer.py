@@ -272,3 +272,11 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         latents = self.to_torch(self.observations["desired_goal"][batch_idx, env_idx])
         next_goals = self.to_torch(self.next_observations["achieved_goal"][batch_idx, env_idx])
         return latents, next_goals
+
+    def recent_goals(self, n: int) -> th.Tensor:
+        """The goal features ``g'`` of the newest ``n`` stored transitions of every env (no draw from the
+        RNG, so logging them leaves training as it was), ``(min(n, stored) * n_envs, dim_g)``."""
+        stored = self.buffer_size if self.full else self.pos
+        newest = (self.pos - 1 - np.arange(min(n, stored))) % self.buffer_size
+        goals = self.next_observations["achieved_goal"][newest]
+        return self.to_torch(goals.reshape(-1, goals.shape[-1]))

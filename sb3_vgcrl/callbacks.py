@@ -13,7 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from sb3_vgcrl import optimizers
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import check_int
-from sb3_vgcrl.discriminator import intrinsic_reward
+from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
 
 
 def intrinsic_objective_of(returns: Sequence[float], lengths: Sequence[int]) -> Tuple[float, float]:
@@ -27,6 +27,10 @@ def intrinsic_objective_of(returns: Sequence[float], lengths: Sequence[int]) -> 
     sem = float(per_episode.std(ddof=1) / np.sqrt(len(per_episode))) if len(per_episode) > 1 else float("nan")
     return float(returns_.sum() / lengths_.sum()), sem
 
+
+
+#: newest transitions whose goals ``train/q_std`` averages q's std over
+Q_STD_GOALS = 256
 
 
 class DiscriminatorTrainer(BaseCallback):
@@ -43,8 +47,10 @@ class DiscriminatorTrainer(BaseCallback):
 
     Logs, recorded at every episode end (before SB3 dumps its rollout logs) from the latest
     step: ``train/disc_loss`` (nats), ``train/F_batch`` (batch estimate of F, nats),
-    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch, nats) and
-    ``train/disc_n_updates``.
+    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch, nats),
+    ``train/disc_n_updates`` and, for a Gaussian q, ``train/q_std`` (q's std in u space, the mean over
+    dimensions and the goals of the newest :data:`Q_STD_GOALS` transitions: a collapse or a std at its
+    clip shows here).
 
     Its settings are the model's (``disc_gradient_steps``, ``disc_batch_size``), read at
     each step, so a loaded model trains q as it was saved.
@@ -109,6 +115,12 @@ class DiscriminatorTrainer(BaseCallback):
         last_reward = self.model.replay_buffer.last_reward_mean
         if last_reward is not None:
             self.logger.record("train/intrinsic_reward", last_reward.item())
+        q = self.model.discriminator
+        if isinstance(q, Discriminator) and q.config.family == "gaussian":
+            goals = self.model.replay_buffer.recent_goals(Q_STD_GOALS)
+            if len(goals):
+                with th.no_grad():
+                    self.logger.record("train/q_std", q.stddev(goals).mean().item())
 
 
 class IntrinsicEvalCallback(EvalCallback):

@@ -33,7 +33,8 @@ the same command (not ``Tuner.restore``) continues it, on this machine or a clus
 ``--publish DIR`` copies each trial, as it finishes, into ``DIR``: ``evaluations_<trial>.npz`` and a slim copy
 of its run folder (``DIR/<trial>/vgcrl_sac/<Env>_1``: the final model without replay buffer or checkpoints,
 ``evaluations.npz``, monitor files, ``<Env>/`` with args and config), enough for ``table DIR``, ``plot`` and
-``enjoy``/``evaluate``. A trial published there counts as finished and is not run again, so a grid whose log
+``enjoy``/``evaluate``, and its training logs (``DIR/<trial>/tensorboard``: every trial runs with ``-tb``,
+``tensorboard --logdir DIR`` shows them all). A trial published there counts as finished and is not run again, so a grid whose log
 folder is lost (a fresh machine) but whose ``DIR`` is committed continues with the trials that are not.
 """
 
@@ -206,6 +207,10 @@ def run_folder_of(log_root: pathlib.Path, trial: Dict[str, Any]) -> pathlib.Path
     return log_root / trial["name"] / ALGO / f"{trial['env']}_1"
 
 
+#: a trial's TensorBoard folder (beside its run folder): SB3's logger records (``train/F_batch``,
+#: ``train/intrinsic_reward``, q's std, ``eval/*``), which ``--verbose 0`` keeps off the trial's ``train.log``
+TENSORBOARD = "tensorboard"
+
 #: a run folder's files that ``--publish`` copies (globs; ``{env}``: the env id)
 PUBLISHED_FILES = ("{env}.zip", "evaluations.npz", "*.monitor.csv", "{env}/*.yml", "{env}/*.txt", "{env}/*.pkl")
 
@@ -235,6 +240,9 @@ def publish_trial(log_root: pathlib.Path, publish_root: pathlib.Path, trial: Dic
                      for pattern in PUBLISHED_FILES for path in run.glob(pattern.format(env=trial["env"]))})
     if (run / "evaluations.npz").is_file():
         copies.insert(0, (run / "evaluations.npz", publish_root / f"evaluations_{trial['name']}.npz"))
+    events = log_root / trial["name"] / TENSORBOARD
+    copies += [(path, publish_root / trial["name"] / TENSORBOARD / path.relative_to(events))
+               for path in sorted(events.rglob("*")) if path.is_file()]
     for source, copy in sorted(copies, key=lambda pair: pair[0] == model):  # the model last
         with atomic_path(copy) as tmp:
             shutil.copyfile(source, tmp)
@@ -275,7 +283,7 @@ def run_trial(config: Dict[str, Any]) -> None:
     if (run / trial["env"] / "args.yml").is_file():
         argv = ["--resume", str(run), "--verbose", "0"]
     else:
-        argv = [*trial["argv"], "-f", str(log_root / trial["name"])]
+        argv = [*trial["argv"], "-f", str(log_root / trial["name"]), "-tb", str(log_root / trial["name"] / TENSORBOARD)]
     log = log_root / trial["name"] / "train.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": str(config["cpus_per_trial"]), "PYTHONWARNINGS": "ignore"}

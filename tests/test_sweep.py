@@ -12,13 +12,14 @@ import time
 import numpy as np
 import pytest
 import yaml
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import sb3_vgcrl
 from sb3_vgcrl import VGCRLSAC
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.sweep import VARIANTS, check_trials, load_grid, trials_of
 from sb3_vgcrl.table import paper_table, variant_of
-from tests.test_cli import ENV, run
+from tests.helpers import ENV, run
 
 BUDGET = 1500
 
@@ -79,6 +80,13 @@ def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(t
         assert VGCRLSAC.load(copy / f"{ENV}.zip").num_timesteps == BUDGET
         np.testing.assert_array_equal(np.load(published / f"evaluations_{folder.parent.parent.name}.npz")["results"],
                                       np.load(folder / "evaluations.npz")["results"])
+        # the training logs, in one TensorBoard run over both parts (q's records at SB3's log steps)
+        events = published / folder.parent.parent.name / "tensorboard" / ENV / "VGCRLSAC_1"
+        assert len(list(events.glob("events.out.tfevents.*"))) == 2, "one file per part"
+        accumulator = EventAccumulator(str(events))
+        accumulator.Reload()
+        assert {"train/F_batch", "train/intrinsic_reward", "train/q_std", "eval/F"} <= set(accumulator.Tags()["scalars"])
+        assert [e.step for e in accumulator.Scalars("eval/F")][-1] == BUDGET
 
     shutil.rmtree(logs)  # a fresh machine with the published results committed: nothing runs again
     result = subprocess.run(command, capture_output=True, text=True, timeout=120,

@@ -52,9 +52,17 @@ def test_trains_with_user_callbacks_and_logs(tmp_path, n_envs):
     assert not model.discriminator.training, "q stays in eval mode outside its updates"
     with open(tmp_path / "progress.csv") as f:
         rows = list(csv.DictReader(f))
-    for key in ("train/disc_loss", "train/F_batch", "train/intrinsic_reward", "rollout/ep_rew_mean"):
+    for key in ("train/disc_loss", "train/F_batch", "train/intrinsic_reward", "train/q_std", "rollout/ep_rew_mean"):
         values = [float(r[key]) for r in rows if r.get(key)]
         assert values and np.isfinite(values).all(), key
+    # train/q_std: q's mean std over the goals of the newest transitions (no RNG draw)
+    buffer = model.replay_buffer
+    newest = buffer.next_observations["achieved_goal"][(buffer.pos - 1 - np.arange(256)) % buffer.buffer_size]
+    np.testing.assert_array_equal(buffer.recent_goals(256).numpy(), newest.reshape(256 * n_envs, -1))
+    model.disc_trainer.record_logs()
+    with th.no_grad():
+        expected = model.discriminator.stddev(buffer.recent_goals(256)).mean().item()
+    assert model.logger.name_to_value["train/q_std"] == pytest.approx(expected, rel=1e-6)
     saved = sorted(p.name for p in (tmp_path / "ckpt").iterdir())
     assert saved == ["vgcrl_1000_steps.zip", "vgcrl_2000_steps.zip"]
     VGCRLSAC.load(tmp_path / "ckpt" / "vgcrl_2000_steps.zip")
