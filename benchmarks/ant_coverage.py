@@ -26,6 +26,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
 from maze_coverage import RandomPolicy, load_run_folder  # noqa: E402
 
+from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
 from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
 from sb3_vgcrl.priors import spread_latents  # noqa: E402
@@ -66,8 +67,9 @@ def main() -> int:
     for row in rows:
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"meta": run_metadata(), "settings": {k: str(v) for k, v in vars(args).items()},
-                                    "results": rows}, indent=1) + "\n")
+    with atomic_open(args.out, "w") as file:
+        file.write(json.dumps({"meta": run_metadata(), "settings": {k: str(v) for k, v in vars(args).items()},
+                               "results": rows}, indent=1) + "\n")
     return 0
 
 
