@@ -15,8 +15,15 @@ from sb3_vgcrl.atomic import atomic_open
 
 matplotlib.use("Agg")  # files only, no screen; before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import EngFormatter  # noqa: E402
 
 PathLike = Union[str, pathlib.Path]
+
+
+def _steps_axis(ax: Any) -> None:
+    """x is env steps, its ticks as 50k, 100k, 1M (matplotlib's full numbers run into each other)."""
+    ax.set_xlabel("env steps")
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
 
 
 def _save(fig, out: PathLike) -> pathlib.Path:
@@ -55,9 +62,10 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
     if not drew:
         plt.close(fig)
         return None
-    ax_return.set(xlabel="env steps", ylabel="intrinsic return (nats)", title="training episodes")
-    ax_f.set(xlabel="env steps", ylabel="F (nats per step)", title="evaluation")
+    ax_return.set(ylabel="intrinsic return (nats)", title="training episodes")
+    ax_f.set(ylabel="F (nats per step)", title="evaluation")
     for ax in (ax_return, ax_f):
+        _steps_axis(ax)
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
@@ -125,7 +133,8 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
                 if config.get("prior") == "categorical":
                     ax.axhline(np.log(config["latent_dim"]), color=line.get_color(), linestyle="--", linewidth=1,
                                label=f"log K = {np.log(config['latent_dim']):.2f}")
-        ax.set(xlabel="env steps", ylabel=f"{metric}" + (" (nats per step)" if metric == "F" else ""), title=metric)
+        ax.set(ylabel=f"{metric}" + (" (nats per step)" if metric == "F" else ""), title=metric)
+        _steps_axis(ax)
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
