@@ -11,7 +11,7 @@
 # Two cores: run `... HalfCheetah Humanoid` and `... Ant` side by side (one torch thread each).
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} PYTHONWARNINGS=ignore
-declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-400000} [Ant]=${STEPS_Ant:-1000000} [Humanoid]=${STEPS_Humanoid:-1000000})
+declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-400000} [Ant]=${STEPS_Ant:-1000000} [Humanoid]=${STEPS_Humanoid:-2000000})
 # HalfCheetah: the 7 speeds of the paper's grid; Ant: the 10 speeds of the x-y grid, rotated; Humanoid:
 # speeds up to 0.75 m/s (the 9 targets of {-0.5, 0, 0.5}^2; up to 1.5 m/s before the sixth session), rotated.
 # Ant trains without the env's termination on its height (with it, its expert learned to stand still on every
@@ -34,6 +34,8 @@ declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-400000} [Ant]=${STEPS_Ant:-
 # when continued without its buffer (its checkpoint is in the history, at becc940).
 # Fresh start (sixth session, 2026-12-17): the speed in any direction, as the Ant's, up to 0.75 m/s (the 9 targets of
 # {-0.5, 0, 0.5}^2 that the issue asks for at least), its env's healthy reward 5, beta 0.1 and its own control cost.
+# At its 1M budget (2026-12-19) it walked steadily only at 0.71 m/s (4 of the 9 targets, LGR_v 0.95 of standing
+# still's) and fell within 500 steps at 0 and 0.5 m/s: no set shipped, budget raised to 2M (the same command continues).
 # HalfCheetah: the shipped sets come from a 150k-step expert with Huber's beta 1 (the paper's HuberLoss), whose
 # forward gaits ran 0.34-0.94 m/s slow at 0.5-2 m/s: 0.5 (v* - v)^2 is 0.06 per step at 0.34 m/s off, too little
 # to track by. Fresh start (seventh session, 2026-12-17): beta 0.1 (about |v* - v|, as Ant and Humanoid), 400k steps.
