@@ -203,8 +203,13 @@ def check_trials(trials: List[Dict[str, Any]]) -> None:
             raise UserError(f"trial {trial['name']}: {error}") from None
 
 
+def trial_folder_of(log_root: pathlib.Path, trial: Dict[str, Any]) -> pathlib.Path:
+    """A trial's folder under a grid's log (or publish) root: its ``train.log``, TensorBoard logs and run folder."""
+    return log_root / trial["name"]
+
+
 def run_folder_of(log_root: pathlib.Path, trial: Dict[str, Any]) -> pathlib.Path:
-    return log_root / trial["name"] / ALGO / f"{trial['env']}_1"
+    return trial_folder_of(log_root, trial) / ALGO / f"{trial['env']}_1"
 
 
 #: a trial's TensorBoard folder (beside its run folder): SB3's logger records (``train/F_batch``,
@@ -240,8 +245,8 @@ def publish_trial(log_root: pathlib.Path, publish_root: pathlib.Path, trial: Dic
                      for pattern in PUBLISHED_FILES for path in run.glob(pattern.format(env=trial["env"]))})
     if (run / "evaluations.npz").is_file():
         copies.insert(0, (run / "evaluations.npz", publish_root / f"evaluations_{trial['name']}.npz"))
-    events = log_root / trial["name"] / TENSORBOARD
-    copies += [(path, publish_root / trial["name"] / TENSORBOARD / path.relative_to(events))
+    events = trial_folder_of(log_root, trial) / TENSORBOARD
+    copies += [(path, trial_folder_of(publish_root, trial) / TENSORBOARD / path.relative_to(events))
                for path in sorted(events.rglob("*")) if path.is_file()]
     for source, copy in sorted(copies, key=lambda pair: pair[0] == model):  # the model last
         with atomic_path(copy) as tmp:
@@ -280,11 +285,12 @@ def run_trial(config: Dict[str, Any]) -> None:
     trial, log_root = config["trial"], pathlib.Path(config["log_root"])
     run = run_folder_of(log_root, trial)
     publish_root = pathlib.Path(config["publish_root"]) if config.get("publish_root") else None
+    folder = trial_folder_of(log_root, trial)
     if (run / trial["env"] / "args.yml").is_file():
         argv = ["--resume", str(run), "--verbose", "0"]
     else:
-        argv = [*trial["argv"], "-f", str(log_root / trial["name"]), "-tb", str(log_root / trial["name"] / TENSORBOARD)]
-    log = log_root / trial["name"] / "train.log"
+        argv = [*trial["argv"], "-f", str(folder), "-tb", str(folder / TENSORBOARD)]
+    log = folder / "train.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": str(config["cpus_per_trial"]), "PYTHONWARNINGS": "ignore"}
     reported = 0
