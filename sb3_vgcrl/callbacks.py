@@ -116,7 +116,7 @@ class DiscriminatorTrainer(BaseCallback):
         if last_reward is not None:
             self.logger.record("train/intrinsic_reward", last_reward.item())
         q = self.model.discriminator
-        if isinstance(q, Discriminator) and q.config.family == "gaussian":
+        if isinstance(q, Discriminator) and q.has_stddev:
             goals = self.model.replay_buffer.recent_goals(Q_STD_GOALS)
             if len(goals):
                 with th.no_grad():

@@ -574,10 +574,15 @@ class Discriminator(Posterior):
         """The deterministic latent for each row of g, shape ``(batch, G)`` (see :meth:`mode_from`)."""
         return self.mode_from(self.params(g))
 
+    @property
+    def has_stddev(self) -> bool:
+        """Whether :meth:`stddev` is defined: the Gaussian family (a GMM or a categorical q has no one std)."""
+        return self.config.family == "gaussian"
+
     def stddev(self, g: th.Tensor) -> th.Tensor:
         """Per-dimension std of q over u (before tanh), shape ``(batch, G)``; Gaussian families only."""
         cfg = self.config
-        if cfg.family != "gaussian":
+        if not self.has_stddev:
             raise ValueError(f"stddev: defined for the gaussian family, not {cfg.family!r}")
         params = self.params(g)
         if cfg.std == "fixed":

@@ -230,6 +230,14 @@ def test_stddev_reports_learned_std():
     th.testing.assert_close(q.stddev(g), q.params(g)["log_std"].exp())
     fixed = make(std="fixed", fixed_log_std=math.log(0.5))
     th.testing.assert_close(fixed.stddev(g), th.full((BATCH, G), 0.5))
+    assert q.has_stddev and fixed.has_stddev
+
+
+def test_stddev_is_refused_where_q_has_no_one_std():
+    gmm = make(family="gmm")
+    assert not gmm.has_stddev
+    with pytest.raises(ValueError, match="stddev: defined for the gaussian family, not 'gmm'"):
+        gmm.stddev(th.randn(BATCH, DIM_G))
 
 
 @pytest.mark.parametrize("fused", [False, True])  # VGCRLSAC builds the fused one on CPU and CUDA
