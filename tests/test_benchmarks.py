@@ -76,3 +76,22 @@ def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_c
     assert all(0.3 - 1e-4 <= s <= 10 + 1e-4 for s in row["q_std"])  # SPEC's clip of the learned std
     assert all(-1 <= c <= 1 for c in row["z_vs_mode_corr"]) and row["displacement"] >= 0
     assert np.isfinite(row["F"])
+
+
+def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
+    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "Ant-v4", "-n", "1", "-f", str(tmp_path),
+                              "--eval-freq", "-1", "--verbose", "0"], env=env, timeout=300, capture_output=True, text=True)
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    out = tmp_path / "results" / "coverage.json"
+    done = subprocess.run([sys.executable, str(BENCHMARKS / "ant_coverage.py"), str(tmp_path / "vgcrl_sac" / "Ant-v4_1"),
+                           "--trajectories", "3", "--steps", "20", "--out", str(out)], capture_output=True, text=True,
+                          env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    written = json.loads(out.read_text())
+    assert [row["policy"] for row in written["results"][:2]] == ["random actions", "untrained preset policy"]
+    assert written["results"][2]["policy"].endswith("Ant-v4_1") and written["results"][2]["num_timesteps"] == 1
+    for row in written["results"]:
+        # 20 steps from a reset near the origin move the torso well under a metre: only the 4 unit cells about it
+        assert (row["trajectories"], row["steps"]) == (3, 20) and 1 <= row["cells"] <= 4
+    assert written["meta"]["commit"] and not list(out.parent.glob("*.tmp*"))  # written whole, by rename
