@@ -105,7 +105,7 @@ def make_vec_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[in
         # Workers ignore Ctrl-C (inherited when they start): the main process stops them after its save.
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        return make_vec_env(
+        venv = make_vec_env(
             lambda: make_latent_env(env_id, config),
             n_envs=n_envs,
             seed=seed,
@@ -116,6 +116,24 @@ def make_vec_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[in
     finally:
         if vec_env == "subproc":
             signal.signal(signal.SIGINT, previous)
+    if append_monitor and monitor_dir is not None:
+        continue_monitor_clocks(venv, pathlib.Path(monitor_dir))
+    return venv
+
+
+def continue_monitor_clocks(venv: Any, monitor_dir: pathlib.Path) -> None:
+    """Appending Monitors (``--resume``) take their clock from their file's header.
+
+    SB3's Monitor appends its rows but restarts ``t`` (seconds since its own start) while the file keeps
+    the first start's ``t_start``: ``load_results`` (which sorts by ``t_start + t``) would put the resumed
+    episodes among the first ones. With the header's ``t_start`` their ``t`` goes on from the earlier rows
+    (the time between the stop and the resume included)."""
+    for rank in range(venv.num_envs):
+        file = monitor_dir / f"{rank}.monitor.csv"  # make_vec_env's name for env ``rank``'s Monitor
+        if file.is_file():
+            with open(file) as handle:
+                header = json.loads(handle.readline().lstrip("#"))
+            venv.set_attr("t_start", float(header["t_start"]), indices=rank)
 
 
 def normalized(venv, training: bool, options: Union[bool, Dict[str, Any]] = True):

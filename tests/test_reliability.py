@@ -13,9 +13,11 @@ import zipfile
 
 import gymnasium as gym
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 from stable_baselines3 import SAC
+from stable_baselines3.common.monitor import load_results
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 from sb3_vgcrl.atomic import remove_stale_temp_files
@@ -113,6 +115,10 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     assert f"Resuming VGCRL-SAC on {ENV} at step {step} for {2500 - step} steps, seed 1, 1 torch thread" in result.stdout
     final = VGCRLSAC.load(folder / f"{ENV}.zip")
     assert final.num_timesteps == 2500, "the original budget"
+    # the resumed episodes' rows go on from the first part's in time (SB3's load_results sorts by it)
+    rows = pd.read_csv(folder / "0.monitor.csv", skiprows=1)
+    assert len(rows) > 8 and (np.diff(rows["t"].to_numpy()) >= 0).all(), rows["t"].to_numpy()
+    np.testing.assert_array_equal(load_results(str(folder))["r"].to_numpy(), rows["r"].to_numpy())
     evaluations = np.load(folder / "evaluations.npz")
     np.testing.assert_array_equal(evaluations["timesteps"], [500, 1000, 1500, 2000, 2500])
     assert not list(folder.glob(".evaluations*")), "SB3's own write goes to a scratch file that is removed"
