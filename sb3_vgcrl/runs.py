@@ -13,6 +13,7 @@ import yaml
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
+from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.hyperparams import RunConfig, load_classes, parse_key_values
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
@@ -98,9 +99,15 @@ _CHECKPOINT = re.compile(rf"{CHECKPOINT_PREFIX}_(\d+)_steps\.zip")
 
 
 def make_vec_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[int], monitor_dir: Optional[str],
-              vec_env: str, append_monitor: bool = False):
+              vec_env: str, append_monitor: bool = False, continued_from: Optional[float] = None):
     """``n_envs`` copies of the run's env in a VecEnv, each in SB3's Monitor (outside the wrapper, so it
-    records the intrinsic return; ``env_return`` beside it), seeded ``seed, seed + 1, ...``."""
+    records the intrinsic return; ``env_return`` beside it), seeded ``seed, seed + 1, ...``.
+
+    :param append_monitor: ``--resume``: the Monitors append to ``monitor_dir``'s files, after
+        :func:`continue_monitor_files` kept their rows up to ``continued_from`` (when the checkpoint was
+        saved, seconds since the epoch; None: all)."""
+    appending = append_monitor and monitor_dir is not None
+    t_starts = continue_monitor_files(pathlib.Path(str(monitor_dir)), continued_from) if appending else {}
     if vec_env == "subproc":
         # Workers ignore Ctrl-C (inherited when they start): the main process stops them after its save.
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -111,29 +118,56 @@ def make_vec_envs(env_id: str, config: RunConfig, n_envs: int, seed: Optional[in
             seed=seed,
             monitor_dir=monitor_dir,
             vec_env_cls=SubprocVecEnv if vec_env == "subproc" else DummyVecEnv,
-            monitor_kwargs=dict(info_keywords=("env_return",), override_existing=not append_monitor),
+            monitor_kwargs=dict(info_keywords=("env_return",), override_existing=not appending),
         )
     finally:
         if vec_env == "subproc":
             signal.signal(signal.SIGINT, previous)
-    if append_monitor and monitor_dir is not None:
-        continue_monitor_clocks(venv, pathlib.Path(monitor_dir))
+    for rank, t_start in t_starts.items():
+        if rank < venv.num_envs:
+            venv.set_attr("t_start", t_start, indices=rank)
     return venv
 
 
-def continue_monitor_clocks(venv: Any, monitor_dir: pathlib.Path) -> None:
-    """Appending Monitors (``--resume``) take their clock from their file's header.
+def continue_monitor_files(monitor_dir: pathlib.Path, until: Optional[float] = None) -> Dict[int, float]:
+    """Ready SB3's monitor files (``<rank>.monitor.csv``) for a resumed run to append to.
 
-    SB3's Monitor appends its rows but restarts ``t`` (seconds since its own start) while the file keeps
-    the first start's ``t_start``: ``load_results`` (which sorts by ``t_start + t``) would put the resumed
-    episodes among the first ones. With the header's ``t_start`` their ``t`` goes on from the earlier rows
-    (the time between the stop and the resume included)."""
-    for rank in range(venv.num_envs):
-        file = monitor_dir / f"{rank}.monitor.csv"  # make_vec_env's name for env ``rank``'s Monitor
-        if file.is_file():
-            with open(file) as handle:
-                header = json.loads(handle.readline().lstrip("#"))
-            venv.set_attr("t_start", float(header["t_start"]), indices=rank)
+    A crash after the checkpoint left rows of episodes whose steps the resumed run takes again: only the rows
+    written by ``until`` (when the checkpoint was saved, seconds since the epoch; None: all) are kept, and a
+    file that loses rows is rewritten whole. The checkpoint's ``_episode_num`` cannot say how many: SB3 saves
+    it before counting the episodes that end at the checkpoint's step, whose rows are already written.
+    SB3's Monitor also restarts ``t`` (seconds since its own start) where the file keeps the first start's
+    ``t_start``, so ``load_results`` (which sorts by ``t_start + t``) would put the resumed episodes among the
+    first ones: the caller sets each Monitor's ``t_start`` to its file's, returned here.
+
+    :return: ``{rank: t_start}`` of the files found.
+    """
+    t_starts = {}
+    for path in monitor_dir.glob("*.monitor.csv"):
+        rank = path.name.split(".")[0]
+        if not rank.isdigit():
+            continue
+        text = path.read_text().splitlines(keepends=True)
+        if len(text) < 2:  # no header to continue from: the Monitor appends, load_results will say what is wrong
+            continue
+        header, columns, *lines = text
+        t_start = t_starts[int(rank)] = float(json.loads(header.lstrip("#"))["t_start"])
+        t_column = columns.strip().split(",").index("t")
+        kept = []
+        for line in lines:
+            fields = line.rstrip("\n").split(",")
+            try:
+                if not line.endswith("\n"):
+                    break  # cut short by the crash: the last line
+                written = t_start + float(fields[t_column])
+            except (IndexError, ValueError):  # cut short too
+                break
+            if until is None or written <= until:
+                kept.append(line)
+        if len(kept) < len(lines):
+            with atomic_open(path, "w") as handle:
+                handle.writelines([header, columns, *kept])
+    return t_starts
 
 
 def normalized(venv, training: bool, options: Union[bool, Dict[str, Any]] = True):

@@ -298,7 +298,9 @@ def build_env_and_model(args: argparse.Namespace, config: RunConfig, run: pathli
                         trained_agent: Optional[pathlib.Path], append_monitor: bool = False):
     """The training VecEnv and a new (or, with ``trained_agent``, a loaded) model. Bad values raise UserError."""
     try:
-        env = make_vec_envs(args.env, config, config.n_envs, seed, str(run), args.vec_env, append_monitor)
+        # a resumed run's monitor rows end where its checkpoint was saved (a crash may have left more)
+        saved = trained_agent.stat().st_mtime if append_monitor and trained_agent is not None else None
+        env = make_vec_envs(args.env, config, config.n_envs, seed, str(run), args.vec_env, append_monitor, saved)
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
     tensorboard_log = str(pathlib.Path(args.tensorboard_log) / args.env) if args.tensorboard_log else None

@@ -3,6 +3,7 @@
 Signals go to real training subprocesses; files are real files on disk.
 """
 
+import json
 import os
 import pickle
 import signal
@@ -100,6 +101,9 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     live.write_text("a live process's temporary file")
     checkpoint = newest_checkpoint(folder, ENV)
     step = VGCRLSAC.load(checkpoint).num_timesteps
+    t_start = json.loads((folder / "0.monitor.csv").read_text().splitlines()[0][1:])["t_start"]
+    with open(folder / "0.monitor.csv", "a") as file:  # episodes finished after the checkpoint, the last cut short
+        file.write(f"-1.0,100,{time.time() - t_start:.6f},-1.0\n-2.0,10")
     assert checkpoint.name == f"rl_model_{step}_steps.zip" and step >= 600
     assert (folder / f"rl_model_replay_buffer_{step}_steps.pkl").is_file()
     buffer_steps = sorted(int(p.name.split("_")[4]) for p in folder.glob("rl_model_replay_buffer_*_steps.pkl"))
@@ -115,9 +119,11 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     assert f"Resuming VGCRL-SAC on {ENV} at step {step} for {2500 - step} steps, seed 1, 1 torch thread" in result.stdout
     final = VGCRLSAC.load(folder / f"{ENV}.zip")
     assert final.num_timesteps == 2500, "the original budget"
-    # the resumed episodes' rows go on from the first part's in time (SB3's load_results sorts by it)
+    # one row per episode of the 2500 steps (of 100 each; the checkpoint's step ends one), the rows after the
+    # checkpoint dropped; the resumed rows go on from the first part's in time (SB3's load_results sorts by it)
     rows = pd.read_csv(folder / "0.monitor.csv", skiprows=1)
-    assert len(rows) > 8 and (np.diff(rows["t"].to_numpy()) >= 0).all(), rows["t"].to_numpy()
+    assert len(rows) == 25 and rows["l"].sum() == 2500 and (rows["r"] != -1.0).all()
+    assert (np.diff(rows["t"].to_numpy()) >= 0).all(), rows["t"].to_numpy()
     np.testing.assert_array_equal(load_results(str(folder))["r"].to_numpy(), rows["r"].to_numpy())
     evaluations = np.load(folder / "evaluations.npz")
     np.testing.assert_array_equal(evaluations["timesteps"], [500, 1000, 1500, 2000, 2500])
