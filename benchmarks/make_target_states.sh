@@ -36,9 +36,16 @@ declare -A steps=([HalfCheetah]=${STEPS_HalfCheetah:-400000} [Ant]=${STEPS_Ant:-
 # {-0.5, 0, 0.5}^2 that the issue asks for at least), its env's healthy reward 5, beta 0.1 and its own control cost.
 # At its 1M budget (2026-12-19) it walked steadily only at 0.71 m/s (4 of the 9 targets, LGR_v 0.95 of standing
 # still's) and fell within 500 steps at 0 and 0.5 m/s: no set shipped, budget raised to 2M (the same command continues).
+# The shipped Humanoid sets come from its 1,207,201-step checkpoint (eleventh session, 2026-12-19; 21/49 targets, the 9
+# of {-0.5, 0, 0.5}^2 among them), by this script's collect command on that checkpoint (benchmarks/results/experts/
+# README.md has the commands); at the 2M budget the script rewrites them from the final expert.
 # HalfCheetah: the shipped sets come from a 150k-step expert with Huber's beta 1 (the paper's HuberLoss), whose
 # forward gaits ran 0.34-0.94 m/s slow at 0.5-2 m/s: 0.5 (v* - v)^2 is 0.06 per step at 0.34 m/s off, too little
 # to track by. Fresh start (seventh session, 2026-12-17): beta 0.1 (about |v* - v|, as Ant and Humanoid), 400k steps.
+# Humanoid's collect rolls out up to 20 episodes per speed, not 5: at 1-1.12 m/s (beyond its 0.75 m/s training speeds)
+# only part of its strides reach within 0.3 m/s of the target, and more episodes find enough of them (issue 21:
+# "as many more as the expert reaches"; 17/49 targets with 5 at 1,207,201 steps, 21/49 with 20).
+declare -A collect=([HalfCheetah]="" [Ant]="" [Humanoid]="--episodes-per-target 20")
 declare -A task=([HalfCheetah]="--penalty-beta 0.1" [Ant]="--rotate --speed-only --alive-bonus per-target --penalty-beta 0.1 --ctrl-cost env"
                  [Humanoid]="--rotate --speed-only --max-speed 0.75 --alive-bonus 5 --penalty-beta 0.1 --ctrl-cost env")
 robots=("${@:-HalfCheetah Ant Humanoid}")
@@ -51,7 +58,8 @@ for robot in ${robots[@]}; do
   cp "experts/$robot-v4.json" "benchmarks/results/experts/$robot-v4.json"
   for version in v4 v5; do
     set_file="sb3_vgcrl/data/target_states_$robot-$version.npz"
-    if ! python -m sb3_vgcrl.experts collect --env "$robot-$version" --model "$expert" -o "$set_file"; then
+    # shellcheck disable=SC2086  # collect holds several flags, or none
+    if ! python -m sb3_vgcrl.experts collect --env "$robot-$version" --model "$expert" -o "$set_file" ${collect[$robot]}; then
       # no target reached: ship no set (LGR is then skipped for this env) rather than states off their targets
       rm -f "$set_file"
       echo "$robot-$version: no target-state set" >&2

@@ -276,6 +276,19 @@ def test_the_ant_sets_cover_the_grid_and_the_expert_beats_standing_still(env_id)
     assert scores["LGR_v_expert"] < scores["LGR_v_zero"], scores
 
 
+@pytest.mark.parametrize("env_id", ["Humanoid-v4", "Humanoid-v5"])
+def test_the_humanoid_sets_hold_the_slow_targets_and_the_expert_beats_standing_still(env_id):
+    states = load_target_states(env_id)
+    kept = {tuple(t) for t in np.unique(states.target_velocity, axis=0).tolist()}
+    slow = {(vx, vy) for vx in (-0.5, 0.0, 0.5) for vy in (-0.5, 0.0, 0.5)}
+    assert slow <= kept, f"issue 21: all 9 of {{-0.5, 0, 0.5}}^2; missing {sorted(slow - kept)}"
+    assert states.metadata["collection"]["speed_only"], "a speed-only expert's states, turned onto their targets"
+    scores = states.reference_scores()
+    # the 1,207,201-step expert (trained on speeds up to 0.75 m/s) at 0.65 of standing still on its 21 targets
+    # (benchmarks/results/experts/README.md)
+    assert scores["LGR_v_expert"] < 0.8 * scores["LGR_v_zero"], scores
+
+
 def test_target_states_for_an_env():
     assert target_states_for("WindyPointMass2D-v0") is None, "no set is shipped for it: LGR is skipped"
     assert target_states_for("HalfCheetah-v4").observations.shape[0] == 42
