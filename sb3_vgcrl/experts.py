@@ -384,7 +384,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
                                             action_space=task_env.action_space)  # type: ignore[arg-type]
                 if verbose:
                     print(f"expert: the task changed since {newest.name}: {said}")
-        else:
+        elif model.num_timesteps < n_timesteps:  # at its budget already: nothing to train, nothing to refill
             refill = min(max(int(refill_steps), int(model.learning_starts)), int(model.buffer_size))
         seconds_before, refilled_before = float(progress["seconds"]), int(progress.get("refill_steps", 0))
         if verbose:

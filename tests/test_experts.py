@@ -394,7 +394,7 @@ def test_an_expert_can_train_without_the_termination_on_falling(tmp_path):
     assert make_task_env("Ant-v4").unwrapped._terminate_when_unhealthy is True, "the default task keeps the env's termination"
 
 
-def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_path):
+def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_path, capsys):
     folder = tmp_path / "checkpoints"
     kwargs = dict(learning_starts=50, batch_size=16, policy_kwargs=dict(net_arch=[16]), save_freq=40, checkpoints=folder)
     train_expert("HalfCheetah-v4", 100, tmp_path / "expert.zip", **kwargs)
@@ -404,6 +404,13 @@ def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_pa
     assert model.num_timesteps == 200, "the refill steps are not training steps"
     assert model.replay_buffer.size() == 180, "80 refill steps of the loaded policy, then 100 of training"
     assert model.learning_starts == 50 and model.gradient_steps == 1
+    assert json.loads((folder / "progress.json").read_text())["refill_steps"] == 80
+    # at its budget without its buffer: the same call saves the expert, with no refill (a set made from a checkpoint)
+    (folder / "rl_model_replay_buffer_200_steps.pkl").unlink()
+    capsys.readouterr()
+    model, _ = train_expert("HalfCheetah-v4", 200, tmp_path / "again.zip", refill_steps=80, verbose=1, **kwargs)
+    assert model.num_timesteps == 200 and model.replay_buffer.size() == 0 and (tmp_path / "again.zip").is_file()
+    assert "(200 of 200 steps)" in capsys.readouterr().out, "no refill announced"
     assert json.loads((folder / "progress.json").read_text())["refill_steps"] == 80
 
 
