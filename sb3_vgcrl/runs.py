@@ -155,12 +155,11 @@ def continue_monitor_files(monitor_dir: pathlib.Path, until: Optional[float] = N
         t_column = columns.strip().split(",").index("t")
         kept = []
         for line in lines:
-            fields = line.rstrip("\n").split(",")
+            if not line.endswith("\n"):
+                break  # cut short by the crash: the last line
             try:
-                if not line.endswith("\n"):
-                    break  # cut short by the crash: the last line
-                written = t_start + float(fields[t_column])
-            except (IndexError, ValueError):  # cut short too
+                written = t_start + float(line.rstrip("\n").split(",")[t_column])
+            except (IndexError, ValueError):  # cut short before its t
                 break
             if until is None or written <= until:
                 kept.append(line)
