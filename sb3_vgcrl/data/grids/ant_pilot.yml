@@ -1,0 +1,32 @@
+# What makes Ant-v4 skills travel (issue 37, item 2): one lever at a time from a base of q over the torso's
+# x-y velocity (observation entries 13-14, learned std, P-HER, spectral norm 2), 1000-step episodes and one
+# gradient step per 4 env steps. Seed 0 for every variant (chosen before the runs); 200k env steps each;
+# an evaluation every 20k (10 episodes, 16 LGR targets) and a checkpoint with it.
+#   python -m sb3_vgcrl.sweep sb3_vgcrl/data/grids/ant_pilot.yml -f benchmarks/runs --num-cpus 2 \
+#       --publish benchmarks/results/ant_pilot
+# (two trials at a time, one torch thread each; the same command continues the grid after any stop, and on a
+# fresh machine skips the trials already published). Coverage and distance are measured afterwards by
+# benchmarks/ant_coverage.py, never optimised. Variants are listed in the order they run.
+name: ant_pilot
+envs: [Ant-v4]
+latent_dims: [2]
+seeds: [0]
+n_timesteps: 200000
+eval_freq: 20000
+eval_episodes: 10
+save_freq: 20000
+variants:
+  # q over the torso's x-y velocity, 1 update per 4 env steps: the base
+  vel_r4: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 4, gradient_steps: 1}
+  # the update ratio: 1 per 8 env steps
+  vel_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1}
+  # q's std fixed (log sigma 0 in u space), as braxlines' VGCRL
+  vel_fixed_r4: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 4, gradient_steps: 1,
+                 posterior: {family: gaussian, std: fixed, fixed_log_std: 0.0, mapping: mlp}}
+  # q over the torso's x-y position (the shipped preset's q) at the base's ratio
+  pos_r4: {train_freq: 4, gradient_steps: 1}
+  # 200-step episodes (METRA's and DADS's length)
+  vel_ep200_r4: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 4, gradient_steps: 1,
+                 env_kwargs: {terminate_when_unhealthy: false, max_episode_steps: 200}}
+  # 1 update per env step (the shipped preset's ratio)
+  vel_r1: {goal_info_keys: null, goal_indices: [13, 14]}
