@@ -1,0 +1,64 @@
+"""VGCRLSAC's parameters after a fixed run of gradient steps, pinned (issue 38: the gradient step was reshaped
+without changing a number). ``tests/data/gradient_step_pin.json`` was written by this file's ``_pinned_numbers``
+on the code before the reshaping (main at 1fad192); regenerate it only for a change that is meant to change
+training:
+
+    OMP_NUM_THREADS=1 python -m tests.test_gradient_step_pin
+"""
+
+import json
+import pathlib
+from typing import Any, Dict
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_vgcrl import VGCRLSAC
+from tests.helpers import TINY_SAC, pendulum
+
+PIN = pathlib.Path(__file__).resolve().parent / "data" / "gradient_step_pin.json"
+#: q's settings that take different paths through the step: SAC's batch shared, q's own batches, two q steps, SN
+CASES: Dict[str, Dict[str, Any]] = {
+    "shared": {},
+    "own_batch": {"disc_batch_size": 48},
+    "two_q_steps": {"disc_gradient_steps": 2},
+    "spectral_norm": {"spectral_norm": 2.0, "posterior": {"family": "gaussian", "std": "learned", "mapping": "mlp"}},
+}
+#: the parameters' values at these flat positions are pinned, with each tensor's sum and sum of squares
+PROBES = 16
+
+
+def _pinned_numbers(case: str) -> Dict[str, Dict[str, Any]]:
+    """Train a tiny model 160 env steps (60 gradient steps after 100 random ones) and read its parameters."""
+    th.manual_seed(0)
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **TINY_SAC, **CASES[case])
+    model.learn(160)
+    tensors = {f"policy.{k}": v for k, v in model.policy.state_dict().items()}
+    tensors.update({f"q.{k}": v for k, v in model.discriminator.state_dict().items()})
+    numbers = {}
+    for name, tensor in sorted(tensors.items()):
+        flat = tensor.detach().double().flatten()
+        idx = np.linspace(0, flat.numel() - 1, min(PROBES, flat.numel())).astype(int)
+        numbers[name] = {"sum": float(flat.sum()), "sum_sq": float((flat ** 2).sum()), "probes": flat[idx].tolist()}
+    numbers["_counts"] = {"n_updates": model._n_updates, "disc_n_updates": model.disc_n_updates}
+    return numbers
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_parameters_after_gradient_steps_equal_the_pinned_ones(case):
+    pinned = json.loads(PIN.read_text())[case]
+    now = _pinned_numbers(case)
+    assert now["_counts"] == pinned["_counts"]
+    assert sorted(now) == sorted(pinned)
+    for name in pinned:
+        if name == "_counts":
+            continue
+        for key in ("sum", "sum_sq", "probes"):
+            np.testing.assert_allclose(now[name][key], pinned[name][key], rtol=1e-6, atol=1e-6, err_msg=f"{case} {name} {key}")
+
+
+if __name__ == "__main__":
+    th.set_num_threads(1)
+    PIN.write_text(json.dumps({case: _pinned_numbers(case) for case in CASES}, indent=1) + "\n")
+    print(f"wrote {PIN}")
