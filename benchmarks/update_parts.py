@@ -84,50 +84,51 @@ def sb3_train(model: VGCRLSAC, optimizers: Dict[str, th.optim.Optimizer], timer:
     :param optimizers: ``actor``, ``critic`` and ``ent_coef`` optimizers as SB3 builds them.
     """
     actor_optimizer, critic_optimizer, ent_coef_optimizer = optimizers["actor"], optimizers["critic"], optimizers["ent_coef"]
-    with model.replay_buffer.training_discriminator(model.disc_trainer.on_sac_batch, share_batch=model.shares_sac_batch):
-        model.policy.set_training_mode(True)
-        model._update_learning_rate([actor_optimizer, critic_optimizer, ent_coef_optimizer])
-        replay_data = model.replay_buffer.sample(batch_size, env=model._vec_normalize_env)
-        discounts = replay_data.discounts if replay_data.discounts is not None else model.gamma
-        actions_pi, log_prob = model.actor.action_log_prob(replay_data.observations)
-        log_prob = log_prob.reshape(-1, 1)
-        with timer.part("entropy coef"):
-            ent_coef = th.exp(model.log_ent_coef.detach())
-            ent_coef_loss = -(model.log_ent_coef * (log_prob + model.target_entropy).detach()).mean()
-            ent_coef_loss.item()
-            ent_coef.item()
-            ent_coef_optimizer.zero_grad()
-            ent_coef_loss.backward()
-            ent_coef_optimizer.step()
-        with timer.part("critic"):
-            with th.no_grad():
-                next_actions, next_log_prob = model.actor.action_log_prob(replay_data.next_observations)
-                next_q_values = th.cat(model.critic_target(replay_data.next_observations, next_actions), dim=1)
-                next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
-                next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
-                target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
-            current_q_values = model.critic(replay_data.observations, replay_data.actions)
-            critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
-            critic_loss.item()
-            critic_optimizer.zero_grad()
-            critic_loss.backward()
-            critic_optimizer.step()
-        with timer.part("actor"):
-            q_values_pi = th.cat(model.critic(replay_data.observations, actions_pi), dim=1)
-            min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
-            actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
-            actor_loss.item()
-            actor_optimizer.zero_grad()
-            actor_loss.backward()
-            actor_optimizer.step()
-        with timer.part("target update"):
-            polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
-            polyak_update(model.batch_norm_stats, model.batch_norm_stats_target, 1.0)
+    model.policy.set_training_mode(True)
+    model._update_learning_rate([actor_optimizer, critic_optimizer, ent_coef_optimizer])
+    replay_data, real = model.replay_buffer.sample_with_real_pairs(batch_size, env=model._vec_normalize_env,
+                                                                   with_grad=model.shares_sac_batch)
+    model.disc_trainer.on_sac_batch(real.log_q, real.latents)
+    discounts = replay_data.discounts if replay_data.discounts is not None else model.gamma
+    actions_pi, log_prob = model.actor.action_log_prob(replay_data.observations)
+    log_prob = log_prob.reshape(-1, 1)
+    with timer.part("entropy coef"):
+        ent_coef = th.exp(model.log_ent_coef.detach())
+        ent_coef_loss = -(model.log_ent_coef * (log_prob + model.target_entropy).detach()).mean()
+        ent_coef_loss.item()
+        ent_coef.item()
+        ent_coef_optimizer.zero_grad()
+        ent_coef_loss.backward()
+        ent_coef_optimizer.step()
+    with timer.part("critic"):
+        with th.no_grad():
+            next_actions, next_log_prob = model.actor.action_log_prob(replay_data.next_observations)
+            next_q_values = th.cat(model.critic_target(replay_data.next_observations, next_actions), dim=1)
+            next_q_values, _ = th.min(next_q_values, dim=1, keepdim=True)
+            next_q_values = next_q_values - ent_coef * next_log_prob.reshape(-1, 1)
+            target_q_values = replay_data.rewards + (1 - replay_data.dones) * discounts * next_q_values
+        current_q_values = model.critic(replay_data.observations, replay_data.actions)
+        critic_loss = 0.5 * sum(F.mse_loss(current_q, target_q_values) for current_q in current_q_values)
+        critic_loss.item()
+        critic_optimizer.zero_grad()
+        critic_loss.backward()
+        critic_optimizer.step()
+    with timer.part("actor"):
+        q_values_pi = th.cat(model.critic(replay_data.observations, actions_pi), dim=1)
+        min_qf_pi, _ = th.min(q_values_pi, dim=1, keepdim=True)
+        actor_loss = (ent_coef * log_prob - min_qf_pi).mean()
+        actor_loss.item()
+        actor_optimizer.zero_grad()
+        actor_loss.backward()
+        actor_optimizer.step()
+    with timer.part("target update"):
+        polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
+        polyak_update(model.batch_norm_stats, model.batch_norm_stats_target, 1.0)
 
 
 def instrument(model: VGCRLSAC, timer: PartTimer) -> None:
     buffer = model.replay_buffer
-    timer.wrap(buffer, "sample", "sample")
+    timer.wrap(buffer, "sample_with_real_pairs", "sample")
     timer.wrap(buffer, "_latents_and_rewards", "relabel + rewards")
     timer.wrap(model.disc_trainer, "on_sac_batch", "q step")
     timer.wrap(model.actor, "action_log_prob", "actor forward")  # SB3's column

@@ -2,8 +2,7 @@
 (or is the mode of) q(z | g_h) of an achieved goal g_h of the same episode, and every sampled reward is
 recomputed with the current q."""
 
-import contextlib
-from typing import Any, Callable, Dict, Iterator, Optional, Tuple, Union
+from typing import Any, Dict, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 import torch as th
@@ -18,6 +17,16 @@ from sb3_vgcrl.discriminator import Posterior, intrinsic_reward, repeat_rows
 from sb3_vgcrl.priors import Prior
 
 RELABEL_LATENTS = ("sample", "mode")
+
+
+class RealPairs(NamedTuple):
+    """What q's step needs of a sampled batch: its REAL latents (never the relabelled ones) and, when q
+    trains on the batch, ``log q(z | g')`` of those real pairs with autograd."""
+
+    #: the stored z of every row, ``(batch, G)``
+    latents: th.Tensor
+    #: ``log q(z | g')`` of the real pairs, ``(batch,)``, with autograd; ``None`` unless asked for
+    log_q: Optional[th.Tensor]
 
 
 class PosteriorHerReplayBuffer(HerReplayBuffer):
@@ -76,8 +85,6 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             self.her_ratio = 0.0
         self.discriminator: Optional[Posterior] = None
         self.prior: Optional[Prior] = None
-        self._discriminator_step: Optional[Callable[[Optional[th.Tensor], th.Tensor], None]] = None
-        self._share_batch = False
         #: mean reward of the last sampled batch (a 0-d tensor; read it when logging)
         self.last_reward_mean: Optional[th.Tensor] = None
         #: the model's ``num_timesteps`` when this buffer was last saved (pairs a buffer with its checkpoint)
@@ -87,7 +94,6 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         state = super().__getstate__()
         # The discriminator is saved with the model; the algorithm re-attaches it on load.
         state["discriminator"] = None
-        state["_discriminator_step"] = None
         if not self.full:
             # Only the filled rows: a checkpoint early in a long run is not the buffer's whole capacity.
             state["_stored_rows"] = self.pos
@@ -167,33 +173,23 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             return self.discriminator.mode_from(hindsight_params)
         return self.discriminator.sample_from(hindsight_params)
 
-    @contextlib.contextmanager
-    def training_discriminator(self, step: Callable[[Optional[th.Tensor], th.Tensor], None],
-                               share_batch: bool = True) -> Iterator[None]:
-        """Inside this context every :meth:`sample` calls ``step(log_q, z)`` once, after the rewards.
-
-        ``z`` ``(batch, G)`` are the batch's REAL latents (never the relabelled ones). With
-        ``share_batch`` the forward pass of q on the reached states ``g'`` that gives the
-        rewards runs with autograd (q in training mode) and ``log_q`` is ``log q(z | g')``
-        ``(batch,)`` of those real pairs, so q's update reuses it instead of evaluating a
-        batch of its own; without, ``log_q`` is ``None``. The rewards use q as it was before
-        ``step``. VGCRLSAC opens this context around SAC's update, with its
-        :class:`~sb3_vgcrl.callbacks.DiscriminatorTrainer`'s ``on_sac_batch`` as ``step``.
-        """
-        self._discriminator_step, self._share_batch = step, share_batch
-        try:
-            yield
-        finally:
-            self._discriminator_step, self._share_batch = None, False
-
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
-        """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled.
+        """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled (pure data: no network is trained).
 
         :return: SB3's ``DictReplayBufferSamples``; ``rewards`` ``(batch, 1)`` are
-            ``log q(z | g') - log p(z)`` under the discriminator as it was at sampling time.
+            ``log q(z | g') - log p(z)`` under the discriminator as it is now.
+        """
+        return self.sample_with_real_pairs(batch_size, env)[0]
+
+    def sample_with_real_pairs(self, batch_size: int, env: Optional[VecNormalize] = None,
+                               with_grad: bool = False) -> Tuple[DictReplayBufferSamples, RealPairs]:
+        """:meth:`sample`, and what q's step needs of the same batch (:class:`RealPairs`).
+
+        :param with_grad: run q's forward on the reached states ``g'`` with autograd (q in training mode) and
+            return ``log q(z | g')`` of the real pairs, so that q's step reuses the forward that scored the
+            rewards instead of evaluating a batch of its own. The rewards are detached either way.
         """
         assert self.discriminator is not None and self.prior is not None, "attach() a discriminator before sampling"
-        step, with_grad = self._discriminator_step, self._discriminator_step is not None and self._share_batch
         batch_idx, env_idx = self._sample_valid_indices(batch_size)
         obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
         # z is constant within an episode: next_obs takes obs's (possibly relabelled) z below.
@@ -204,9 +200,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         latents, rewards, log_q_real = self._latents_and_rewards(
             real_latents, self.to_torch(next_obs["achieved_goal"]), batch_idx[:n_virtual], env_idx[:n_virtual], with_grad)
         self.last_reward_mean = rewards.mean()
-        if step is not None:
-            step(log_q_real, real_latents)
-        return self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env)
+        batch = self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env)
+        return batch, RealPairs(real_latents, log_q_real)
 
     def _latents_and_rewards(self, real_latents: th.Tensor, next_goals: th.Tensor, virtual_batch_idx: np.ndarray,
                              virtual_env_idx: np.ndarray, with_grad: bool) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:

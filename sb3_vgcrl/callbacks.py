@@ -1,126 +1,17 @@
-"""SB3 callbacks of the method: q's training (its steps and logs), intrinsic evaluation, and
-checkpoints that survive a kill."""
+"""SB3 callbacks of training runs: intrinsic evaluation, and checkpoints that survive a kill (q's own
+trainer, a callback too, is the algorithm's: :class:`sb3_vgcrl.vgcrl_sac.DiscriminatorTrainer`)."""
 
 import os
 import pathlib
 import re
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
-import torch as th
-from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 
-from sb3_vgcrl import optimizers
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import check_int
-from sb3_vgcrl.discriminator import Discriminator, intrinsic_reward
-
-
-def intrinsic_objective_of(returns: Sequence[float], lengths: Sequence[int]) -> Tuple[float, float]:
-    """F of evaluation episodes and its standard error, nats per step.
-
-    F = sum of intrinsic returns / sum of lengths (the mean return over the mean length); the standard
-    error is that of the mean of the per-episode F_i = return_i / length_i (NaN for one episode).
-    """
-    returns_, lengths_ = np.asarray(returns, dtype=float), np.asarray(lengths, dtype=float)
-    per_episode = returns_ / np.maximum(lengths_, 1)
-    sem = float(per_episode.std(ddof=1) / np.sqrt(len(per_episode))) if len(per_episode) > 1 else float("nan")
-    return float(returns_.sum() / lengths_.sum()), sem
-
-
-
-#: newest transitions whose goals ``train/q_std`` averages q's std over
-Q_STD_GOALS = 256
-
-
-class DiscriminatorTrainer(BaseCallback):
-    """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's steps and logs.
-
-    :class:`~sb3_vgcrl.VGCRLSAC` builds it and installs it first in the callback list of
-    every ``learn()``; nothing else steps q's optimizer. q follows SAC's schedule without
-    re-deriving it: inside ``VGCRLSAC.train`` every batch SAC samples from the replay buffer
-    calls :meth:`on_sac_batch` once (the buffer's ``training_discriminator`` hook), and q
-    takes ``gradient_steps`` steps there. With ``batch_size=None`` the first of them trains
-    on the real pairs of SAC's own batch, whose ``log q(z | g')`` the buffer computed with
-    autograd while computing the rewards; the others (all of them with an integer
-    ``batch_size``) on batches of real pairs sampled for q alone.
-
-    Logs, recorded at every episode end (before SB3 dumps its rollout logs) from the latest
-    step: ``train/disc_loss`` (nats), ``train/F_batch`` (batch estimate of F, nats),
-    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch, nats),
-    ``train/disc_n_updates`` and, for a Gaussian q, ``train/q_std`` (q's std in u space, the mean over
-    dimensions and the goals of the newest :data:`Q_STD_GOALS` transitions: a collapse or a std at its
-    clip shows here).
-
-    Its settings are the model's (``disc_gradient_steps``, ``disc_batch_size``), read at
-    each step, so a loaded model trains q as it was saved.
-    """
-
-    model: Any  # a VGCRLSAC; typed loosely so that this module does not import the algorithm
-
-    def __init__(self, verbose: int = 0):
-        super().__init__(verbose)
-        #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
-        self.last_step: Optional[tuple] = None
-
-    def on_sac_batch(self, log_q: Optional[th.Tensor], latents: th.Tensor) -> None:
-        """q's steps for one SAC gradient step, called by the buffer once SAC's batch is sampled.
-
-        :param log_q: ``log q(z | g')`` of the batch's real pairs, ``(batch,)``, with autograd,
-            when the batch is shared; ``None`` otherwise.
-        :param latents: the batch's real z, ``(batch, G)``.
-        """
-        own_steps = self.model.disc_gradient_steps
-        if log_q is not None:
-            self.step(log_q, latents)
-            own_steps -= 1
-        for _ in range(own_steps):
-            self.step_on_own_batch()
-
-    def step(self, log_q: th.Tensor, latents: th.Tensor) -> None:
-        """One optimizer step of q on the loss ``-mean log q(z | g')`` of a batch of real pairs.
-
-        :param log_q: ``log q(z | g')``, ``(batch,)``, with autograd.
-        :param latents: the real z, ``(batch, G)`` (for the batch estimate of F).
-        """
-        model = self.model
-        loss = -log_q.mean()
-        if model.disc_optimizer is not None:
-            optimizers.zero_grad(model.disc_optimizer)
-            loss.backward()
-            optimizers.step(model.disc_optimizer)
-        model.disc_n_updates += 1
-        f_batch = intrinsic_reward(model.discriminator, model.prior, latents, log_q=log_q).mean()
-        self.last_step = (loss.detach(), f_batch)
-
-    def step_on_own_batch(self) -> None:
-        """One step on real pairs sampled for q alone (``disc_batch_size``, or SAC's ``batch_size``)."""
-        model, q = self.model, self.model.discriminator
-        latents, next_goals = model.replay_buffer.sample_latent_pairs(model.disc_batch_size or model.batch_size)
-        log_q = q.log_prob_from(q.training_params(next_goals), latents)
-        self.step(log_q, latents)
-
-    def _on_step(self) -> bool:
-        if np.any(self.locals.get("dones", False)):
-            self.record_logs()
-        return True
-
-    def record_logs(self) -> None:
-        """Record q's latest step and the latest batch's mean reward in the logger."""
-        if self.last_step is not None:
-            loss, f_batch = self.last_step
-            self.logger.record("train/disc_loss", loss.item())
-            self.logger.record("train/F_batch", f_batch.item())
-            self.logger.record("train/disc_n_updates", self.model.disc_n_updates, exclude="tensorboard")
-        last_reward = self.model.replay_buffer.last_reward_mean
-        if last_reward is not None:
-            self.logger.record("train/intrinsic_reward", last_reward.item())
-        q = self.model.discriminator
-        if isinstance(q, Discriminator) and q.has_stddev:
-            goals = self.model.replay_buffer.recent_goals(Q_STD_GOALS)
-            if len(goals):
-                with th.no_grad():
-                    self.logger.record("train/q_std", q.stddev(goals).mean().item())
+from sb3_vgcrl.metrics import intrinsic_objective_of
 
 
 class IntrinsicEvalCallback(EvalCallback):

@@ -68,37 +68,55 @@ class LeanSAC(SAC):
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SB3's ``SAC.train``: the lean step where it provably equals SB3's (the actor and critics run SB3's
         own methods), else SB3's own body, said once at ``verbose >= 1``."""
-        reason = self._policy_facts.not_lean
-        if reason is not None:
-            if self.verbose >= 1 and not self.__dict__.get("_told_not_lean"):
-                print(f"LeanSAC: {reason}; training with SB3's SAC.train (the same update, without the lean step)")
-            self.__dict__["_told_not_lean"] = True
+        if self._uses_sb3_train():
             return SAC.train(self, gradient_steps, batch_size)
+        steps = self._begin_sac_steps()
+        for gradient_step in range(gradient_steps):
+            self._sac_step(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env), gradient_step, steps)  # type: ignore[union-attr]
+        self._end_sac_steps(gradient_steps, steps)
+
+    def _uses_sb3_train(self) -> bool:
+        """Whether this policy needs SB3's own ``SAC.train`` (see ``_policy_facts.not_lean``); said once at ``verbose >= 1``."""
+        reason = self._policy_facts.not_lean
+        if reason is None:
+            return False
+        if self.verbose >= 1 and not self.__dict__.get("_told_not_lean"):
+            print(f"LeanSAC: {reason}; training with SB3's SAC.train (the same update, without the lean step)")
+        self.__dict__["_told_not_lean"] = True
+        return True
+
+    def _begin_sac_steps(self) -> "_SACSteps":
+        """What one ``train()`` call's SAC steps share: training mode and learning rates set, empty logs."""
         self.policy.set_training_mode(True)
         scheduled = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
             scheduled += [self.ent_coef_optimizer]
         self._update_learning_rate(scheduled)
-
         logs: Dict[str, List[th.Tensor]] = {"ent_coef": [], "actor_loss": [], "critic_loss": [], "ent_coef_loss": []}
         actor_parameters = [p for group in self.actor.optimizer.param_groups for p in group["params"] if p.requires_grad]
-        for gradient_step in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            discounts = getattr(replay_data, "discounts", None)  # SB3 >= 2.7's n-step discounts
-            discounts = discounts if discounts is not None else self.gamma
-            if self.use_sde:
-                self.actor.reset_noise()
-            actions_pi, log_prob, actor_features = _action_log_prob(self.actor, replay_data.observations)
-            log_prob = log_prob.reshape(-1, 1)
-            ent_coef = self._entropy_step(log_prob, logs)
-            features = self._critic_step(replay_data, discounts, ent_coef, logs, actor_features)
-            self._actor_step(replay_data.observations, features, actions_pi, log_prob, ent_coef, actor_parameters, logs)
-            if gradient_step % self.target_update_interval == 0:
-                self._update_targets()
-        self._n_updates += gradient_steps
+        return _SACSteps(logs, actor_parameters)
 
+    def _sac_step(self, replay_data: Samples, gradient_step: int, steps: "_SACSteps") -> None:
+        """SAC's gradient step on one batch: entropy coefficient, critics, actor, then (every
+        ``target_update_interval`` steps) the target critics."""
+        discounts = getattr(replay_data, "discounts", None)  # SB3 >= 2.7's n-step discounts
+        discounts = discounts if discounts is not None else self.gamma
+        if self.use_sde:
+            self.actor.reset_noise()
+        actions_pi, log_prob, actor_features = _action_log_prob(self.actor, replay_data.observations)
+        log_prob = log_prob.reshape(-1, 1)
+        ent_coef = self._entropy_step(log_prob, steps.logs)
+        features = self._critic_step(replay_data, discounts, ent_coef, steps.logs, actor_features)
+        self._actor_step(replay_data.observations, features, actions_pi, log_prob, ent_coef, steps.actor_parameters,
+                         steps.logs)
+        if gradient_step % self.target_update_interval == 0:
+            self._update_targets()
+
+    def _end_sac_steps(self, gradient_steps: int, steps: "_SACSteps") -> None:
+        """Count the steps and log SAC's ``train/*`` means (one device-to-host copy)."""
+        self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values in _gathered(logs).items():
+        for key, values in _gathered(steps.logs).items():
             self.logger.record(f"train/{key}", float(np.mean(values)))
 
     def _entropy_step(self, log_prob: th.Tensor, logs: Dict[str, List[th.Tensor]]) -> th.Tensor:
@@ -204,6 +222,15 @@ class LeanSAC(SAC):
             optimizer = _attribute(self, name)
             if isinstance(optimizer, th.optim.Optimizer):
                 optimizers.keep_fused(optimizer)
+
+
+class _SACSteps(NamedTuple):
+    """The state one ``train()`` call's SAC steps share."""
+
+    #: each step's losses and coefficient, 0-d or 1-element tensors, logged as means at the end
+    logs: Dict[str, List[th.Tensor]]
+    #: the actor's trainable parameters: the only inputs the actor loss is differentiated for
+    actor_parameters: List[th.Tensor]
 
 
 class _PolicyFacts(NamedTuple):

@@ -24,7 +24,6 @@ import torch as th
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_vgcrl.callbacks import intrinsic_objective_of
 from sb3_vgcrl.discriminator import Posterior, intrinsic_reward
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.hyperparams import RunConfig
@@ -33,6 +32,18 @@ from sb3_vgcrl.runs import NormalizedPolicy, make_latent_env
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 LAST_FRACTION = 0.1
+
+
+def intrinsic_objective_of(returns: Sequence[float], lengths: Sequence[int]) -> Tuple[float, float]:
+    """F of evaluation episodes and its standard error, nats per step.
+
+    F = sum of intrinsic returns / sum of lengths (the mean return over the mean length); the standard
+    error is that of the mean of the per-episode F_i = return_i / length_i (NaN for one episode).
+    """
+    returns_, lengths_ = np.asarray(returns, dtype=float), np.asarray(lengths, dtype=float)
+    per_episode = returns_ / np.maximum(lengths_, 1)
+    sem = float(per_episode.std(ddof=1) / np.sqrt(len(per_episode))) if len(per_episode) > 1 else float("nan")
+    return float(returns_.sum() / lengths_.sum()), sem
 
 
 def evaluate_intrinsic(model: Any, eval_env: Any, n_episodes: int, seed: Optional[int]) -> Tuple[float, float]:

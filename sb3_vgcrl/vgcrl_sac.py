@@ -1,22 +1,24 @@
 """VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q.
 
-One SAC gradient step, in order (``VGCRLSAC.train`` -> :class:`~sb3_vgcrl.lean_sac.LeanSAC`'s ``train``,
-which computes SB3 ``SAC.train``'s losses and updates):
+One gradient step, in the order ``VGCRLSAC.train`` takes it (every line of it is in that method):
 
-1. sample: SAC asks the :class:`~sb3_vgcrl.PosteriorHerReplayBuffer` for a batch of
-   transitions of finished episodes (uniform over them);
-2. relabel: its first ``her_ratio`` share of rows gets z' ~ q(. | g_h) (or the mode) of a
-   hindsight state g_h of the same episode (no gradient);
-3. rewards: one forward of q on the reached states g' (with autograd when q shares the
-   batch) scores the real z and the relabelled z' together; every row's reward is
-   ``log q(z | g') - log p(z)`` under q as it is now (detached);
-4. q's steps (:class:`~sb3_vgcrl.callbacks.DiscriminatorTrainer`): with ``disc_batch_size=None``
-   one Adam step on ``-mean log q(z | g')`` of the batch's REAL pairs (reusing step 3's
-   forward), then ``disc_gradient_steps - 1`` steps on real pairs sampled for q alone
-   (all ``disc_gradient_steps`` of them with an integer ``disc_batch_size``);
-5. SAC's step on the batch of step 1-3: entropy coefficient, critics, actor, target update;
-6. logs: SAC's ``train/*`` at the end of each ``train()`` call; q's ``train/disc_*`` by the
+1. sample: :meth:`~sb3_vgcrl.PosteriorHerReplayBuffer.sample_with_real_pairs` draws a batch of
+   transitions of finished episodes (uniform over them); its first ``her_ratio`` share of rows gets
+   z' ~ q(. | g_h) (or the mode) of a hindsight state g_h of the same episode (no gradient); one forward
+   of q on the reached states g' (with autograd when q shares the batch) scores the real z and the
+   relabelled z' together, and every row's reward is ``log q(z | g') - log p(z)`` under q as it is now
+   (detached). The buffer returns the batch and the real pairs' z and ``log q(z | g')``;
+2. q's step: :meth:`DiscriminatorTrainer.on_sac_batch`, the one owner of q's loss,
+   optimizer and logs. With ``disc_batch_size=None`` one Adam step on ``-mean log q(z | g')`` of the
+   batch's REAL pairs (reusing step 1's forward), then ``disc_gradient_steps - 1`` steps on real pairs
+   sampled for q alone (all ``disc_gradient_steps`` of them with an integer ``disc_batch_size``);
+3. SAC's step on the batch (:class:`~sb3_vgcrl.lean_sac.LeanSAC`'s ``_sac_step``, SB3 ``SAC.train``'s
+   losses and updates): entropy coefficient, critics, actor, target update;
+4. logs: SAC's ``train/*`` at the end of each ``train()`` call; q's ``train/disc_*`` by the
    trainer at every episode end.
+
+A policy the lean step cannot take (a customised actor or critic) trains with SB3's own ``SAC.train``,
+after which q takes its steps on batches of its own. The buffer's ``sample()`` trains nothing.
 
 Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) AND an episode
 has finished (P-HER samples finished episodes only); a run continued without its replay
@@ -32,16 +34,17 @@ from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
 
+from sb3_vgcrl import optimizers
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
-from sb3_vgcrl.callbacks import DiscriminatorTrainer
 from sb3_vgcrl.checks import check_int, check_number
-from sb3_vgcrl.discriminator import Posterior, PosteriorConfig, check_spectral_norm, make_posterior
+from sb3_vgcrl.discriminator import Discriminator, Posterior, PosteriorConfig, check_spectral_norm, intrinsic_reward, make_posterior
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.priors import Prior
 
@@ -81,13 +84,105 @@ def check_sac_options(n_steps: int = 1, optimize_memory_usage: bool = False) -> 
                          f"got {optimize_memory_usage!r}")
 
 
+#: newest transitions whose goals ``train/q_std`` averages q's std over
+Q_STD_GOALS = 256
+
+
+class DiscriminatorTrainer(BaseCallback):
+    """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's steps and logs.
+
+    :class:`VGCRLSAC` builds it and installs it first in the callback list of every ``learn()``;
+    nothing else steps q's optimizer. ``VGCRLSAC.train`` calls :meth:`on_sac_batch` once per SAC
+    gradient step, with the real pairs of the batch it sampled, and q takes ``disc_gradient_steps``
+    steps there. With ``disc_batch_size=None`` the first of them trains on those pairs, whose
+    ``log q(z | g')`` the buffer computed with autograd while scoring the rewards; the others (all
+    of them with an integer ``disc_batch_size``) on batches of real pairs sampled for q alone.
+
+    Logs, recorded at every episode end (before SB3 dumps its rollout logs) from the latest
+    step: ``train/disc_loss`` (nats), ``train/F_batch`` (batch estimate of F, nats),
+    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch, nats),
+    ``train/disc_n_updates`` and, for a Gaussian q, ``train/q_std`` (q's std in u space, the mean over
+    dimensions and the goals of the newest :data:`Q_STD_GOALS` transitions: a collapse or a std at its
+    clip shows here).
+
+    Its settings are the model's (``disc_gradient_steps``, ``disc_batch_size``), read at
+    each step, so a loaded model trains q as it was saved.
+    """
+
+    model: "VGCRLSAC"
+
+    def __init__(self, verbose: int = 0):
+        super().__init__(verbose)
+        #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
+        self.last_step: Optional[tuple] = None
+
+    def on_sac_batch(self, log_q: Optional[th.Tensor], latents: Optional[th.Tensor]) -> None:
+        """q's steps for one SAC gradient step.
+
+        :param log_q: ``log q(z | g')`` of the sampled batch's real pairs, ``(batch,)``, with autograd, when
+            q shares SAC's batch; ``None``: every step samples pairs of its own.
+        :param latents: the batch's real z, ``(batch, G)`` (read with ``log_q`` only).
+        """
+        own_steps = self.model.disc_gradient_steps
+        if log_q is not None and latents is not None:
+            self.step(log_q, latents)
+            own_steps -= 1
+        for _ in range(own_steps):
+            self.step_on_own_batch()
+
+    def step(self, log_q: th.Tensor, latents: th.Tensor) -> None:
+        """One optimizer step of q on the loss ``-mean log q(z | g')`` of a batch of real pairs.
+
+        :param log_q: ``log q(z | g')``, ``(batch,)``, with autograd.
+        :param latents: the real z, ``(batch, G)`` (for the batch estimate of F).
+        """
+        model = self.model
+        loss = -log_q.mean()
+        if model.disc_optimizer is not None:
+            optimizers.zero_grad(model.disc_optimizer)
+            loss.backward()
+            optimizers.step(model.disc_optimizer)
+        model.disc_n_updates += 1
+        f_batch = intrinsic_reward(model.discriminator, model.prior, latents, log_q=log_q).mean()
+        self.last_step = (loss.detach(), f_batch)
+
+    def step_on_own_batch(self) -> None:
+        """One step on real pairs sampled for q alone (``disc_batch_size``, or SAC's ``batch_size``)."""
+        model, q = self.model, self.model.discriminator
+        latents, next_goals = model.replay_buffer.sample_latent_pairs(model.disc_batch_size or model.batch_size)
+        log_q = q.log_prob_from(q.training_params(next_goals), latents)
+        self.step(log_q, latents)
+
+    def _on_step(self) -> bool:
+        if np.any(self.locals.get("dones", False)):
+            self.record_logs()
+        return True
+
+    def record_logs(self) -> None:
+        """Record q's latest step and the latest batch's mean reward in the logger."""
+        if self.last_step is not None:
+            loss, f_batch = self.last_step
+            self.logger.record("train/disc_loss", loss.item())
+            self.logger.record("train/F_batch", f_batch.item())
+            self.logger.record("train/disc_n_updates", self.model.disc_n_updates, exclude="tensorboard")
+        last_reward = self.model.replay_buffer.last_reward_mean
+        if last_reward is not None:
+            self.logger.record("train/intrinsic_reward", last_reward.item())
+        q = self.model.discriminator
+        if isinstance(q, Discriminator) and q.has_stddev:
+            goals = self.model.replay_buffer.recent_goals(Q_STD_GOALS)
+            if len(goals):
+                with th.no_grad():
+                    self.logger.record("train/q_std", q.stddev(goals).mean().item())
+
+
 class VGCRLSAC(LeanSAC):
     """Variational GCRL (Choi et al., 2021) with SAC.
 
     The env must be a :class:`~sb3_vgcrl.LatentGoalWrapper` (it holds the prior p(z)).
     The model builds q(z | g) (``model.discriminator``) and its optimizer, attaches them to
     the env and the replay buffer, and trains q through a
-    :class:`~sb3_vgcrl.callbacks.DiscriminatorTrainer` callback that ``learn()`` installs.
+    :class:`DiscriminatorTrainer` callback that ``learn()`` installs.
     ``seed`` seeds q's initial weights too. The eval env of every ``EvalCallback`` given to
     ``learn`` gets q attached; for other envs (e.g. ``evaluate_policy``) call :meth:`attach`.
 
@@ -275,7 +370,7 @@ class VGCRLSAC(LeanSAC):
             update_learning_rate(self.disc_optimizer, self.current_disc_learning_rate())
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """SAC's update, with q's steps taken by the trainer at each sampled batch (see the module docstring)."""
+        """``gradient_steps`` steps, each: sample and score a batch, q's step, SAC's step (the module docstring)."""
         if not self._ready_to_train():
             return
         if callable(self.disc_learning_rate):
@@ -284,8 +379,19 @@ class VGCRLSAC(LeanSAC):
         trainer = self.disc_trainer
         if getattr(trainer, "model", None) is not self:
             trainer.init_callback(self)  # train() called outside learn()
-        with self.replay_buffer.training_discriminator(trainer.on_sac_batch, share_batch=self.shares_sac_batch):  # type: ignore[union-attr]
-            super().train(gradient_steps, batch_size)
+        buffer: PosteriorHerReplayBuffer = self.replay_buffer  # type: ignore[assignment]
+        if self._uses_sb3_train():
+            SAC.train(self, gradient_steps, batch_size)
+            for _ in range(gradient_steps):
+                trainer.on_sac_batch(None, None)  # q's steps on batches of its own
+        else:
+            steps = self._begin_sac_steps()
+            for gradient_step in range(gradient_steps):
+                batch, real = buffer.sample_with_real_pairs(batch_size, env=self._vec_normalize_env,
+                                                            with_grad=self.shares_sac_batch)
+                trainer.on_sac_batch(real.log_q, real.latents)
+                self._sac_step(batch, gradient_step, steps)
+            self._end_sac_steps(gradient_steps, steps)
         self._check_finite()
 
     def _check_finite(self) -> None:

@@ -106,15 +106,16 @@ def test_real_pairs_for_the_discriminator_are_never_relabelled():
     assert all(tuple(z) in stored for z in latents.numpy())
 
 
-def test_training_inside_sample_sees_the_real_pairs_of_the_batch():
+def test_the_batch_comes_with_its_real_pairs_for_qs_step():
     """With a shared batch, q's step gets log q(z | g') of each row's REAL z, with autograd,
-    while the rewards use the relabelled z and q as it was before its step."""
+    while the rewards use the relabelled z; sample() itself trains nothing."""
     model = filled_model(n_envs=2, posterior=dict(family="gaussian", std="learned"))
     buffer, q = model.replay_buffer, model.discriminator
-    seen = []
-    with buffer.training_discriminator(lambda log_q, z: seen.append((log_q, z, q.training))):
-        batch = buffer.sample(100)
-    assert buffer._discriminator_step is None, "the context leaves sample() as it was"
+    before = {k: v.clone() for k, v in q.state_dict().items()}
+    batch, real = buffer.sample_with_real_pairs(100, with_grad=True)
+    seen = [(real.log_q, real.latents, q.training)]
+    assert all(th.equal(v, q.state_dict()[k]) for k, v in before.items()), "sampling steps no optimizer"
+    assert buffer.sample_with_real_pairs(10)[1].log_q is None, "no autograd unless asked for"
     (log_q, latents, in_training), = seen
     assert in_training is False and not q.training, "q is back in eval mode when its step runs"
     assert log_q.shape == (100,) and log_q.requires_grad

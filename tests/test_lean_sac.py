@@ -102,12 +102,21 @@ def test_vgcrl_sac_step_equals_sb3_sac_train_on_the_same_batch(spectral_norm):
         m.learn(TINY_SAC["learning_starts"])  # the same random actions, so the same buffer; no update yet
     th.testing.assert_close(model.discriminator.state_dict(), reference.discriminator.state_dict())
 
+    class SteppingBuffer(type(reference.replay_buffer)):
+        """SAC.train's every sample() is followed by q's step on its real pairs, as VGCRLSAC.train orders them."""
+
+        def sample(self, batch_size, env=None):
+            batch, real = self.sample_with_real_pairs(batch_size, env, with_grad=True)
+            reference.disc_trainer.on_sac_batch(real.log_q, real.latents)
+            return batch
+
     class SB3Update(VGCRLSAC):
         def train(self, gradient_steps, batch_size=64):
-            with self.replay_buffer.training_discriminator(self.disc_trainer.on_sac_batch, share_batch=True):
-                SAC.train(self, gradient_steps, batch_size)
+            SAC.train(self, gradient_steps, batch_size)
 
     reference.__class__ = SB3Update
+    reference.replay_buffer.__class__ = SteppingBuffer
+    reference.disc_trainer.init_callback(reference)
     for _ in _train_alike([reference, model]):
         _assert_same(reference, model)
         th.testing.assert_close(model.discriminator.state_dict(), reference.discriminator.state_dict(), rtol=1e-5, atol=1e-5)

@@ -10,7 +10,7 @@ import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import FlattenExtractor
-from stable_baselines3.sac.policies import Actor, SACPolicy
+from stable_baselines3.sac.policies import Actor, MultiInputPolicy, SACPolicy
 
 from sb3_vgcrl import VGCRLSAC, LeanSAC, optimizers
 from sb3_vgcrl.runs import load_run
@@ -167,3 +167,26 @@ def test_qs_learning_rate_takes_rl_zoos_linear_schedule(tmp_path):
     assert loaded.disc_optimizer.param_groups[0]["lr"] == pytest.approx(loaded.current_disc_learning_rate())
     with pytest.raises(ValueError, match="disc_learning_rate"):
         RunConfig.from_hyperparams({"disc_learning_rate": "lin_x"})
+
+
+class VGCRLActorPolicy(MultiInputPolicy):
+    """A customised actor on VGCRLSAC's dict observations: SB3's own SAC.train runs."""
+
+    make_actor = ActorPolicy.make_actor
+
+
+@pytest.mark.parametrize("disc_gradient_steps", [1, 2])
+def test_a_customised_policy_trains_q_after_sb3s_train_on_batches_of_its_own(disc_gradient_steps):
+    model = VGCRLSAC(VGCRLActorPolicy, pendulum(), seed=0, device="cpu", disc_gradient_steps=disc_gradient_steps,
+                     **{**TINY_SAC, "policy_kwargs": dict(net_arch=[16])})
+    model.learn(TINY_SAC["learning_starts"])
+    assert model._policy_facts.not_lean is not None
+    q_before = {k: v.clone() for k, v in model.discriminator.state_dict().items()}
+    sampled = []
+    buffer = model.replay_buffer
+    original = buffer.sample_latent_pairs
+    buffer.sample_latent_pairs = lambda n: sampled.append(n) or original(n)  # counts q's own batches
+    model.train(gradient_steps=3, batch_size=32)
+    assert model._n_updates == 3 and model.disc_n_updates == 3 * disc_gradient_steps
+    assert sampled == [model.batch_size] * (3 * disc_gradient_steps), "every q step on a batch of its own"
+    assert any(not th.equal(v, model.discriminator.state_dict()[k]) for k, v in q_before.items())
