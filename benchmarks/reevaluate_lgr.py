@@ -26,9 +26,9 @@ import time
 import numpy as np
 
 from sb3_vgcrl.atomic import atomic_open
-from sb3_vgcrl.experts import REFERENCE_KEYS, target_states_for
 from sb3_vgcrl.metrics import model_metrics
 from sb3_vgcrl.runs import RunNotFound, load_run
+from sb3_vgcrl.target_states import REFERENCE_KEYS, target_states_for
 
 #: what a target-state set changes: LGR and the set's reference scores (the keys model_metrics returns)
 LGR_KEYS = ("LGR_v", "LGR_z", *REFERENCE_KEYS)

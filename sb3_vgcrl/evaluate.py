@@ -29,8 +29,8 @@ import numpy as np
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
-from sb3_vgcrl.experts import target_states_for
 from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics, reach_goals
+from sb3_vgcrl.target_states import target_states_for
 
 
 def build_parser() -> argparse.ArgumentParser:

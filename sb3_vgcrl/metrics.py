@@ -256,7 +256,7 @@ def model_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any
                   seed: int = 0, normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
     """:func:`evaluate_metrics` for a trained VGCRL-SAC model on ``env_id`` built as ``config`` says.
 
-    :param target_states: a :class:`~sb3_vgcrl.experts.TargetStates` (for LGR), or None. A set with
+    :param target_states: a :class:`~sb3_vgcrl.target_states.TargetStates` (for LGR), or None. A set with
         reference rollouts adds ``LGR_v_zero``, ``LGR_v_expert``, ``LGR_z_zero`` and ``LGR_z_expert``: the
         same metrics for a zero-action policy and for the set's expert on the same targets (LGR(z) through
         this model's q), so that a score can be read against standing still and against the expert.

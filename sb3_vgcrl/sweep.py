@@ -67,10 +67,10 @@ from sb3_vgcrl import train
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
-from sb3_vgcrl.experts import REFERENCE_KEYS
 from sb3_vgcrl.hyperparams import close_matches
 from sb3_vgcrl.metrics import intrinsic_objective_of
 from sb3_vgcrl.runs import ALGO, model_data
+from sb3_vgcrl.target_states import REFERENCE_KEYS
 
 #: Table 5's variants of q: family and std, P-HER on (n_sampled_goal 4) or off (0), spectral norm c = 2 or off
 VARIANTS: Dict[str, Dict[str, Any]] = {

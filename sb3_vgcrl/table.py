@@ -34,10 +34,10 @@ from sb3_vgcrl.aggregate import iqm_interval, mean_std
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.cli import exit_on_user_error
-from sb3_vgcrl.experts import REFERENCE_KEYS
 from sb3_vgcrl.plots import plot_metric_curves
 from sb3_vgcrl.runs import evaluation_folders
 from sb3_vgcrl.sweep import evaluation_rows
+from sb3_vgcrl.target_states import REFERENCE_KEYS
 
 TABLE_METRICS = ("F", "LGR_v", "LGR_z")
 PAPER_FILE = "table5.csv"

@@ -61,7 +61,6 @@ from sb3_vgcrl.checks import UserError, busy_machine_warning, check_device, chec
 from sb3_vgcrl.cli import Interrupted, exit_on_user_error, import_gym_packages, raise_interrupted
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.envs import layouts
-from sb3_vgcrl.experts import target_states_for
 from sb3_vgcrl.hyperparams import (
     RunConfig,
     check,
@@ -91,6 +90,7 @@ from sb3_vgcrl.runs import (
     saved_with,
 )
 from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal, lock_run_folder, stop_signals_held
+from sb3_vgcrl.target_states import target_states_for
 from sb3_vgcrl.tracking import TrackingCallback, add_tracking_flags, check_tracking, finish_tracking
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
 

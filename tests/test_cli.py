@@ -129,7 +129,8 @@ def test_evaluate_writes_json(trained, tmp_path):
 @pytest.fixture(scope="module")
 def cheetah_states(tmp_path_factory):
     """A HalfCheetah target-state set from an expert of a tiny budget."""
-    from sb3_vgcrl.experts import collect_target_states, reference_rollouts, save_target_states, train_expert
+    from sb3_vgcrl.experts import collect_target_states, reference_rollouts, train_expert
+    from sb3_vgcrl.target_states import save_target_states
 
     folder = tmp_path_factory.mktemp("states")
     expert, _ = train_expert("HalfCheetah-v4", 110, folder / "expert.zip", learning_starts=100, batch_size=16)

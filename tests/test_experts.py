@@ -13,32 +13,25 @@ import pytest
 import torch as th
 from stable_baselines3 import SAC
 
-from sb3_vgcrl.envs.layouts import velocity_layout
+from sb3_vgcrl.envs.layouts import VELOCITY_LAYOUTS, velocity_layout
 from sb3_vgcrl.envs.rotation import TurnedStepper, tilt_degrees, turn_state
-from sb3_vgcrl.experts import (
-    TOLERANCES,
-    VELOCITY_LAYOUTS,
-    TargetStates,
+from sb3_vgcrl.experts import main
+from sb3_vgcrl.experts.cli import checkpoint_budget
+from sb3_vgcrl.experts.collection import TOLERANCES, collect_target_states, reference_rollouts, state_velocity_errors
+from sb3_vgcrl.experts.training import (
     TargetVelocityWrapper,
     alive_bonuses,
-    available_target_states,
-    checkpoint_budget,
     checkpoint_folder,
-    collect_target_states,
     huber,
-    load_target_states,
     make_task_env,
-    reference_rollouts,
     retask_replay_buffer,
-    save_target_states,
     smooth_l1,
     speeds_along_x,
-    state_velocity_errors,
-    target_states_for,
     target_velocities,
     train_expert,
     turned_onto,
 )
+from sb3_vgcrl.target_states import TargetStates, available_target_states, load_target_states, save_target_states, target_states_for
 
 
 def test_target_velocities():
@@ -537,8 +530,6 @@ def test_an_expert_continued_under_a_new_alive_bonus_relabels_its_buffer(tmp_pat
 
 
 def test_probe_reports_each_speed_of_the_newest_checkpoint(tmp_path, capsys):
-    from sb3_vgcrl.experts import main
-
     folder = tmp_path / "checkpoints"
     train_expert("Ant-v4", 40, tmp_path / "expert.zip", learning_starts=30, batch_size=16, policy_kwargs=dict(net_arch=[16]),
                  save_freq=40, checkpoints=folder, targets=speeds_along_x(1.0), max_tilt=90.0,
