@@ -171,3 +171,23 @@ def test_rl_zoo_torch_names_in_policy_kwargs_go_through_a_fixed_table():
         RunConfig.from_hyperparams({"policy_kwargs": "dict(activation_fn=os.system)"})
     with pytest.raises(ValueError, match=r"policy_kwargs.activation_fn: 'nn.Nope' is not a name"):
         check_ranges({"policy_kwargs": {"activation_fn": "nn.Nope"}})
+
+
+def test_no_module_is_over_700_lines():
+    long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py") if (n := len(p.read_text().splitlines())) > 700}
+    assert not long, long
+
+
+def test_the_training_path_does_not_import_the_expert_tools():
+    """train, evaluate, sweep and table read target-state sets through sb3_vgcrl.target_states; the expert's
+    training and collection (sb3_vgcrl.experts) are tools apart."""
+    graph = {module_name(p): imports_of(p)[0] for p in PACKAGE.rglob("*.py")}
+    for start in ("sb3_vgcrl.train", "sb3_vgcrl.evaluate", "sb3_vgcrl.sweep", "sb3_vgcrl.table"):
+        seen, todo = set(), [start]
+        while todo:
+            module = todo.pop()
+            if module not in seen:
+                seen.add(module)
+                todo += [d for d in graph.get(module, ()) if d in graph]
+        assert not {m for m in seen if m.startswith("sb3_vgcrl.experts")}, start
+        assert "sb3_vgcrl.target_states" in seen, start
