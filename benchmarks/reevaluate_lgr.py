@@ -6,14 +6,12 @@
 For every evaluation of ``EVALUATIONS`` (a run's ``evaluations.npz`` or a published ``evaluations_<trial>.npz``)
 it loads the checkpoint of that step (``rl_model_<step>_steps.zip`` in the run below ``--models``; for the last
 evaluation the final model too), and recomputes LGR_v(s), LGR(z) and the set's zero-action and expert scores
-with :func:`sb3_vgcrl.metrics.model_metrics`, called exactly as the run's own evaluations called it (the run's
+with :func:`sb3_vgcrl.metrics.lgr_metrics`, called exactly as the run's own evaluations called it (the run's
 seed, ``--eval-episodes`` and ``--eval-lgr-targets`` from its ``args.yml``). F and its episodes are kept: they
 do not depend on the target states. An evaluation without a checkpoint keeps NaN in the LGR columns, so no
-number from the old set stays under the new set's name. The rollouts that give coverage are the same as the
-run's, so a recomputed coverage that differs from the recorded one means the evaluation was not reproduced:
-the script then stops. The final model is not quite the last evaluation's: SB3 runs one more ``train()`` after
-the last step's callbacks, so its rollouts may differ and coverage is not checked for it. ``--check`` recomputes
-on the run's *old* set and asserts that LGR_v and LGR(z) equal the recorded (checkpoints only).
+number from the old set stays under the new set's name. The final model is not quite the last evaluation's:
+SB3 runs one more ``train()`` after the last step's callbacks. ``--check`` recomputes on the run's *old* set and
+asserts that LGR_v and LGR(z) equal the recorded (checkpoints only): that the evaluations were reproduced.
 Writes ``OUT.npz`` atomically, with ``LGR_target_states`` (the set's name or path) and ``LGR_reevaluated``
 (per evaluation: 1 from its checkpoint, 2 from the final model, 0 when left NaN).
 """
@@ -26,11 +24,11 @@ import time
 import numpy as np
 
 from sb3_vgcrl.atomic import atomic_open
-from sb3_vgcrl.metrics import model_metrics
+from sb3_vgcrl.metrics import lgr_metrics
 from sb3_vgcrl.runs import RunNotFound, load_run
 from sb3_vgcrl.target_states import REFERENCE_KEYS, target_states_for
 
-#: what a target-state set changes: LGR and the set's reference scores (the keys model_metrics returns)
+#: what a target-state set changes: LGR and the set's reference scores (the keys lgr_metrics returns)
 LGR_KEYS = ("LGR_v", "LGR_z", *REFERENCE_KEYS)
 
 
@@ -69,14 +67,10 @@ def main() -> int:
         flags = run.recorded_flags()
         normalizer = run.observation_normalizer()
         start = time.time()
-        metrics = model_metrics(run.model, env_id, run.config, target_states, n_episodes=int(flags["eval_episodes"]),
-                                n_targets=flags.get("eval_lgr_targets"), seed=int(flags["seed"]),
-                                normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
+        metrics = lgr_metrics(run.model, env_id, run.config, target_states,
+                              n_targets=flags.get("eval_lgr_targets"), seed=int(flags["seed"]),
+                              normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
         exact = run.model_path.name.startswith("rl_model_")
-        if exact and "coverage" in recorded and metrics.get("coverage") is not None \
-                and metrics["coverage"] != recorded["coverage"][i]:
-            sys.exit(f"{step}: coverage {metrics['coverage']} against the recorded {recorded['coverage'][i]}: "
-                     "not the run's evaluation")
         for key in ("LGR_v", "LGR_z") if args.check and exact else ():
             if not np.isclose(metrics[key], recorded[key][i], rtol=1e-5):
                 sys.exit(f"{step}: {key} {metrics[key]} against the recorded {recorded[key][i]}")

@@ -4,14 +4,16 @@ trainer, a callback too, is the algorithm's: :class:`sb3_vgcrl.vgcrl_sac.Discrim
 import os
 import pathlib
 import re
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import check_int
-from sb3_vgcrl.metrics import intrinsic_objective_of
+from sb3_vgcrl.envs import layouts
+from sb3_vgcrl.metrics import EvaluationEpisodes, Rollouts, intrinsic_objective_of
 
 
 class IntrinsicEvalCallback(EvalCallback):
@@ -21,13 +23,18 @@ class IntrinsicEvalCallback(EvalCallback):
     attaches its q to it (VGCRLSAC does so for the eval env of every EvalCallback given to
     ``learn``), so episode returns are intrinsic returns ``sum_t log q(z|s_t) - log p(z)``.
     It also logs ``eval/F`` (the per-step mean, nats) and ``eval/F_sem`` (its standard error over the
-    episodes) and stores them as ``F`` and ``F_sem`` in ``evaluations.npz``; the best model is the one with the highest mean intrinsic return
-    (the same ranking as F for fixed-length episodes). Every ``eval/*`` value is in the
-    logger's dump of its own evaluation, at that evaluation's step.
+    episodes) and stores them as ``F`` and ``F_sem`` in ``evaluations.npz``; the best model is the one with
+    the highest mean intrinsic return (the same ranking as F for fixed-length episodes). Each episode is
+    rolled out once: SB3's ``evaluate_policy`` runs them, and its per-step callback records them
+    (:class:`~sb3_vgcrl.metrics.EvaluationEpisodes`); when the last one ends, F and ``extra_metrics`` are
+    computed from them and recorded, so every ``eval/*`` value is in the logger's dump of its own
+    evaluation (SB3's, right after ``evaluate_policy``), at that evaluation's step.
 
-    :param extra_metrics: called with the model at each evaluation; its values (e.g. LGR_z,
-        LGR_v, coverage from :func:`sb3_vgcrl.metrics.model_metrics`) are logged as
+    :param extra_metrics: called with the model and the evaluation's episodes
+        (:class:`~sb3_vgcrl.metrics.Rollouts`) at each evaluation; its values (e.g. coverage of those
+        episodes and LGR on target rollouts, :func:`sb3_vgcrl.metrics.model_metrics`) are logged as
         ``eval/<key>`` and stored under ``<key>`` in ``evaluations.npz`` (NaN for None).
+    :param position_keys: ``info`` entries of the torso position the episodes record (for coverage).
     :param eval_seed: reseed the eval env with it before every evaluation, so that each one runs the
         same latents and initial states (differences between evaluations are the policy's, which
         makes picking the best model less noisy) and ``evaluate`` on a saved model reproduces its F.
@@ -35,14 +42,17 @@ class IntrinsicEvalCallback(EvalCallback):
     Other parameters are SB3's ``EvalCallback``'s.
     """
 
-    def __init__(self, *args: Any, extra_metrics: Optional[Callable[[Any], Dict[str, Optional[float]]]] = None,
-                 eval_seed: Optional[int] = None, **kwargs: Any):
+    def __init__(self, *args: Any, extra_metrics: Optional[Callable[[Any, Rollouts], Dict[str, Optional[float]]]] = None,
+                 eval_seed: Optional[int] = None, position_keys: Sequence[str] = (), **kwargs: Any):
         super().__init__(*args, **kwargs)
         self.extra_metrics = extra_metrics
         self.eval_seed = eval_seed
+        self.position_keys = tuple(position_keys)
         self.evaluations_f: List[float] = []
         self.evaluations_f_sem: List[float] = []
         self.evaluations_extra: Dict[str, List[float]] = {}
+        #: the episodes of the evaluation under way (None between evaluations)
+        self.episodes: Optional[EvaluationEpisodes] = None
         #: where evaluations.npz goes (atomically); SB3's own in-place write goes to a hidden scratch file
         self.evaluations_path: Optional[pathlib.Path] = None
         if self.log_path is not None:
@@ -87,24 +97,14 @@ class IntrinsicEvalCallback(EvalCallback):
     def _on_step(self) -> bool:
         if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
             return super()._on_step()
-        logger, dump = self.logger, self.logger.dump
-        recorded: List[bool] = []
-
-        def record_then_dump(step: int = 0) -> None:
-            if not recorded:
-                self._record_intrinsic_metrics()
-                recorded.append(True)
-            dump(step)
-
-        # SB3 dumps the logger inside its _on_step, right after the evaluation: our values
-        # must be recorded before that dump to appear at this evaluation's step.
-        logger.dump = record_then_dump  # type: ignore[method-assign]
         if self.eval_seed is not None:
             self.eval_env.seed(self.eval_seed)  # the same latents and starts at every evaluation
+        maze = layouts.maze_of(self.eval_env.envs[0]) if isinstance(self.eval_env.unwrapped, DummyVecEnv) else None
+        self.episodes = EvaluationEpisodes(self.eval_env.num_envs, self.position_keys, maze)
         try:
-            keep_going = super()._on_step()
+            keep_going = super()._on_step()  # evaluate_policy calls _log_success_callback at every step
         finally:
-            del logger.dump
+            self.episodes = None
         if self.evaluations_path is not None and self.log_path is not None:
             pathlib.Path(f"{self.log_path}.npz").unlink(missing_ok=True)
             with atomic_open(self.evaluations_path) as file:
@@ -114,18 +114,24 @@ class IntrinsicEvalCallback(EvalCallback):
                 np.savez(file, **arrays)
         return keep_going
 
-    def _record_intrinsic_metrics(self) -> None:
-        values = self.logger.name_to_value
-        if self.evaluations_results and len(self.evaluations_results) > len(self.evaluations_f):
-            f, f_sem = intrinsic_objective_of(self.evaluations_results[-1], self.evaluations_length[-1])
-        else:  # no log_path: SB3 keeps no episodes; sum of returns / sum of lengths = mean return / mean length
-            f, f_sem = float(values["eval/mean_reward"] / values["eval/mean_ep_length"]), float("nan")
+    def _log_success_callback(self, locals_: Dict[str, Any], globals_: Dict[str, Any]) -> None:
+        """SB3's success-rate record, and the step of the evaluation's episodes; after the last one, its metrics."""
+        super()._log_success_callback(locals_, globals_)
+        episodes = self.episodes
+        if episodes is None:
+            return
+        episodes.record(locals_)
+        if locals_["done"] and len(episodes.returns) == self.n_eval_episodes:
+            self._record_intrinsic_metrics(episodes)
+
+    def _record_intrinsic_metrics(self, episodes: EvaluationEpisodes) -> None:
+        f, f_sem = intrinsic_objective_of(episodes.returns, episodes.lengths)
         self.evaluations_f.append(f)
         self.evaluations_f_sem.append(f_sem)
         self.logger.record("eval/F", f)
         self.logger.record("eval/F_sem", f_sem)
         if self.extra_metrics is not None:
-            for key, value in self.extra_metrics(self.model).items():
+            for key, value in self.extra_metrics(self.model, episodes.rollouts()).items():
                 if key == "F":
                     continue  # F comes from the evaluation episodes above
                 value = np.nan if value is None else float(value)

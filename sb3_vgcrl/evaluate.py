@@ -29,6 +29,7 @@ import numpy as np
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
+from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics, reach_goals
 from sb3_vgcrl.target_states import target_states_for
 
@@ -43,8 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="episodes with z ~ p(z) for F and coverage (default: the run's --eval-episodes, else 10)")
     parser.add_argument("--eval-seed", type=int, default=None,
                         help="seed of F's eval env (default: the one the run's evaluations used)")
-    parser.add_argument("--episode-steps", type=int, default=None, help="cap on steps per episode")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episode-steps", type=int, default=None,
+                        help="cap on steps per episode of the LGR rollouts and of --goals (F and coverage run the env's own episodes)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the LGR rollouts and of --goals")
     parser.add_argument("--json", default=None, help="write the metrics and settings here")
     parser.add_argument("--goals", default=None, metavar="FILE", help="reach these goals instead (see above)")
     return parser
@@ -106,9 +108,10 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
     eval_seed, n_episodes, n_envs = trained.training_eval()
     eval_seed = eval_seed if args.eval_seed is None else args.eval_seed
     n_episodes = n_episodes if args.n_episodes is None else check_int("--n-episodes", args.n_episodes, minimum=1)
-    f, f_sem = evaluate_intrinsic(model, trained.eval_env(n_envs, eval_seed), n_episodes, eval_seed)
-    metrics = model_metrics(model, args.env, trained.config, target_states, n_episodes=n_episodes,
-                            n_targets=args.n_targets, max_steps=args.episode_steps, seed=args.seed,
+    f, f_sem, episodes = evaluate_intrinsic(model, trained.eval_env(n_envs, eval_seed), n_episodes, eval_seed,
+                                            layouts.position_keys(args.env))
+    metrics = model_metrics(model, episodes, args.env, trained.config, target_states, n_targets=args.n_targets,
+                            max_steps=args.episode_steps, seed=args.seed,
                             normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
     metrics.update(F=f, F_sem=f_sem)
 

@@ -46,16 +46,19 @@ def intrinsic_objective_of(returns: Sequence[float], lengths: Sequence[int]) -> 
     return float(returns_.sum() / lengths_.sum()), sem
 
 
-def evaluate_intrinsic(model: Any, eval_env: Any, n_episodes: int, seed: Optional[int]) -> Tuple[float, float]:
+def evaluate_intrinsic(model: Any, eval_env: Any, n_episodes: int, seed: Optional[int],
+                       position_keys: Sequence[str] = ()) -> Tuple[float, float, "Rollouts"]:
     """F and its standard error on ``n_episodes`` of SB3's ``evaluate_policy`` (deterministic), the
-    eval env seeded with ``seed`` first: what :class:`~sb3_vgcrl.IntrinsicEvalCallback` computes at each
-    evaluation, so that the same model, seed and count give the same F."""
+    eval env seeded with ``seed`` first, and those episodes (:class:`EvaluationEpisodes`): what
+    :class:`~sb3_vgcrl.IntrinsicEvalCallback` computes at each evaluation, so that the same model, seed and
+    count give the same F and coverage."""
     if seed is not None:
         eval_env.seed(seed)
     model.attach(eval_env)
-    returns, lengths = evaluate_policy(model, eval_env, n_eval_episodes=n_episodes, deterministic=True,
-                                       return_episode_rewards=True)
-    return intrinsic_objective_of(returns, lengths)  # type: ignore[arg-type]  # lists with return_episode_rewards
+    episodes = EvaluationEpisodes(eval_env.num_envs, position_keys, layouts.maze_of(eval_env.envs[0])
+                                  if isinstance(eval_env.unwrapped, DummyVecEnv) else None)
+    evaluate_policy(model, eval_env, n_eval_episodes=n_episodes, deterministic=True, callback=episodes.record)
+    return (*intrinsic_objective_of(episodes.returns, episodes.lengths), episodes.rollouts())
 
 
 @dataclasses.dataclass
@@ -111,6 +114,60 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
         observations += [np.array(t, dtype=np.float32) for t in trace_o]
         positions += [np.array(t, dtype=np.float32) for t in trace_p]
     return Rollouts(np.asarray(latents, dtype=np.float32), goals, observations, positions, maze)
+
+
+class EvaluationEpisodes:
+    """The episodes of one SB3 ``evaluate_policy`` call, recorded by its per-step ``callback``
+    (``callback=episodes.record``): each finished episode's return and length as SB3 counts them
+    (the Monitor's ``info["episode"]`` where there is one, else the sum of the rewards), and its reached
+    states, so that F, coverage and the rest describe the same episodes.
+
+    :param n_envs: the eval VecEnv's number of envs.
+    :param position_keys: ``info`` entries of the torso position (:func:`sb3_vgcrl.envs.layouts.position_keys`).
+    :param maze: the env's Gymnasium-Robotics ``Maze`` (its position is the achieved goal's x-y), or None.
+    """
+
+    def __init__(self, n_envs: int, position_keys: Sequence[str] = (), maze: Optional[Any] = None):
+        self.position_keys, self.maze = tuple(position_keys), maze
+        #: intrinsic return and length of every finished episode, in the order they finished
+        self.returns: List[float] = []
+        self.lengths: List[int] = []
+        self._finished: List[Dict[str, list]] = []
+        self._running: List[Dict[str, list]] = [self._empty() for _ in range(n_envs)]
+
+    @staticmethod
+    def _empty() -> Dict[str, list]:
+        return {"rewards": [], "latent": [], "goals": [], "observations": [], "positions": []}
+
+    def record(self, locals_: Dict[str, Any], globals_: Optional[Dict[str, Any]] = None) -> None:
+        """One env's step, from ``evaluate_policy``'s callback: its locals ``i``, ``reward``, ``done``, ``info``
+        and ``new_observations`` (after a ``done`` the VecEnv has reset: the reached state is the info's
+        ``terminal_observation``)."""
+        i, done, info = locals_["i"], bool(locals_["done"]), locals_["info"]
+        reached = info["terminal_observation"] if done else {k: v[i] for k, v in locals_["new_observations"].items()}
+        episode = self._running[i]
+        episode["rewards"].append(float(locals_["reward"]))
+        episode["latent"] = [reached["desired_goal"]]
+        episode["goals"].append(reached["achieved_goal"])
+        episode["observations"].append(reached["observation"])
+        if self.maze is not None:
+            episode["positions"].append(list(reached["achieved_goal"][:2]))
+        else:
+            episode["positions"].append([info[k] for k in self.position_keys if k in info])
+        if done:
+            monitor = info.get("episode")
+            self.returns.append(float(monitor["r"]) if monitor else float(np.sum(episode["rewards"])))
+            self.lengths.append(int(monitor["l"]) if monitor else len(episode["rewards"]))
+            self._finished.append(episode)
+            self._running[i] = self._empty()
+
+    def rollouts(self) -> Rollouts:
+        """The finished episodes as :class:`Rollouts` (latents ``(n, G)``; goals, observations, positions per episode)."""
+        episodes = self._finished
+        latents = np.array([e["latent"][0] for e in episodes], dtype=np.float32)
+        return Rollouts(latents, [np.array(e["goals"], dtype=np.float32) for e in episodes],
+                        [np.array(e["observations"], dtype=np.float32) for e in episodes],
+                        [np.array(e["positions"], dtype=np.float32) for e in episodes], self.maze)
 
 
 def _torch(x: np.ndarray, discriminator: Posterior) -> th.Tensor:
@@ -251,34 +308,53 @@ def evaluate_metrics(policy: Any, discriminator: Posterior, prior: Prior, make_e
     return result
 
 
-def model_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any = None,
-                  n_episodes: int = 10, n_targets: Optional[int] = None, max_steps: Optional[int] = None,
-                  seed: int = 0, normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
-    """:func:`evaluate_metrics` for a trained VGCRL-SAC model on ``env_id`` built as ``config`` says.
+def episode_metrics(episodes: Rollouts) -> Dict[str, Optional[float]]:
+    """What an evaluation's own episodes give besides F: ``coverage``, and ``coverage_fine`` in a maze."""
+    result: Dict[str, Optional[float]] = {"coverage": coverage(episodes)}
+    if episodes.maze is not None:
+        result["coverage_fine"] = fine_coverage(episodes)
+    return result
 
-    :param target_states: a :class:`~sb3_vgcrl.target_states.TargetStates` (for LGR), or None. A set with
-        reference rollouts adds ``LGR_v_zero``, ``LGR_v_expert``, ``LGR_z_zero`` and ``LGR_z_expert``: the
+
+def lgr_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any = None,
+                n_targets: Optional[int] = None, max_steps: Optional[int] = None, seed: int = 0,
+                normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
+    """LGR(z) and LGR_v(s) of a trained VGCRL-SAC model on ``env_id`` built as ``config`` says: one episode per
+    target state, on its own (``seed + 100_000``, as :func:`evaluate_metrics`).
+
+    :param target_states: a :class:`~sb3_vgcrl.target_states.TargetStates`, or None (then both are None). A set
+        with reference rollouts adds ``LGR_v_zero``, ``LGR_v_expert``, ``LGR_z_zero`` and ``LGR_z_expert``: the
         same metrics for a zero-action policy and for the set's expert on the same targets (LGR(z) through
         this model's q), so that a score can be read against standing still and against the expert.
     :param n_targets: use this many targets, evenly spaced through the set (all by default).
     :param normalize_obs: the run's ``VecNormalize.normalize_obs`` when it was trained with ``normalize``.
     :raises ValueError: target states for an env without a velocity layout.
     """
+    result: Dict[str, Optional[float]] = {"LGR_z": None, "LGR_v": None}
+    if target_states is None:
+        return result
+    layouts.velocity_layout(env_id)  # a clear error for an env without one
     wrapper = config.wrapper
-    kwargs: Dict[str, Any] = {}
-    if target_states is not None:
-        layouts.velocity_layout(env_id)  # a clear error for an env without one
-        chosen = np.arange(len(target_states.observations))
-        if n_targets is not None and n_targets < len(chosen):
-            chosen = np.linspace(0, len(chosen) - 1, n_targets).round().astype(int)
-        goals = target_states.goal_features(wrapper.get("goal_indices"), wrapper.get("goal_info_keys"))
-        kwargs = dict(target_goals=goals[chosen], target_observations=target_states.observations[chosen],
-                      velocity_indices=target_states.velocity_obs_indices)
+    chosen = np.arange(len(target_states.observations))
+    if n_targets is not None and n_targets < len(chosen):
+        chosen = np.linspace(0, len(chosen) - 1, n_targets).round().astype(int)
+    goals = target_states.goal_features(wrapper.get("goal_indices"), wrapper.get("goal_info_keys"))
     policy = model if normalize_obs is None else NormalizedPolicy(model, normalize_obs)
-    result = evaluate_metrics(policy, model.discriminator, model.prior, lambda: make_latent_env(env_id, config),
-                              n_episodes=n_episodes, max_steps=max_steps, seed=seed,
-                              position_keys=layouts.position_keys(env_id), **kwargs)
-    if target_states is not None and target_states.reference:
+    z_star = target_latents(model.discriminator, goals[chosen])
+    reaching = rollout(policy, lambda: make_latent_env(env_id, config), z_star, seed + 100_000, max_steps)
+    result["LGR_z"] = latent_goal_reaching(reaching, model.discriminator)
+    result["LGR_v"] = velocity_goal_reaching(reaching, target_states.observations[chosen],
+                                             target_states.velocity_obs_indices)
+    if target_states.reference:
         result.update(target_states.reference_scores(chosen, model.discriminator, wrapper.get("goal_indices"),
                                                      wrapper.get("goal_info_keys")))
     return result
+
+
+def model_metrics(model: Any, episodes: Rollouts, env_id: str, config: RunConfig, target_states: Any = None,
+                  n_targets: Optional[int] = None, max_steps: Optional[int] = None, seed: int = 0,
+                  normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
+    """An evaluation's metrics besides F: coverage of its own ``episodes`` (:func:`episode_metrics`) and LGR on
+    target rollouts (:func:`lgr_metrics`, whose parameters the others are)."""
+    return {**episode_metrics(episodes),
+            **lgr_metrics(model, env_id, config, target_states, n_targets, max_steps, seed, normalize_obs)}

@@ -366,8 +366,7 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
         has_positions = bool(layouts.position_keys(args.env)) or layouts.maze_of(eval_env.envs[0]) is not None
         if target_states is not None or has_positions:
             extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config,
-                                              target_states=target_states, n_episodes=args.eval_episodes,
-                                              n_targets=args.eval_lgr_targets, seed=seed,
+                                              target_states=target_states, n_targets=args.eval_lgr_targets, seed=seed,
                                               normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
         if isinstance(env, VecNormalize):
             eval_env = normalized(eval_env, training=False, options=config.normalize)
@@ -375,7 +374,7 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
                                                best_model_save_path=str(run), deterministic=True,
                                                verbose=args.verbose, extra_metrics=extra_metrics,
-                                               eval_seed=seed + EVAL_SEED_OFFSET))
+                                               eval_seed=seed + EVAL_SEED_OFFSET, position_keys=layouts.position_keys(args.env)))
     callbacks += [callback_class(**kwargs) for callback_class, kwargs in load_classes("callback", config.callback)]
     if getattr(args, "track", False):
         callbacks.append(TrackingCallback(run, args.env, args, config.hyperparams()))
