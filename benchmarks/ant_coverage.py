@@ -1,5 +1,6 @@
 """Ant-v4 x-y coverage as METRA and LSD count it (issue 22, item 4): the distinct 1 x 1 cells of the torso's
-x-y visited by ``--trajectories`` deterministic trajectories of ``--steps`` steps, their latents spread over
+x-y visited by ``--trajectories`` deterministic trajectories of ``--steps`` steps (and ``distance``: the mean over
+them of the torso's x-y displacement from the first step to the last, m; ``distance_max`` the largest), their latents spread over
 the prior (``sb3_vgcrl.priors.spread_latents``), for trained runs, for uniformly random actions and for the
 untrained policy of the shipped preset (a ``train -n 1`` run: no gradient step).
 
@@ -22,6 +23,8 @@ import sys
 import tempfile
 from typing import Any, Dict, List
 
+import numpy as np
+
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
 from maze_coverage import RandomPolicy, load_run_folder  # noqa: E402
@@ -39,7 +42,10 @@ def count(trained: Any, policy: Any, trajectories: int, steps: int, seed: int) -
     latents = spread_latents(trained.model.prior, trajectories, seed)
     reached = rollout(policy, trained.make_env, latents, seed=seed, max_steps=steps,
                       position_keys=layouts.position_keys(ENV))
-    return {"cells": coverage(reached), "trajectories": trajectories, "steps": steps}
+    # how far each skill takes the torso: |p_T - p_1| in the x-y plane (p_1: after the first step), m
+    distances = [float(np.linalg.norm(p[-1] - p[0])) for p in reached.positions if len(p)]
+    return {"cells": coverage(reached), "distance": round(float(np.mean(distances)), 3),
+            "distance_max": round(float(np.max(distances)), 3), "trajectories": trajectories, "steps": steps}
 
 
 def main() -> int:

@@ -94,4 +94,5 @@ def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
     for row in written["results"]:
         # 20 steps from a reset near the origin move the torso well under a metre: only the 4 unit cells about it
         assert (row["trajectories"], row["steps"]) == (3, 20) and 1 <= row["cells"] <= 4
+        assert 0 <= row["distance"] <= row["distance_max"] < 1.5
     assert written["meta"]["commit"] and not list(out.parent.glob("*.tmp*"))  # written whole, by rename
