@@ -8,12 +8,10 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import check_int
-from sb3_vgcrl.envs import layouts
-from sb3_vgcrl.metrics import EvaluationEpisodes, Rollouts, intrinsic_objective_of
+from sb3_vgcrl.metrics import EvaluationEpisodes, Rollouts, intrinsic_objective_of, maze_of_vec_env
 
 
 class IntrinsicEvalCallback(EvalCallback):
@@ -99,8 +97,7 @@ class IntrinsicEvalCallback(EvalCallback):
             return super()._on_step()
         if self.eval_seed is not None:
             self.eval_env.seed(self.eval_seed)  # the same latents and starts at every evaluation
-        maze = layouts.maze_of(self.eval_env.envs[0]) if isinstance(self.eval_env.unwrapped, DummyVecEnv) else None
-        self.episodes = EvaluationEpisodes(self.eval_env.num_envs, self.position_keys, maze)
+        self.episodes = EvaluationEpisodes(self.eval_env.num_envs, self.position_keys, maze_of_vec_env(self.eval_env))
         try:
             keep_going = super()._on_step()  # evaluate_policy calls _log_success_callback at every step
         finally:

@@ -55,8 +55,7 @@ def evaluate_intrinsic(model: Any, eval_env: Any, n_episodes: int, seed: Optiona
     if seed is not None:
         eval_env.seed(seed)
     model.attach(eval_env)
-    episodes = EvaluationEpisodes(eval_env.num_envs, position_keys, layouts.maze_of(eval_env.envs[0])
-                                  if isinstance(eval_env.unwrapped, DummyVecEnv) else None)
+    episodes = EvaluationEpisodes(eval_env.num_envs, position_keys, maze_of_vec_env(eval_env))
     evaluate_policy(model, eval_env, n_eval_episodes=n_episodes, deterministic=True, callback=episodes.record)
     return (*intrinsic_objective_of(episodes.returns, episodes.lengths), episodes.rollouts())
 
@@ -168,6 +167,12 @@ class EvaluationEpisodes:
         return Rollouts(latents, [np.array(e["goals"], dtype=np.float32) for e in episodes],
                         [np.array(e["observations"], dtype=np.float32) for e in episodes],
                         [np.array(e["positions"], dtype=np.float32) for e in episodes], self.maze)
+
+
+def maze_of_vec_env(vec_env: Any) -> Optional[Any]:
+    """The Gymnasium-Robotics ``Maze`` of a (wrapped) DummyVecEnv's envs, or None (no maze, or envs in other processes)."""
+    envs = vec_env.unwrapped
+    return layouts.maze_of(envs.envs[0]) if isinstance(envs, DummyVecEnv) else None
 
 
 def _torch(x: np.ndarray, discriminator: Posterior) -> th.Tensor:

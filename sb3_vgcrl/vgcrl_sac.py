@@ -109,7 +109,7 @@ class DiscriminatorTrainer(BaseCallback):
     each step, so a loaded model trains q as it was saved.
     """
 
-    model: "VGCRLSAC"
+    model: Any  # a VGCRLSAC, set up (its buffer and prior are there when a step runs)
 
     def __init__(self, verbose: int = 0):
         super().__init__(verbose)
