@@ -104,6 +104,14 @@ class PosteriorConfig:
     def field_names(cls) -> Tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls) if f.name != "kwargs")
 
+    def __setstate__(self, state: Dict[str, Any]) -> None:
+        """Unpickling (a saved model's q config): a field added after the pickle was written gets its default."""
+        for field in dataclasses.fields(self):
+            if field.name not in state:
+                state[field.name] = field.default_factory() if field.default_factory is not dataclasses.MISSING \
+                    else field.default
+        self.__dict__.update(state)
+
     @property
     def custom(self) -> bool:
         """Whether ``family`` names your own q (a class) rather than a built-in family."""

@@ -191,3 +191,18 @@ def test_the_training_path_does_not_import_the_expert_tools():
                 todo += [d for d in graph.get(module, ()) if d in graph]
         assert not {m for m in seen if m.startswith("sb3_vgcrl.experts")}, start
         assert "sb3_vgcrl.target_states" in seen, start
+
+
+def test_an_old_models_q_config_has_every_field_a_new_one_has():
+    """A PosteriorConfig pickled before ``kwargs`` existed (logs_2cad57b) gets every later field at its default."""
+    import dataclasses
+
+    from sb3_vgcrl import PosteriorConfig
+
+    trained = load_run(str(ROOT / "tests" / "data" / "logs_2cad57b"), "WindyPointMass2D-v0", device="cpu")
+    for config in (trained.model.posterior, trained.model.discriminator.config):
+        assert isinstance(config, PosteriorConfig)
+        text = repr(config)
+        for field in dataclasses.fields(PosteriorConfig):
+            assert f"{field.name}=" in text and hasattr(config, field.name), field.name
+        assert config.kwargs == {} and not config.custom and config.family == "gaussian"
