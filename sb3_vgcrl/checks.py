@@ -9,7 +9,7 @@ import importlib
 import math
 import os
 import pathlib
-from typing import Any, Iterable, Optional
+from typing import Any, Dict, Iterable, Optional
 
 import numpy as np
 import torch as th
@@ -19,15 +19,36 @@ class UserError(ValueError):
     """Bad input (a flag, a file, a hyperparameter, a run that does not exist); its message is one line."""
 
 
-def check_int(name: str, value: Any, minimum: Optional[int] = None, message: Optional[str] = None) -> int:
-    """An integer (not a bool) ``>= minimum``. :return: it as ``int``.
+#: the largest seed a run takes: numpy seeds below 2**32, and a run's envs and eval envs add small offsets to it
+MAX_SEED = 2**31 - 1
+
+
+def check_int(name: str, value: Any, minimum: Optional[int] = None, message: Optional[str] = None,
+              maximum: Optional[int] = None) -> int:
+    """An integer (not a bool) ``>= minimum`` and ``<= maximum``. :return: it as ``int``.
 
     :param message: what the error says instead of "must be an integer >= minimum".
     """
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or (minimum is not None and value < minimum):
-        bound = f" >= {minimum}" if minimum is not None else ""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or (minimum is not None and value < minimum) \
+            or (maximum is not None and value > maximum):
+        if minimum is not None and maximum is not None:
+            bound = f" in {minimum}..{maximum}"
+        else:
+            bound = f" >= {minimum}" if minimum is not None else f" <= {maximum}" if maximum is not None else ""
         raise ValueError(f"{name}: {message or 'must be an integer' + bound}, got {value!r}")
     return int(value)
+
+
+def check_int_flags(args: Any, minimums: Dict[str, int], maximums: Optional[Dict[str, int]] = None) -> None:
+    """Each integer flag given (not ``None``) is ``>= minimums[dest]`` (and ``<= maximums[dest]``), before any work.
+
+    :param minimums: argparse dests (``n_targets`` is ``--n-targets``) and their least values.
+    :raises ValueError: naming the flag, the value and what is allowed.
+    """
+    for dest, minimum in minimums.items():
+        value = getattr(args, dest, None)
+        if value is not None:
+            check_int("--" + dest.replace("_", "-"), value, minimum=minimum, maximum=(maximums or {}).get(dest))
 
 
 def check_number(name: str, value: Any, minimum: Optional[float] = None, maximum: Optional[float] = None,

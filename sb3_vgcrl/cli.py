@@ -11,7 +11,7 @@ import signal
 import sys
 from typing import Any, Callable, List, Optional
 
-from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.checks import UserError, check_int_flags
 from sb3_vgcrl.runs import TrainedRun, checkpoint_step, load_run, run_folder
 
 #: what ``sb3-vgcrl --help`` says above the commands (the module's docstring is for readers of the code)
@@ -44,6 +44,13 @@ def add_run_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--load-last-checkpoint", action="store_true", help="load the run's newest checkpoint (rl_zoo3's flag)")
     parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register more envs")
     parser.add_argument("--device", default="cpu")
+
+
+def check_run_flags(args: argparse.Namespace) -> None:
+    """The numbers of :func:`add_run_flags`, before a run is looked for.
+
+    :raises ValueError: naming the flag, the value and what is allowed."""
+    check_int_flags(args, {"exp_id": 0, "load_checkpoint": 1})
 
 
 def import_gym_packages(modules: List[str]) -> None:

@@ -24,8 +24,8 @@ import imageio.v2 as imageio
 import numpy as np
 
 from sb3_vgcrl.atomic import atomic_path
-from sb3_vgcrl.checks import check_int
-from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
+from sb3_vgcrl.checks import MAX_SEED, check_int_flags
+from sb3_vgcrl.cli import add_run_flags, check_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.priors import sweep_latents
 
 
@@ -92,7 +92,8 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def enjoy(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
-    check_int("--n-episodes", args.n_episodes, minimum=1)
+    check_run_flags(args)
+    check_int_flags(args, {"n_episodes": 1, "skill": 0, "sweep": 1, "n_timesteps": 1, "seed": 0}, {"seed": MAX_SEED})
     if args.video is not None and "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         os.environ["MUJOCO_GL"] = "egl"  # offscreen MuJoCo rendering on a machine without a screen
     trained = load_run_from_flags(args)

@@ -27,8 +27,8 @@ from typing import Any, List, Optional
 import numpy as np
 
 from sb3_vgcrl.atomic import atomic_open
-from sb3_vgcrl.checks import UserError, check_int
-from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
+from sb3_vgcrl.checks import MAX_SEED, UserError, check_int, check_int_flags
+from sb3_vgcrl.cli import add_run_flags, check_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import evaluate_intrinsic, model_metrics, reach_goals
 from sb3_vgcrl.target_states import target_states_for
@@ -96,6 +96,9 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def evaluate(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    check_run_flags(args)
+    check_int_flags(args, {"n_targets": 1, "n_episodes": 1, "eval_seed": 0, "episode_steps": 1, "seed": 0},
+                    {"eval_seed": MAX_SEED, "seed": MAX_SEED})
     if args.json is not None and pathlib.Path(args.json).is_dir():
         raise UserError(f"--json: {args.json} is a folder; give the path of a file to write (e.g. {args.json}/metrics.json)")
     trained = load_run_from_flags(args)

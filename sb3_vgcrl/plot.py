@@ -20,7 +20,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from sb3_vgcrl.cli import add_run_flags, exit_on_user_error, load_run_from_flags
+from sb3_vgcrl.checks import MAX_SEED, check_int_flags
+from sb3_vgcrl.cli import add_run_flags, check_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import rollout
 from sb3_vgcrl.plots import plot_metric_curves, plot_skills
@@ -87,6 +88,9 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def plot(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command == "skills":
+        check_run_flags(args)
+        check_int_flags(args, {"sweep": 1, "episode_steps": 1, "seed": 0}, {"seed": MAX_SEED})
     if args.command == "curves":
         out = plot_metric_curves(parse_groups(args.groups), args.out, args.metrics, args.title,
                                  aggregate=args.aggregate)

@@ -65,7 +65,7 @@ else:
 
 from sb3_vgcrl import train
 from sb3_vgcrl.atomic import atomic_open, atomic_path
-from sb3_vgcrl.checks import UserError, check_int
+from sb3_vgcrl.checks import UserError, check_int, check_int_flags, check_number
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.hyperparams import close_matches
 from sb3_vgcrl.metrics import intrinsic_objective_of
@@ -345,9 +345,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_ray_flags(args: argparse.Namespace) -> None:
+    """The numbers of :func:`add_ray_flags` (sweep and tune), before Ray starts.
+
+    :raises ValueError: naming the flag, the value and what is allowed."""
+    check_int_flags(args, {"cpus_per_trial": 1, "num_cpus": 1, "max_concurrent": 1})
+    check_number("--poll", args.poll, minimum=0.0, strict_minimum=True)
+
+
 def sweep(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
-    check_int("--cpus-per-trial", args.cpus_per_trial, minimum=1)
+    check_ray_flags(args)
     grid = load_grid(args.grid)
     trials = trials_of(grid)
     log_root = (pathlib.Path(args.log_folder) / grid["name"]).resolve()

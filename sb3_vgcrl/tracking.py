@@ -17,7 +17,11 @@ Decision: metrics reach W&B through an SB3 ``KVWriter`` added to the model's log
 """
 
 import argparse
+import configparser
+import netrc
+import os
 import pathlib
+import urllib.parse
 import uuid
 from typing import Any, Dict, List, Optional, Tuple
 
@@ -53,13 +57,51 @@ def add_tracking_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def check_tracking(args: argparse.Namespace) -> None:
-    """With ``--track``, wandb must import (before any folder is made).
+    """With ``--track``, wandb must import and find a login (before any folder is made).
 
-    :raises UserError: one line saying how to install it.
+    :raises UserError: one line saying how to install it, or how to log in.
     """
-    if getattr(args, "track", False) and _wandb() is None:
+    if not getattr(args, "track", False):
+        return
+    if _wandb() is None:
         raise UserError("--track: needs Weights & Biases; install it with pip install -e \".[track]\" "
                         "(or pip install wandb)")
+    if not wandb_login_found():
+        host = _wandb_host()
+        raise UserError(f"--track: no W&B login found (no WANDB_API_KEY, no {host} entry in ~/.netrc or $NETRC, no "
+                        f"api_key in W&B's settings); run wandb login first, or set WANDB_MODE=offline to keep the run local")
+
+
+def _wandb_host() -> str:
+    return urllib.parse.urlsplit(os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai")).netloc
+
+
+def wandb_login_found() -> bool:
+    """Whether ``wandb.init`` will find credentials without asking: W&B's documented sources, read here without
+    contacting the server (``WANDB_MODE`` offline or disabled needs none; ``WANDB_API_KEY`` or
+    ``WANDB_IDENTITY_TOKEN_FILE``; the host's entry in ``$NETRC``, ``~/.netrc`` or ``~/_netrc``; an ``api_key`` in
+    W&B's settings files). ``wandb login`` writes the netrc entry."""
+    if os.environ.get("WANDB_MODE", "").lower() in ("offline", "disabled", "dryrun"):
+        return True
+    if os.environ.get("WANDB_API_KEY") or os.environ.get("WANDB_IDENTITY_TOKEN_FILE"):
+        return True
+    netrc_files = [os.environ["NETRC"]] if os.environ.get("NETRC") else ["~/.netrc", "~/_netrc"]
+    for name in netrc_files:
+        try:
+            if netrc.netrc(os.path.expanduser(name)).authenticators(_wandb_host()):
+                return True
+        except (OSError, netrc.NetrcParseError):
+            continue
+    config_dir = os.environ.get("WANDB_CONFIG_DIR", os.path.join(os.path.expanduser("~"), ".config", "wandb"))
+    for settings in (os.path.join(config_dir, "settings"), os.path.join("wandb", "settings")):
+        parser = configparser.ConfigParser()
+        try:
+            parser.read(settings)
+        except configparser.Error:
+            continue
+        if parser.has_option("default", "api_key"):
+            return True
+    return False
 
 
 class WandbOutputFormat(KVWriter):

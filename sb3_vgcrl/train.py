@@ -57,7 +57,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 import sb3_vgcrl  # noqa: F401  (registers our envs)
 from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
-from sb3_vgcrl.checks import UserError, busy_machine_warning, check_device, check_int, check_writable_folder
+from sb3_vgcrl.checks import MAX_SEED, UserError, busy_machine_warning, check_device, check_int, check_writable_folder
 from sb3_vgcrl.cli import Interrupted, exit_on_user_error, import_gym_packages, raise_interrupted
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.envs import layouts
@@ -168,6 +168,9 @@ def check_flags(args: argparse.Namespace) -> None:
                         ("--eval-lgr-targets", args.eval_lgr_targets)):
         check_int(flag, value, minimum=1)
     check_int("--keep-replay-buffers", args.keep_replay_buffers, minimum=0)
+    if args.seed != -1:
+        check_int("--seed", args.seed, minimum=0, maximum=MAX_SEED,
+                  message=f"must be an integer in 0..{MAX_SEED} (or -1: drawn at random)")
     if args.num_threads != -1:
         check_int("--num-threads", args.num_threads, minimum=1, message="must be an integer >= 1 (or -1: torch's default)")
     check_device(args.device)

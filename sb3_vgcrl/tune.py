@@ -67,7 +67,7 @@ from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.hyperparams import close_matches, entry_for, parse_dict_literal, read_file
-from sb3_vgcrl.sweep import METRICS, add_ray_flags, evaluation_rows, read_checked_yaml, run_folder_of, run_trial
+from sb3_vgcrl.sweep import METRICS, add_ray_flags, check_ray_flags, evaluation_rows, read_checked_yaml, run_folder_of, run_trial
 
 SPACE_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "env": str, "n_timesteps": (int, float), "eval_freq": int, "eval_episodes": int, "seed": int,
@@ -97,6 +97,11 @@ def load_space(path: pathlib.Path) -> Dict[str, Any]:
             raise UserError(f"{path}: asha: unknown key {key!r}; allowed: {', '.join(ASHA_KEYS)}")
         check_int(f"{path}: asha: {key}", value, minimum=1 if key == "grace_period" else 2)
     check_metric(f"{path}: metric", spec["metric"], spec["mode"])
+    grace_period = spec["asha"].get("grace_period", spec["eval_freq"])
+    if grace_period > spec["n_timesteps"]:
+        where = "asha: grace_period" if "grace_period" in spec["asha"] else "eval_freq (ASHA's grace period by default)"
+        raise UserError(f"{path}: {where} {grace_period} is over n_timesteps {spec['n_timesteps']}: ASHA could never "
+                        f"stop a trial; give n_timesteps >= {grace_period} or a smaller grace period")
     return spec
 
 
@@ -262,12 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def search(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    check_ray_flags(args)
     spec = load_space(args.space)
     for key in ("num_samples", "metric", "mode"):
         if getattr(args, key) is not None:
             spec[key] = getattr(args, key)
     check_int("--num-samples", spec["num_samples"], minimum=1)
-    check_int("--cpus-per-trial", args.cpus_per_trial, minimum=1)
     check_metric("--metric", spec["metric"], spec["mode"])
     if _RAY_MISSING is not None:
         raise UserError(f"tune: needs Ray Tune and Optuna ({_RAY_MISSING}); install them with pip install -e \".[sweep]\"")

@@ -89,3 +89,58 @@ def test_replay_buffer_class_must_recompute_rewards():
 
     with pytest.raises(ValueError, match="replay_buffer_class: .* PosteriorHerReplayBuffer"):
         build(replay_buffer_class=HerReplayBuffer)
+
+
+@pytest.mark.parametrize("module, argv, message", [
+    ("train", ["--seed", "-5"], "--seed: must be an integer in 0..2147483647 (or -1: drawn at random), got -5"),
+    ("train", ["--seed", str(2**31)], "--seed: must be an integer in 0..2147483647"),
+    ("evaluate", ["--n-targets", "-3"], "--n-targets: must be an integer >= 1, got -3"),
+    ("evaluate", ["--n-targets", "0"], "--n-targets: must be an integer >= 1, got 0"),
+    ("evaluate", ["--episode-steps", "0"], "--episode-steps: must be an integer >= 1, got 0"),
+    ("evaluate", ["--eval-seed", "-2"], "--eval-seed: must be an integer in 0..2147483647, got -2"),
+    ("evaluate", ["--seed", "-1"], "--seed: must be an integer in 0..2147483647, got -1"),
+    ("evaluate", ["--exp-id", "-1"], "--exp-id: must be an integer >= 0, got -1"),
+    ("evaluate", ["--load-checkpoint", "0"], "--load-checkpoint: must be an integer >= 1, got 0"),
+    ("enjoy", ["--sweep", "0"], "--sweep: must be an integer >= 1, got 0"),
+    ("enjoy", ["--skill", "-1"], "--skill: must be an integer >= 0, got -1"),
+    ("enjoy", ["-n", "0"], "--n-timesteps: must be an integer >= 1, got 0"),
+    ("enjoy", ["--seed", "-3"], "--seed: must be an integer in 0..2147483647, got -3"),
+])
+def test_bad_numbers_on_the_command_line_exit_2_with_one_line_before_any_work(tmp_path, capsys, module, argv, message):
+    import importlib
+
+    main = importlib.import_module(f"sb3_vgcrl.{module}").main
+    folder = tmp_path / "logs"
+    assert main(["--env", "WindyPointMass2D-v0", "-f", str(folder), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: {message}"] or (len(err) == 1 and message in err[0]), err
+    assert not folder.exists(), "refused before any folder was made or looked for"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["skills", "--env", "WindyPointMass2D-v0", "-o", "s.png", "--sweep", "0"], "--sweep: must be an integer >= 1, got 0"),
+    (["skills", "--env", "WindyPointMass2D-v0", "-o", "s.png", "--episode-steps", "-4"], "--episode-steps: must be an integer >= 1"),
+])
+def test_bad_numbers_to_plot_skills(capsys, argv, message):
+    from sb3_vgcrl.plot import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--num-cpus", "0", "--num-cpus: must be an integer >= 1, got 0"),
+    ("--max-concurrent", "-1", "--max-concurrent: must be an integer >= 1, got -1"),
+    ("--poll", "0", "--poll"),
+])
+def test_bad_ray_flags_of_sweep_and_tune(tmp_path, capsys, flag, value, message):
+    from sb3_vgcrl import sweep, tune
+
+    grid = tmp_path / "grid.yml"
+    grid.write_text("envs: [WindyPointMass2D-v0]\nseeds: [0]\nn_timesteps: 300\n")
+    for main in (sweep.main, tune.main):
+        assert main([str(grid), "-f", str(tmp_path / "logs"), flag, value]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "logs").exists()

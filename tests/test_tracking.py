@@ -79,3 +79,25 @@ def test_track_without_wandb_is_one_line_and_exit_2(tmp_path):
     assert result.stderr.strip().splitlines() == [
         "error: --track: needs Weights & Biases; install it with pip install -e \".[track]\" (or pip install wandb)"]
     assert not (tmp_path / "vgcrl_sac").exists()
+
+
+def test_track_without_a_wandb_login_is_one_line_and_exit_2_before_any_folder(tmp_path):
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("WANDB_") and k != "NETRC"}
+    env.update(HOME=str(home), PYTHONWARNINGS="ignore")
+    command = [sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "logs"), "--track", "-n", "300"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr[-2000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --track: no W&B login found") and "wandb login" in lines[0]
+    assert not (tmp_path / "logs").exists(), "refused before the run folder was made"
+    (home / ".netrc").write_text("machine api.wandb.ai\n  login user\n  password " + "0" * 40 + "\n")
+    (home / ".netrc").chmod(0o600)
+    found = subprocess.run([sys.executable, "-c", "from sb3_vgcrl.tracking import wandb_login_found as f; print(f())"],
+                           capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert found.stdout.strip() == "True", "the netrc entry wandb login writes is a login"
+    offline = subprocess.run([sys.executable, "-c", "from sb3_vgcrl.tracking import wandb_login_found as f; print(f())"],
+                             capture_output=True, text=True, timeout=120, env={**env, "WANDB_MODE": "offline",
+                                                                                 "HOME": str(tmp_path)}, cwd=tmp_path)
+    assert offline.stdout.strip() == "True", "offline runs need no login"

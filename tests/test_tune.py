@@ -87,6 +87,13 @@ def test_space_files_are_checked_before_ray_starts(tmp_path):
         load_space(write_space(tmp_path, space={"disc_learning_rate": {"loguniform": [0, 1]}}))
     with pytest.raises(UserError, match="metric: 'reward' is not a reported metric"):
         load_space(write_space(tmp_path, metric="reward"))
+    with pytest.raises(UserError, match="asha: grace_period 5000 is over n_timesteps 400: ASHA could never stop"):
+        load_space(write_space(tmp_path, n_timesteps=400, asha={"grace_period": 5000}))
+    with pytest.raises(UserError, match=r"eval_freq \(ASHA's grace period by default\) 500 is over n_timesteps 400"):
+        load_space(write_space(tmp_path, n_timesteps=400, eval_freq=500, asha={}))
+    short = run("sb3_vgcrl.tune", str(write_space(tmp_path, n_timesteps=400, asha={"grace_period": 5000})),
+                "-f", str(tmp_path / "l"), check=False)
+    assert short.returncode == 2 and len(short.stderr.strip().splitlines()) == 1 and "grace_period" in short.stderr
     result = run("sb3_vgcrl.tune", str(write_space(tmp_path, space={"gamma": {"uniform": [0.9, 1.5]}})),
                  "-f", str(tmp_path / "l"), check=False)
     assert result.returncode == 2 and "space: gamma = 1.5: gamma: must be" in result.stderr, result.stderr
