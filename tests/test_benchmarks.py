@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 BENCHMARKS = pathlib.Path(__file__).resolve().parent.parent / "benchmarks"
 TINY = ["--warmup", "150", "--batch-size", "16", "--buffer-size", "1000", "--max-episode-steps", "50"]
@@ -20,6 +21,7 @@ def _run(script: str, *args: str) -> str:
     return done.stdout
 
 
+@pytest.mark.slow
 def test_throughput_update_parts_and_flops_run_on_a_tiny_budget(tmp_path):
     _run("throughput.py", "--steps", "4", "--chunk", "2", "--repeats", "1", "--threads", "1", "--out", str(tmp_path / "t.json"))
     throughput = json.loads((tmp_path / "t.json").read_text())
@@ -34,6 +36,7 @@ def test_throughput_update_parts_and_flops_run_on_a_tiny_budget(tmp_path):
     assert flops["bound"]["highest_ratio"] > 0 and flops["best_matmul_gflops"] > 0
 
 
+@pytest.mark.slow
 def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_checkpoint(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path),
@@ -78,6 +81,7 @@ def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_c
     assert np.isfinite(row["F"])
 
 
+@pytest.mark.slow
 def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "Ant-v4", "-n", "1", "-f", str(tmp_path),

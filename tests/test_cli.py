@@ -10,6 +10,9 @@ import yaml
 from sb3_vgcrl import VGCRLSAC
 from tests.helpers import ENV, TINY, pendulum, run
 
+#: every test here runs the commands in subprocesses: the full suite only (pytest -m "not slow" leaves them out)
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):

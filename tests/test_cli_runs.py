@@ -13,6 +13,9 @@ from sb3_vgcrl import VGCRLSAC
 from sb3_vgcrl.runs import RunNotFound, load_run
 from tests.helpers import ENV, TINY, run
 
+#: every test here runs the commands in subprocesses: the full suite only (pytest -m "not slow" leaves them out)
+pytestmark = pytest.mark.slow
+
 
 def test_tensorboard_log(tmp_path):
     run("sb3_vgcrl.train", "--env", ENV, "-n", "200", "-f", str(tmp_path / "logs"), "-tb", str(tmp_path / "tb"),

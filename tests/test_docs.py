@@ -12,7 +12,7 @@ from typing import Iterator, List, Tuple
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-#: what the site shows: the README (the install, quick start and guide pages include its sections), the docs pages, the results READMEs
+#: what the site shows: the README (the front page), the docs pages (the manual), the results READMEs
 #: (the results page links them) and the package's docstrings (the API pages render them)
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs").glob("*.rst")),
          *sorted((ROOT / "benchmarks" / "results").glob("**/README.md"))]
@@ -23,9 +23,10 @@ PLACEHOLDER = re.compile(r"[\[\]<>{}|]|\.\.\.")
 
 #: the Python examples of the site and the tests that run them: (file, the heading the block sits under)
 TESTED_PYTHON = {
-    ("README.md", "## First example (Python)"): "tests/test_trust.py::test_the_readme_python_example_runs",
-    ("README.md", "### Your own q, the normal prior"): "tests/test_trust.py::test_the_readme_own_q_example_runs",
-    ("README.md", "### Skills for goals"): "tests/test_envs.py (reaching a given x-y)",
+    ("README.md", "## Quick start: Python"): "tests/test_trust.py::test_the_first_python_example_runs",
+    ("docs/quickstart.md", "## Python"): "tests/test_trust.py::test_the_first_python_example_runs",
+    ("docs/own_q.md", "# Your own q, the normal prior"): "tests/test_trust.py::test_the_own_q_example_runs",
+    ("docs/skills.md", "# Skills for goals"): "tests/test_envs.py (reaching a given x-y)",
     ("docs/callbacks.md", "# Callbacks, saving, loading, continuing (Python)"): "test_the_callbacks_page_example_runs",
 }
 
@@ -96,6 +97,7 @@ def test_every_python_example_of_the_site_is_run_by_a_test():
     assert not untested, f"Python examples no test runs (add a test and list it in TESTED_PYTHON): {untested}"
 
 
+@pytest.mark.slow
 def test_the_callbacks_page_example_runs(tmp_path, monkeypatch):
     """docs/callbacks.md's example as written but for its budgets (each replacement must apply once)."""
     import math

@@ -83,6 +83,7 @@ def test_maze_coverage_counts_cells_and_quarter_cell_bins():
     assert fine_coverage(outside) is None and coverage(outside) == len({tuple(c) for p in positions for c in np.floor(p)})
 
 
+@pytest.mark.slow
 def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
     run("sb3_vgcrl.train", "--env", "PointMaze_UMaze-v3", "-n", "700", "-f", str(tmp_path), "--seed", "1",
         "--eval-freq", "700", *tiny(300))
@@ -98,20 +99,21 @@ def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
     run("sb3_vgcrl.plot", "skills", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--sweep", "4",
         "--episode-steps", "30", "-o", str(out))
     assert out.stat().st_size > 5000
-    # reaching a given x-y with the trained skills: the README's example, on this run and a tiny budget
+    # reaching a given x-y with the trained skills: docs/skills.md's example, on this run and a tiny budget
     reached = run("sb3_vgcrl.enjoy", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--goal", "1.0,-1.0",
                   "--n-episodes", "1", "-n", "40")
     assert "goal g* = [ 1.,-1.]: z* = mode q(z | g*)" in reached.stdout and 0 <= float(reached.stdout.split()[-1]) < 10
-    readme = (pathlib.Path(__file__).resolve().parents[1] / "README.md").read_text()
-    code = re.search(r"### Skills for goals\n\n```python\n(.*?)```", readme, re.S).group(1)
+    page = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "skills.md").read_text()
+    code = re.search(r"# Skills for goals\n\n```python\n(.*?)```", page, re.S).group(1)
     short = (code.replace('"logs"', repr(str(tmp_path))).replace("PointMaze_Medium-v3", "PointMaze_UMaze-v3")
              .replace(".learn(20_000)", ".learn(40)"))
     assert short.count("\n") == code.count("\n") and ".learn(40)" in short
     namespace: dict = {}
-    exec(compile(short, "README.md", "exec"), namespace)
+    exec(compile(short, "docs/skills.md", "exec"), namespace)
     assert namespace["z"].shape == (2,) and isinstance(namespace["env"], SkillEnv)
 
 
+@pytest.mark.slow
 def test_an_ant_maze_and_a_v5_locomotion_env_train_through_the_cli(tmp_path):
     for env_id in ("AntMaze_UMaze-v5", "HalfCheetah-v5"):
         run("sb3_vgcrl.train", "--env", env_id, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1",
@@ -121,6 +123,7 @@ def test_an_ant_maze_and_a_v5_locomotion_env_train_through_the_cli(tmp_path):
     assert layouts.velocity_layout("Ant-v5").obs_indices == (13, 14)
 
 
+@pytest.mark.slow
 def test_an_env_without_an_entry_trains_from_the_default_entry(tmp_path):
     result = run("sb3_vgcrl.train", "--env", "Pendulum-v1", "-n", "450", "-f", str(tmp_path), "--eval-freq", "-1",
                  *tiny(400))

@@ -151,6 +151,7 @@ def test_a_zero_action_cheetah_comes_to_rest_in_its_reference():
     np.testing.assert_array_equal(reference["reference_expert_lengths"], [30, 30])
 
 
+@pytest.mark.slow
 def test_the_command_line(tmp_path):
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     expert = tmp_path / "hc.zip"
@@ -178,6 +179,7 @@ def test_the_command_line(tmp_path):
     assert len([line for line in worse.stderr.splitlines() if line.startswith("error:")]) == 1, worse.stderr
 
 
+@pytest.mark.slow
 def test_an_expert_stopped_by_sigint_saves_where_it_stopped_and_the_same_command_continues(tmp_path):
     """SIGINT ends `experts train` at the next step with a checkpoint of that step (not the last periodic
     one), one line and exit 130; the same command then continues from exactly that step."""
@@ -340,6 +342,7 @@ def test_a_turned_step_is_the_recorded_step_turned(env_id, velocity, tol, tol_in
         TurnedStepper("HalfCheetah-v4")
 
 
+@pytest.mark.slow
 def test_a_rotating_expert_gives_every_direction_from_its_speeds(tmp_path):
     targets = speeds_along_x()
     model, _ = train_expert("Ant-v4", 150, tmp_path / "expert.zip", learning_starts=100, batch_size=32,
@@ -418,6 +421,7 @@ def test_an_expert_checkpoint_without_its_buffer_continues_after_a_refill(tmp_pa
     (["--env", "Ant-v4", "--ctrl-cost", "-1"], "--ctrl-cost: '-1'; allowed: a weight >= 0 or 'env'"),
     (["--env", "Ant-v4", "--ctrl-cost", "lots"], "--ctrl-cost: 'lots'; allowed: a weight >= 0 or 'env'"),
 ])
+@pytest.mark.slow
 def test_bad_expert_flags_are_one_line_and_exit_2(tmp_path, flags, message):
     done = subprocess.run([sys.executable, "-m", "sb3_vgcrl.experts", "train", "-n", "10", "-o", str(tmp_path / "e.zip"),
                            *flags], env={**os.environ, "PYTHONWARNINGS": "ignore"}, capture_output=True, text=True)
@@ -612,6 +616,7 @@ def test_a_speed_only_experts_states_are_turned_by_their_own_velocity_onto_their
         collect_target_states("Ant-v4", model, episode_steps=16, speed_only=True)
 
 
+@pytest.mark.slow
 def test_collect_on_a_checkpoint_reads_its_task_from_progress_json(tmp_path):
     folder = tmp_path / "checkpoints"
     train_expert("Ant-v4", 120, tmp_path / "expert.zip", learning_starts=100, batch_size=16, save_freq=60,

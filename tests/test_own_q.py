@@ -58,6 +58,7 @@ def test_your_own_q_with_the_normal_prior_trains_saves_loads(tmp_path):
     assert loaded.prior.name == "normal"
 
 
+@pytest.mark.slow
 def test_your_own_q_from_yaml_trains_and_evaluates_through_the_cli(tmp_path):
     conf = tmp_path / "own.yml"
     entry = {"n_timesteps": 400, "policy": "MultiInputPolicy", "learning_starts": 150, "batch_size": 32,

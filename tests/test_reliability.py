@@ -52,6 +52,7 @@ def dead_pid():
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.slow
 def test_a_stop_signal_saves_the_model_and_buffer_and_exits_128_plus_its_number(tmp_path, signum, code):
     process = start_training(tmp_path, "--save-replay-buffer", "--verbose", "1")
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
@@ -72,6 +73,7 @@ def test_a_stop_signal_saves_the_model_and_buffer_and_exits_128_plus_its_number(
     assert not list(folder.glob(".*tmp*")), "no temporary file is left behind"
 
 
+@pytest.mark.slow
 def test_more_signals_during_the_save_do_not_lose_the_file(tmp_path):
     process = start_training(tmp_path, "--save-replay-buffer", "-params", "buffer_size:300000")
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
@@ -89,6 +91,7 @@ def test_more_signals_during_the_save_do_not_lose_the_file(tmp_path):
         assert pickle.load(file).saved_at_timestep >= 300
 
 
+@pytest.mark.slow
 def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(tmp_path):
     process = start_training(tmp_path, "--save-freq", "200", "--save-replay-buffer", n="2500")
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
@@ -132,6 +135,7 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     assert "already trained for 2500 of 2500 steps; nothing to do" in again.stdout
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_run_folder_in_use(tmp_path):
     process = start_training(tmp_path)
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
@@ -144,6 +148,7 @@ def test_resume_refuses_a_run_folder_in_use(tmp_path):
         process.communicate(timeout=60)
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_flags_and_other_folders(tmp_path):
     result = run("sb3_vgcrl.train", "--resume", str(tmp_path), check=False)
     assert result.returncode == 2 and "is not a run folder written by sb3_vgcrl.train" in result.stderr
@@ -167,6 +172,7 @@ def test_resume_takes_the_flags_that_may_change_from_its_command_line(tmp_path, 
     assert (resumed.num_threads, resumed.device) == expected and resumed.seed == 4 and resumed.env == ENV
 
 
+@pytest.mark.slow
 def test_i_on_a_checkpoint_takes_its_own_buffer_and_never_another(tmp_path):
     run("sb3_vgcrl.train", "--env", ENV, "-n", "600", "-f", str(tmp_path), "--seed", "1", *SMALL, "--save-freq",
         "300", "--save-replay-buffer", "--keep-replay-buffers", "0")
@@ -220,6 +226,7 @@ def foreign_zips(tmp_path_factory):
         (["-params", "learning_rate:1e-4", "buffer_size:0"], "buffer_size: must be an integer >= 1, got 0"),
     ],
 )
+@pytest.mark.slow
 def test_bad_flags_exit_2_before_any_folder(tmp_path, args, message):
     result = run("sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "logs"), *args, check=False, timeout=120)
     assert result.returncode == 2, result.stderr
@@ -227,6 +234,7 @@ def test_bad_flags_exit_2_before_any_folder(tmp_path, args, message):
     assert not (tmp_path / "logs").exists()
 
 
+@pytest.mark.slow
 def test_a_log_folder_that_is_a_file_or_not_writable(tmp_path):
     a_file = tmp_path / "file"
     a_file.write_text("")
@@ -249,11 +257,13 @@ def test_a_foreign_or_damaged_zip_gets_one_line(tmp_path, foreign_zips, name, me
     assert not list(tmp_path.glob("vgcrl_sac/*"))
 
 
+@pytest.mark.slow
 def test_a_budget_at_or_below_learning_starts_is_warned_about(tmp_path):
     result = run("sb3_vgcrl.train", "--env", ENV, "-n", "150", "-f", str(tmp_path), *SMALL, "--eval-freq", "-1")
     assert "warning: n_timesteps 150 <= learning_starts 150: the run collects transitions only" in result.stderr
 
 
+@pytest.mark.slow
 def test_a_non_finite_reward_stops_with_one_line_and_keeps_the_good_files(tmp_path):
     result = run("sb3_vgcrl.train", "--env", ENV, "-n", "2000", "-f", str(tmp_path), *SMALL, "--save-freq", "100",
                  "-params", "learning_starts:100",
@@ -297,6 +307,7 @@ def test_stale_temp_files_of_dead_processes_only_are_removed(tmp_path):
     assert all(path.exists() for path in (live, mine, other))
 
 
+@pytest.mark.slow
 def test_a_checkpoint_zip_exists_only_once_complete(tmp_path):
     """The model's zip is written last: every checkpoint zip in a folder is a whole zip with its buffer."""
     run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), *SMALL, "--save-freq", "200",
@@ -309,6 +320,7 @@ def test_a_checkpoint_zip_exists_only_once_complete(tmp_path):
             assert pickle.load(file).saved_at_timestep == step
 
 
+@pytest.mark.slow
 def test_an_evaluation_missing_at_the_checkpoint_step_runs_first_on_resume(tmp_path):
     """A run stopped between a checkpoint and the evaluation of the same step (issue 20: a sweep trial held
     [300, 900, 1200, 1500]): the resumed run evaluates that step first, on the checkpoint's model, so it holds
@@ -331,6 +343,7 @@ def test_an_evaluation_missing_at_the_checkpoint_step_runs_first_on_resume(tmp_p
 
 
 @pytest.mark.parametrize("after", ["make_run_folder", "lock_run_folder", "build_callbacks"])
+@pytest.mark.slow
 def test_a_signal_in_the_setup_window_leaves_no_half_made_folder(tmp_path, after):
     """SIGINT delivered right after each setup step (the folder renamed into place, locked, callbacks made),
     before training: exit 130 and no run folder (faults.py once found one left without a model)."""

@@ -104,6 +104,7 @@ def _fast(optimizer):
     return all(group["fused"] for group in optimizer.param_groups) and optimizers._functional_calls(optimizer) is not None
 
 
+@pytest.mark.slow
 def test_loaded_models_step_the_fast_path(tmp_path):
     # a model saved by SB3 (loop Adam, fused=None in its groups), loaded as LeanSAC
     sac = SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=50, batch_size=32, seed=0, device="cpu",

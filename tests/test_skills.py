@@ -22,6 +22,7 @@ def trained(tmp_path_factory):
     return logs, load_run(str(logs), ENV)
 
 
+@pytest.mark.slow
 def test_latent_for_is_the_mode_of_q_single_and_batched(trained):
     _, run_ = trained
     model = run_.model
@@ -36,6 +37,7 @@ def test_latent_for_is_the_mode_of_q_single_and_batched(trained):
         model.latent_for([1.0, 2.0, 3.0])
 
 
+@pytest.mark.slow
 def test_enjoy_goal_and_evaluate_goals_report_the_distance_reached(trained, tmp_path):
     logs, run_ = trained
     shown = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(logs), "--goal", "0.5,-0.5", "--n-episodes", "1", "-n", "30")

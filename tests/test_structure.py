@@ -87,6 +87,7 @@ def test_one_copy_of_the_hyperparameter_file():
     assert zoo.is_symlink() and zoo.resolve() == (PACKAGE / "data" / "vgcrl_sac.yml").resolve()
 
 
+@pytest.mark.slow
 def test_console_script_runs_the_commands():
     script = pathlib.Path(sys.executable).with_name("sb3-vgcrl")
     result = subprocess.run([str(script), "train", "--help"], capture_output=True, text=True, timeout=120)
@@ -133,6 +134,7 @@ def test_run_config_is_resolved_once_and_reads_back_equal():
         RunConfig.from_hyperparams({"gama": 0.9}, where="here")
 
 
+@pytest.mark.slow
 def test_a_run_saved_before_the_restructuring_loads_and_acts_as_it_did(capsys):
     """tests/data/logs_2cad57b: a tiny WindyPointMass2D run (SN c=2, tanh MLP q) written by commit 2cad57b."""
     logs = ROOT / "tests" / "data" / "logs_2cad57b"

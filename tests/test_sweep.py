@@ -43,6 +43,7 @@ def run_folders(logs):
     return sorted((logs / "tiny").glob(f"*/vgcrl_sac/{ENV}_1"))
 
 
+@pytest.mark.slow
 def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(tmp_path):
     grid, logs, published = write_grid(tmp_path), tmp_path / "logs", tmp_path / "results"
     command = sweep_command(grid, logs, "--publish", str(published))

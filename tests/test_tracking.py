@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 import yaml
 
 from tests.helpers import ENV, TINY
@@ -35,6 +36,7 @@ def wandb_records(path):
             yield record
 
 
+@pytest.mark.slow
 def test_track_sends_config_metrics_and_files_in_offline_mode(tmp_path):
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
     result = subprocess.run(
@@ -81,6 +83,7 @@ def test_track_without_wandb_is_one_line_and_exit_2(tmp_path):
     assert not (tmp_path / "vgcrl_sac").exists()
 
 
+@pytest.mark.slow
 def test_track_without_a_wandb_login_is_one_line_and_exit_2_before_any_folder(tmp_path):
     home = tmp_path / "home"
     home.mkdir()

@@ -15,7 +15,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from sb3_vgcrl import VGCRLSAC, Discriminator, LatentGoalWrapper, PosteriorConfig, make_prior
 
 TINY = dict(learning_starts=100, batch_size=64, buffer_size=5_000, policy_kwargs=dict(net_arch=[32, 32]))
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def pendulum(episode_steps=20, **wrapper_kwargs):
@@ -124,30 +124,34 @@ def test_the_env_checkers_on_the_wrapper():
                 sb3_check_env(env, warn=False)
 
 
-def test_the_readme_python_example_runs(tmp_path, monkeypatch):
-    """The README's first example, as written but for the budget of ``learn`` (100k steps there)."""
-    text = README.read_text()
-    code = re.search(r"## First example \(Python\)\n\n```python\n(.*?)```", text, re.S).group(1)
+@pytest.mark.parametrize("page, heading", [("README.md", "## Quick start: Python"), ("docs/quickstart.md", "## Python")])
+@pytest.mark.slow
+def test_the_first_python_example_runs(tmp_path, monkeypatch, page, heading):
+    """The front page's and the quick start's first example, as written but for the budget of ``learn`` (100k there)."""
+    text = (ROOT / page).read_text()
+    code = re.search(re.escape(heading) + r"\n\n```python\n(.*?)```", text, re.S).group(1)
     budget = re.search(r"model\.learn\(([\d_]+)\)", code)
     assert budget is not None and int(budget.group(1)) > 1100
     short = code.replace(budget.group(0), "model.learn(1_100)")
     assert short.count("\n") == code.count("\n") and short != code
     monkeypatch.chdir(tmp_path)
     namespace: dict = {}
-    exec(compile(short, "README.md", "exec"), namespace)
+    exec(compile(short, page, "exec"), namespace)
     model = namespace["model"]
     assert (tmp_path / "cheetah_vgcrl.zip").is_file()
     assert model.num_timesteps == 1100 and model.disc_n_updates > 0
     assert namespace["action"].shape == (6,)
 
 
-def test_the_readme_own_q_example_runs():
-    """The README's (and the docs site's) example of your own q and the normal prior, but for the budget."""
-    code = re.search(r"### Your own q, the normal prior\n\n```python\n(.*?)```", README.read_text(), re.S).group(1)
+@pytest.mark.slow
+def test_the_own_q_example_runs():
+    """The docs site's example of your own q and the normal prior, but for the budget."""
+    text = (ROOT / "docs" / "own_q.md").read_text()
+    code = re.search(r"# Your own q, the normal prior\n\n```python\n(.*?)```", text, re.S).group(1)
     short = code.replace("model.learn(100_000)", "model.learn(1_100)")
     assert short != code
     namespace: dict = {}
-    exec(compile(short, "README.md", "exec"), namespace)
+    exec(compile(short, "docs/own_q.md", "exec"), namespace)
     model = namespace["model"]
     assert isinstance(model.discriminator, namespace["MyQ"]) and model.prior.name == "normal"
     assert model.num_timesteps == 1100 and model.disc_n_updates > 0

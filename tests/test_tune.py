@@ -32,6 +32,7 @@ def write_space(folder, **changes):
     return path
 
 
+@pytest.mark.slow
 def test_a_search_stopped_then_continued_stops_trials_early_and_its_best_entry_trains(tmp_path):
     space, logs = write_space(tmp_path), tmp_path / "logs"
     command = [sys.executable, "-m", "sb3_vgcrl.tune", str(space), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5"]
@@ -75,6 +76,7 @@ def test_a_search_stopped_then_continued_stops_trials_early_and_its_best_entry_t
     assert config["disc_learning_rate"] == pytest.approx(float(best_row["disc_learning_rate"]))
 
 
+@pytest.mark.slow
 def test_space_files_are_checked_before_ray_starts(tmp_path):
     shipped = load_space(pathlib.Path(sb3_vgcrl.__file__).parent / "data" / "searches" / "halfcheetah_q.yml")
     check_space(shipped, str(tmp_path))

@@ -36,6 +36,7 @@ def make_model(n_envs=1, **kwargs):
 
 
 @pytest.mark.parametrize("n_envs", [1, 2])
+@pytest.mark.slow
 def test_trains_with_user_callbacks_and_logs(tmp_path, n_envs):
     model = make_model(n_envs=n_envs, disc_gradient_steps=2)
     assert isinstance(model, SAC)
