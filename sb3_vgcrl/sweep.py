@@ -40,6 +40,7 @@ folder is lost (a fresh machine) but whose ``DIR`` is committed continues with t
 
 import argparse
 import ctypes
+import importlib.resources
 import json
 import os
 import pathlib
@@ -125,6 +126,25 @@ def read_checked_yaml(path: pathlib.Path, what: str, keys: Dict[str, Union[type,
         if key not in data:
             raise UserError(f"{path}: missing required key {key!r}")
     return data
+
+
+def shipped_file(name_or_path: Union[str, pathlib.Path], kind: str) -> pathlib.Path:
+    """A grid or search file: an existing path, else the one shipped in the package under that name
+    (``halfcheetah_small``, or a path whose file is not here but whose name is shipped, as the docs write
+    ``sb3_vgcrl/data/grids/halfcheetah_small.yml`` from a checkout), from any folder.
+
+    :param kind: ``"grids"`` or ``"searches"`` (the folder of ``sb3_vgcrl/data``).
+    :raises UserError: neither, naming the shipped ones.
+    """
+    path = pathlib.Path(name_or_path)
+    if path.is_file():
+        return path
+    folder = importlib.resources.files("sb3_vgcrl.data").joinpath(kind)
+    shipped = folder.joinpath(f"{path.stem if path.suffix in ('.yml', '.yaml') else path.name}.yml")
+    if shipped.is_file():
+        return pathlib.Path(str(shipped))
+    names = sorted(p.name[:-len(".yml")] for p in folder.iterdir() if p.name.endswith(".yml"))
+    raise UserError(f"{kind[:-1]}: {str(name_or_path)!r} is not a file nor a shipped {kind[:-1]}; shipped: {', '.join(names)}")
 
 
 def load_grid(path: pathlib.Path) -> Dict[str, Any]:
@@ -335,7 +355,7 @@ def add_ray_flags(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.sweep", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("grid", type=pathlib.Path, help="grid YAML (see above)")
+    parser.add_argument("grid", help="grid YAML (see above), or a shipped grid's name (table5, halfcheetah_small, seeds_200k, ...)")
     parser.add_argument("-f", "--log-folder", default="logs", help="the grid's runs go to <log folder>/<grid name>")
     add_ray_flags(parser)
     parser.add_argument("--publish", type=pathlib.Path, default=None, metavar="DIR",
@@ -356,7 +376,7 @@ def check_ray_flags(args: argparse.Namespace) -> None:
 def sweep(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     check_ray_flags(args)
-    grid = load_grid(args.grid)
+    grid = load_grid(shipped_file(args.grid, "grids"))
     trials = trials_of(grid)
     log_root = (pathlib.Path(args.log_folder) / grid["name"]).resolve()
     if args.list:

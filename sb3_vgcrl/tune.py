@@ -67,7 +67,7 @@ from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError, check_int
 from sb3_vgcrl.cli import exit_on_user_error
 from sb3_vgcrl.hyperparams import close_matches, entry_for, parse_dict_literal, read_file
-from sb3_vgcrl.sweep import METRICS, add_ray_flags, check_ray_flags, evaluation_rows, read_checked_yaml, run_folder_of, run_trial
+from sb3_vgcrl.sweep import METRICS, add_ray_flags, check_ray_flags, evaluation_rows, read_checked_yaml, run_folder_of, run_trial, shipped_file
 
 SPACE_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "env": str, "n_timesteps": (int, float), "eval_freq": int, "eval_episodes": int, "seed": int,
@@ -256,7 +256,7 @@ def write_outputs(rows: List[Dict[str, Any]], spec: Dict[str, Any], log_root: pa
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.tune", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("space", type=pathlib.Path, help="space YAML (see above)")
+    parser.add_argument("space", help="space YAML (see above), or a shipped search's name (halfcheetah_q)")
     parser.add_argument("-f", "--log-folder", default="logs", help="the search goes to <log folder>/<name>")
     add_ray_flags(parser)
     parser.add_argument("--num-samples", type=int, default=None, help="trials to sample (over the file's num_samples)")
@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
 def search(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     check_ray_flags(args)
-    spec = load_space(args.space)
+    spec = load_space(shipped_file(args.space, "searches"))
     for key in ("num_samples", "metric", "mode"):
         if getattr(args, key) is not None:
             spec[key] = getattr(args, key)

@@ -144,3 +144,16 @@ def test_the_seeds_grid_has_its_twelve_trials_and_env_variants_are_checked(tmp_p
         load_grid(write_grid(tmp_path, env_variants={"Hopper-v5": ["learned+pher"]}))
     with pytest.raises(UserError, match=r"env_variants: WindyPointMass2D-v0: \['nope'\] must be a list"):
         load_grid(write_grid(tmp_path, env_variants={ENV: ["nope"]}))
+
+
+def test_shipped_grids_and_searches_load_by_bare_name_from_any_folder(tmp_path, monkeypatch, capsys):
+    from sb3_vgcrl.sweep import main, shipped_file
+
+    monkeypatch.chdir(tmp_path)  # outside the checkout: no sb3_vgcrl/data/... here
+    for name, trials in (("halfcheetah_small", 3), ("seeds_200k", 12), ("sb3_vgcrl/data/grids/seeds_200k.yml", 12)):
+        assert main([name, "--list"]) == 0
+        assert capsys.readouterr().out.strip().splitlines()[-1].startswith(f"{trials} trials;")
+    assert shipped_file("halfcheetah_q", "searches").name == "halfcheetah_q.yml"
+    assert main(["halfcheetah_smal", "--list"]) == 2
+    err = capsys.readouterr().err
+    assert "'halfcheetah_smal' is not a file nor a shipped grid; shipped: ant_pilot, halfcheetah_small" in err
