@@ -5,6 +5,7 @@ from sb3_vgcrl.callbacks import IntrinsicEvalCallback
 from sb3_vgcrl.discriminator import Discriminator, LipschitzLinear, Posterior, PosteriorConfig, intrinsic_reward
 from sb3_vgcrl.envs import WindyPointMassEnv, register_envs
 from sb3_vgcrl.lean_sac import LeanSAC
+from sb3_vgcrl.presets import make_env, preset_config
 from sb3_vgcrl.priors import Prior, StandardNormalPrior, UniformBoxPrior, UniformCategoricalPrior, make_prior
 from sb3_vgcrl.skills import SkillEnv
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, DiscriminatorTrainer
@@ -32,5 +33,7 @@ __all__ = [
     "UniformCategoricalPrior",
     "WindyPointMassEnv",
     "intrinsic_reward",
+    "make_env",
     "make_prior",
+    "preset_config",
 ]

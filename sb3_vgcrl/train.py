@@ -59,21 +59,14 @@ from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
 from sb3_vgcrl.checks import MAX_SEED, UserError, busy_machine_warning, check_device, check_int, check_writable_folder
 from sb3_vgcrl.cli import Interrupted, exit_on_user_error, import_gym_packages, raise_interrupted
-from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.hyperparams import (
     RunConfig,
-    check,
-    check_ranges,
-    close_matches,
-    entry_for,
     load_classes,
     parse_key_values,
-    read_file,
-    uses_default_entry,
 )
 from sb3_vgcrl.metrics import model_metrics
-from sb3_vgcrl.priors import make_prior
+from sb3_vgcrl.presets import config_for
 from sb3_vgcrl.runs import (
     ALGO,
     CHECKPOINT_PREFIX,
@@ -181,28 +174,8 @@ def check_flags(args: argparse.Namespace) -> None:
 def resolve_config(args: argparse.Namespace) -> RunConfig:
     """Everything checked before an env is built: env id, entry, keys, types, values."""
     import_gym_packages(args.gym_packages)
-
-    if args.env not in gym.registry:
-        raise UserError(f"--env: unknown environment id {args.env!r}{close_matches(args.env, gym.registry)}")
-    source = args.conf_file or "the package's vgcrl_sac.yml"
-    data = read_file(args.conf_file)
-    hyperparams = check(entry_for(args.env, data, source), where=f"{source} [{args.env}]")
-    if uses_default_entry(args.env, data):
-        print(f"--env {args.env}: no entry in {source}; using its 'default' entry (g = the whole observation, "
-              f"or a GoalEnv's achieved_goal)", file=sys.stderr)
-    overrides = check(parse_key_values(args.hyperparams, "-params"), where="-params")
-    hyperparams.update(overrides)
-    env_kwargs = dict(hyperparams.get("env_kwargs", {}))
-    env_kwargs.update(parse_key_values(args.env_kwargs, "--env-kwargs"))
-    hyperparams["env_kwargs"] = env_kwargs
-    if args.n_timesteps > 0:
-        hyperparams["n_timesteps"] = args.n_timesteps
-    if "n_timesteps" not in hyperparams:
-        raise UserError(f"{source} [{args.env}]: missing required hyperparameter 'n_timesteps'")
-    config = RunConfig.from_hyperparams(hyperparams, where=f"{source} [{args.env}]")
-    check_values(config)
-    check_learning_starts(args.env, config)
-    return config
+    return config_for(args.env, args.conf_file, parse_key_values(args.hyperparams, "-params"),
+                      parse_key_values(args.env_kwargs, "--env-kwargs"), args.n_timesteps if args.n_timesteps > 0 else None)
 
 
 def continued_config(args: argparse.Namespace, trained_agent: pathlib.Path) -> RunConfig:
@@ -223,33 +196,6 @@ def continued_config(args: argparse.Namespace, trained_agent: pathlib.Path) -> R
     env_kwargs = {**config.env_kwargs, **parse_key_values(args.env_kwargs, "--env-kwargs")}
     n_timesteps = args.n_timesteps if args.n_timesteps > 0 else config.n_timesteps
     return RunConfig.from_hyperparams({**config.hyperparams(), "env_kwargs": env_kwargs, "n_timesteps": n_timesteps})
-
-
-def check_learning_starts(env_id: str, config: RunConfig) -> None:
-    """P-HER samples finished episodes only: SAC's first update needs one in every env. A budget at or
-    below ``learning_starts`` runs no gradient step: a warning names both."""
-    episode_steps = config.env_kwargs.get("max_episode_steps") or gym.spec(env_id).max_episode_steps
-    n_envs = config.n_envs
-    learning_starts = config.model.get("learning_starts", 100)  # SAC's default
-    if episode_steps is not None and learning_starts < episode_steps * n_envs:
-        raise UserError(
-            f"learning_starts: must be at least {episode_steps * n_envs} (episodes of {episode_steps} steps in "
-            f"{n_envs} env(s); P-HER samples finished episodes only), got {learning_starts}"
-        )
-    if config.n_timesteps is not None and config.n_timesteps <= learning_starts:
-        print(f"warning: n_timesteps {config.n_timesteps} <= learning_starts {learning_starts}: the run collects "
-              f"transitions only, with no gradient step", file=sys.stderr)
-
-
-def check_values(config: RunConfig) -> None:
-    """Value checks that need no env (the prior, q's choices, counts). The rest (P-HER options,
-    scales, dims) is checked by the wrapper and the model as they are built, before training."""
-    try:
-        prior = make_prior(config.wrapper.get("prior", "uniform"), config.wrapper.get("latent_dim", 2))
-        PosteriorConfig.from_any(config.model.get("posterior")).check_choices(prior)
-        check_ranges(config.hyperparams())
-    except (ValueError, TypeError) as error:
-        raise UserError(str(error)) from None
 
 
 def next_run_folder(log_folder: str, env_id: str, with_uuid: bool = False) -> pathlib.Path:

@@ -261,6 +261,26 @@ class VGCRLSAC(LeanSAC):
         if _init_setup_model:
             self._setup_model()
 
+    @classmethod
+    def from_preset(cls, env_id: str, seed: Optional[int] = None, n_envs: Optional[int] = None,
+                    conf_file: Optional[str] = None, device: str = "auto", verbose: int = 0,
+                    tensorboard_log: Optional[str] = None, **overrides: Any) -> "VGCRLSAC":
+        """The model (and its env, ``model.get_env()``) that ``python -m sb3_vgcrl.train --env env_id`` builds from
+        the shipped hyperparameter file: its q, goal features, prior, P-HER and SAC settings.
+
+        >>> model = VGCRLSAC.from_preset("WindyPointMass2D-v0", seed=0, learning_starts=500)
+        >>> model.learn(1_000)
+
+        :param n_envs: envs in the DummyVecEnv (default: the preset's ``n_envs``); ``seed`` seeds them and the model.
+        :param conf_file: another hyperparameter file (``train -conf``).
+        :param overrides: hyperparameter keys over the preset's, as ``train -params key:value`` (``env_kwargs`` is
+            merged over the preset's, as ``--env-kwargs``). The budget is ``sb3_vgcrl.preset_config(env_id).n_timesteps``.
+        :raises UserError: an unknown env id, key or value, naming it (before any env is built).
+        """
+        import sb3_vgcrl.presets as presets  # on use: presets reads its keys off this class's signature
+
+        return presets.model_from_preset(env_id, seed, n_envs, conf_file, device, verbose, tensorboard_log, **overrides)
+
     def _setup_model(self) -> None:
         obs_space = self.observation_space
         if not isinstance(obs_space, spaces.Dict) or set(obs_space.spaces) != set(GOAL_KEYS):
@@ -504,7 +524,14 @@ def _prior_of(env: VecEnv) -> Prior:
     try:
         return env.get_attr("prior", indices=[0])[0]
     except AttributeError:
-        raise ValueError(f"env: VGCRLSAC needs an env wrapped in LatentGoalWrapper, got {env!r}") from None
+        try:
+            spec = env.get_attr("spec", indices=[0])[0]
+        except AttributeError:
+            spec = None
+        env_id = getattr(spec, "id", None) or "ENV_ID"
+        raise ValueError(f"env: VGCRLSAC needs an env wrapped in LatentGoalWrapper; wrap it: LatentGoalWrapper(gym.make("
+                         f"{env_id!r}), prior=\"uniform\", latent_dim=2), or build what train --env {env_id} builds: "
+                         f"VGCRLSAC.from_preset({env_id!r})") from None
 
 
 def _eval_envs_of(callback: BaseCallback) -> List[VecEnv]:

@@ -82,6 +82,9 @@ def test_env_whose_observation_is_not_a_box():
 def test_model_on_an_unwrapped_env():
     with pytest.raises(ValueError, match="env: VGCRLSAC needs an env wrapped in LatentGoalWrapper"):
         VGCRLSAC("MlpPolicy", gym.make("Pendulum-v1"))
+    wrap = r"wrap it: LatentGoalWrapper\(gym.make\('WindyPointMass2D-v0'\), prior=\"uniform\", latent_dim=2\)"
+    with pytest.raises(ValueError, match=wrap + r".*VGCRLSAC.from_preset\('WindyPointMass2D-v0'\)"):
+        VGCRLSAC("MultiInputPolicy", "WindyPointMass2D-v0")
 
 
 def test_replay_buffer_class_must_recompute_rewards():

@@ -24,12 +24,15 @@ ROOT = PACKAGE.parent
 
 
 def imports_of(path: pathlib.Path):
-    """The sb3_vgcrl modules a module imports, and the lines of imports inside functions (a module-level
+    """The sb3_vgcrl modules a module imports (but the :data:`DEFERRED` ones it imports on use, inside a
+    function: they are not part of its import order), and the lines of imports inside functions (a module-level
     ``try: import ...`` for an optional dependency is at module level)."""
     tree = ast.parse(path.read_text())
     names, local = set(), []
+    deferred = {id(n) for f in ast.walk(tree) if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+                for n in ast.walk(f) if isinstance(n, ast.Import) and {a.name for a in n.names} <= DEFERRED}
     for node in ast.walk(tree):
-        if isinstance(node, (ast.Import, ast.ImportFrom)):
+        if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in deferred:
             modules = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
             names |= {m for m in modules if m.startswith("sb3_vgcrl.") or m == "sb3_vgcrl"}
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
@@ -39,8 +42,9 @@ def imports_of(path: pathlib.Path):
 
 
 #: the only modules imported inside functions, on use: each adds 0.5-1 s to the start of every command
-#: (``test_a_command_starts_without_the_slow_imports``)
-DEFERRED = {"sb3_vgcrl.plots", "scipy.stats", "wandb"}
+#: (``test_a_command_starts_without_the_slow_imports``); and sb3_vgcrl.presets in VGCRLSAC.from_preset, whose
+#: module imports the algorithm (its keys are read off VGCRLSAC's signature)
+DEFERRED = {"sb3_vgcrl.plots", "scipy.stats", "wandb", "sb3_vgcrl.presets"}
 
 
 def module_name(path: pathlib.Path) -> str:

@@ -140,7 +140,7 @@ def test_the_first_python_example_runs(tmp_path, monkeypatch, page, heading):
     model = namespace["model"]
     assert (tmp_path / "cheetah_vgcrl.zip").is_file()
     assert model.num_timesteps == 1100 and model.disc_n_updates > 0
-    assert namespace["action"].shape == (6,)
+    assert namespace["action"].shape[-1] == 6
 
 
 @pytest.mark.slow
