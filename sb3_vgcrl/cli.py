@@ -12,7 +12,7 @@ import sys
 from typing import Any, Callable, List, Optional
 
 from sb3_vgcrl.checks import UserError, check_int_flags
-from sb3_vgcrl.runs import TrainedRun, checkpoint_step, load_run, run_folder
+from sb3_vgcrl.runs import ALGO, TrainedRun, checkpoint_step, load_run, run_folder
 
 #: what ``sb3-vgcrl --help`` says above the commands (the module's docstring is for readers of the code)
 CONSOLE_HELP = """Variational goal-conditioned RL (VGCRL) for Stable-Baselines3: train, watch, evaluate, plot, sweep
@@ -37,6 +37,7 @@ COMMANDS = {
 def add_run_flags(parser: argparse.ArgumentParser) -> None:
     """The flags that find a run (enjoy, evaluate, plot skills)."""
     parser.add_argument("--env", required=True, help="environment id")
+    parser.add_argument("--algo", default=ALGO, help=f"rl_zoo3's flag: {ALGO} (the only algorithm here)")
     parser.add_argument("-f", "--folder", default="logs", help="log folder")
     parser.add_argument("--exp-id", type=int, default=0, help="run number (0: the latest)")
     parser.add_argument("--load-best", action="store_true", help="load best_model.zip")
@@ -51,6 +52,8 @@ def check_run_flags(args: argparse.Namespace) -> None:
 
     :raises ValueError: naming the flag, the value and what is allowed."""
     check_int_flags(args, {"exp_id": 0, "load_checkpoint": 1})
+    if args.algo != ALGO:
+        raise UserError(f"--algo: this package's runs are {ALGO}, got {args.algo!r}; other algorithms are rl_zoo3's")
 
 
 def import_gym_packages(modules: List[str]) -> None:

@@ -1,8 +1,9 @@
 """Plots (matplotlib, PNG): learning curves from run folders."""
 
 import pathlib
+import sys
 import warnings
-from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import matplotlib
 import numpy as np
@@ -43,7 +44,7 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
     :return: the PNG's path, or ``None`` when no run has a finished episode yet.
     """
     fig, (ax_return, ax_f) = plt.subplots(1, 2, figsize=(11, 4))
-    drew = False
+    drew = evaluated = False
     for run in map(pathlib.Path, runs):
         try:
             frame = load_results(str(run))
@@ -59,12 +60,17 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
             data = np.load(evaluations)
             if "F" in data.files and len(data["F"]) > 0:
                 ax_f.plot(data["timesteps"], data["F"], marker="o", label=run.name)
+                evaluated = True
     if not drew:
         plt.close(fig)
         return None
     ax_return.set(ylabel="intrinsic return (nats)", title="training episodes")
     ax_f.set(ylabel="F (nats per step)", title="evaluation")
-    for ax in (ax_return, ax_f):
+    if not evaluated:  # an empty panel says so, instead of ticks of an empty axis
+        ax_f.text(0.5, 0.5, "no evaluations", ha="center", va="center", transform=ax_f.transAxes, color="0.4")
+        ax_f.set_xticks([])
+        ax_f.set_yticks([])
+    for ax in (ax_return, ax_f) if evaluated else (ax_return,):
         _steps_axis(ax)
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
@@ -73,15 +79,23 @@ def plot_learning_curve(runs: Sequence[PathLike], out: PathLike, title: str = ""
     return _save(fig, out)
 
 
-def _group_evaluations(runs: Sequence[pathlib.Path], metric: str):
-    """Runs' ``metric`` from evaluations.npz on the timesteps all of them share: (steps, values (runs, steps))."""
+def _group_evaluations(runs: Sequence[pathlib.Path], metric: str, skipped: Optional[List[str]] = None):
+    """Runs' ``metric`` from evaluations.npz on the timesteps all of them share: (steps, values (runs, steps)).
+
+    :param skipped: gets one line per run left out, saying why."""
     series = []
     for run in runs:
         path = run / "evaluations.npz"
-        if path.is_file():
+        if not path.is_file():
+            reason = "no evaluations.npz"
+        else:
             data = np.load(path)
-            if metric in data.files and len(data[metric]):
+            reason = f"no {metric!r} in its evaluations.npz" if metric not in data.files else \
+                "its evaluations.npz holds no evaluation yet" if not len(data[metric]) else ""
+            if not reason:
                 series.append((data["timesteps"], np.asarray(data[metric], dtype=np.float64)))
+        if reason and skipped is not None:
+            skipped.append(f"{run}: {reason}")
     if not series:
         return None, None
     length = min(len(s[0]) for s in series)
@@ -110,7 +124,10 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
     for ax, metric in zip(axes[0], metrics):
         for label, runs in groups.items():
             folders = [pathlib.Path(r) for r in runs]
-            steps, values = _group_evaluations(folders, metric)
+            skipped: List[str] = []
+            steps, values = _group_evaluations(folders, metric, skipped)
+            for line in skipped:
+                print(f"plot curves: {metric} of {label!r} leaves out {line}", file=sys.stderr)
             if steps is None:
                 continue
             runs = f"{len(values)} run{'s' if len(values) > 1 else ''}"

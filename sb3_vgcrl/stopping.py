@@ -62,6 +62,15 @@ def lock_run_folder(run: pathlib.Path) -> None:
     _held_locks.append(lock)
 
 
+def release_run_folder(run: pathlib.Path) -> None:
+    """Let go of ``<run>/.lock`` at the run's end and remove it (the folder is complete; a later ``--resume``
+    makes it again). Removed before it is unlocked, so that no process can take the lock of a file that is gone."""
+    (run / ".lock").unlink(missing_ok=True)
+    for lock in [held for held in _held_locks if pathlib.Path(held.name).parent == run]:
+        _held_locks.remove(lock)
+        lock.close()
+
+
 @contextlib.contextmanager
 def stop_signals_held() -> Iterator[None]:
     """Hold SIGINT and SIGTERM back during the block (in the main thread; elsewhere they never arrive):

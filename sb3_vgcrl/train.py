@@ -82,7 +82,7 @@ from sb3_vgcrl.runs import (
     run_folder,
     saved_with,
 )
-from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal, lock_run_folder, stop_signals_held
+from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal, lock_run_folder, release_run_folder, stop_signals_held
 from sb3_vgcrl.target_states import target_states_for
 from sb3_vgcrl.tracking import TrackingCallback, add_tracking_flags, check_tracking, finish_tracking
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
@@ -131,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML in the same format")
     parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register more envs")
     parser.add_argument("--log-interval", type=int, default=-1, help="episodes between logs (-1: SB3's default)")
+    parser.add_argument("--algo", default=ALGO, help=f"rl_zoo3's flag: {ALGO} (the only algorithm here)")
     parser.add_argument("-uuid", "--uuid", action="store_true",
                         help="append a UUID to the run folder (<Env>_<N>_<uuid>), as rl_zoo3 does, so that "
                              "parallel runs sharing a log folder never collide")
@@ -153,10 +154,13 @@ def check_flags(args: argparse.Namespace) -> None:
         raise UserError("--env: required (or --resume RUN_FOLDER)")
     if args.n_timesteps != -1:
         check_int("-n", args.n_timesteps, minimum=1, message="must be an integer >= 1 (or -1: the file's budget)")
-    for flag, value in (("--eval-freq", args.eval_freq), ("--save-freq", args.save_freq),
-                        ("--log-interval", args.log_interval)):
+    for flag, value in (("--eval-freq", args.eval_freq), ("--save-freq", args.save_freq)):
         if value != -1:
             check_int(flag, value, minimum=1, message="must be an integer >= 1 (or -1: off)")
+    if args.log_interval != -1:
+        check_int("--log-interval", args.log_interval, minimum=1, message="must be an integer >= 1 (or -1: SB3's default)")
+    if args.algo != ALGO:
+        raise UserError(f"--algo: this package trains {ALGO} only, got {args.algo!r}; other algorithms are rl_zoo3's")
     for flag, value in (("--eval-episodes", args.eval_episodes), ("--n-eval-envs", args.n_eval_envs),
                         ("--eval-lgr-targets", args.eval_lgr_targets)):
         check_int(flag, value, minimum=1)
@@ -511,6 +515,7 @@ def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.
 
     plot = plot_learning_curve([run], run / "learning_curve.png", title=args.env)
     finish_tracking(callbacks)
+    release_run_folder(run)  # the run is written whole: its lock file goes
     if args.verbose:
         stopped = f"Stopped by {signal.Signals(stop.signum).name}" if stop.signum else "Done"
         print(f"{stopped} at step {model.num_timesteps} after {time.time() - start:.0f} s")
@@ -521,7 +526,9 @@ def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.
             print(f"  best model:     {run / 'best_model.zip'} (by the intrinsic objective)")
         elif args.eval_freq > 0:
             print(f"  best model:     none (no evaluation ran: the run was shorter than --eval-freq {args.eval_freq})")
-        print(f"  logs:           {run} (monitor files, evaluations.npz, {args.env}/config.yml)")
+        written = [name for name, there in (("monitor files", any(run.glob("*.monitor.csv"))),
+                                            ("evaluations.npz", (run / "evaluations.npz").is_file())) if there]
+        print(f"  logs:           {run} ({', '.join([*written, f'{args.env}/config.yml'])})")
         if plot is not None:
             print(f"  learning curve: {plot}")
         if stop.signum:

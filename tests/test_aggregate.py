@@ -1,6 +1,7 @@
 """IQM and its stratified-bootstrap interval over seeds (issue 23, item 3): equal to rliable's own call; the curves
 over seeds drawn from them."""
 
+import pathlib
 import warnings
 
 import numpy as np
@@ -64,3 +65,34 @@ def test_curves_with_a_step_no_run_evaluated_draw_it_as_a_gap_without_warnings(t
         warnings.simplefilter("error")
         out = plot_metric_curves({"sn": runs}, tmp_path / "curves.png", ("F", "LGR_z"), aggregate=aggregate)
     assert out.stat().st_size > 5000
+
+
+def test_curves_say_which_runs_they_leave_out_and_why(tmp_path, capsys):
+    good, empty, other = tmp_path / "good", tmp_path / "empty", tmp_path / "other"
+    for run in (good, empty, other):
+        run.mkdir()
+    np.savez(good / "evaluations.npz", timesteps=np.array([10, 20]), F=np.array([0.1, 0.2]))
+    np.savez(empty / "evaluations.npz", timesteps=np.array([], dtype=int), F=np.array([]))
+    np.savez(other / "evaluations.npz", timesteps=np.array([10]), LGR_z=np.array([0.3]))
+    plot_metric_curves({"runs": [good, empty, other]}, tmp_path / "curves.png", ("F",))
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"plot curves: F of 'runs' leaves out {empty}: its evaluations.npz holds no evaluation yet",
+                   f"plot curves: F of 'runs' leaves out {other}: no 'F' in its evaluations.npz"]
+
+
+def test_a_learning_curve_without_evaluations_says_so_in_its_panel(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from sb3_vgcrl import plots
+
+    run = tmp_path / "run"
+    run.mkdir()
+    with open(run / "0.monitor.csv", "w") as file:
+        file.write('#{"t_start": 0, "env_id": "x"}\n')
+        pd.DataFrame({"r": [1.0, 2.0], "l": [100, 100], "t": [1.0, 2.0]}).to_csv(file, index=False)
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, out: figures.append(fig) or pathlib.Path(out))
+    plots.plot_learning_curve([run], tmp_path / "curve.png")
+    (fig,) = figures
+    panel = fig.axes[1]
+    assert [t.get_text() for t in panel.texts] == ["no evaluations"] and not panel.get_xticks().size

@@ -158,6 +158,10 @@ def test_enjoy_sums_an_episode_cut_short_and_train_names_only_written_files(tmp_
     short = run("sb3_vgcrl.train", "--env", ENV, "-n", "160", "-f", str(tmp_path), "--eval-freq", "1000", *TINY)
     assert "best model:     none (no evaluation ran" in short.stdout
     assert not (tmp_path / "vgcrl_sac" / f"{ENV}_2" / "best_model.zip").exists()
+    (logs,) = [line for line in short.stdout.splitlines() if line.strip().startswith("logs:")]
+    assert logs.endswith(f"(monitor files, {ENV}/config.yml)"), "no evaluation ran: no evaluations.npz named"
+    assert "evaluations.npz" in [line for line in result.stdout.splitlines() if line.strip().startswith("logs:")][0]
+    assert not list(tmp_path.rglob(".lock")), "a finished run leaves no lock file"
     result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--exp-id", "1", "--z", "0.5,-0.2",
                  "--n-episodes", "1", "-n", "30")
     (line,) = [line for line in result.stdout.splitlines() if line.strip().startswith("0")]

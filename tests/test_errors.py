@@ -147,3 +147,22 @@ def test_bad_ray_flags_of_sweep_and_tune(tmp_path, capsys, flag, value, message)
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.parametrize("module", ["train", "evaluate", "enjoy"])
+def test_algo_vgcrl_sac_is_accepted_and_any_other_refused(tmp_path, capsys, module):
+    import importlib
+
+    command = importlib.import_module(f"sb3_vgcrl.{module}")
+    assert command.build_parser().parse_args(["--env", "WindyPointMass2D-v0", "--algo", "vgcrl_sac"]).algo == "vgcrl_sac"
+    assert command.main(["--env", "WindyPointMass2D-v0", "-f", str(tmp_path / "logs"), "--algo", "sac"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--algo: this package" in err[0] and "'sac'" in err[0], err
+    assert not (tmp_path / "logs").exists()
+
+
+def test_log_interval_says_what_minus_one_means(tmp_path, capsys):
+    from sb3_vgcrl.train import main
+
+    assert main(["--env", "WindyPointMass2D-v0", "-f", str(tmp_path), "--log-interval", "-2"]) == 2
+    assert "--log-interval: must be an integer >= 1 (or -1: SB3's default), got -2" in capsys.readouterr().err
