@@ -1,6 +1,7 @@
 """Sphinx configuration of the sb3-vgcrl site (``sphinx-build -W -b html docs docs/_build/html``)."""
 
 import os
+import re
 
 import sb3_vgcrl
 
@@ -14,6 +15,7 @@ html_theme = "sphinx_rtd_theme"
 autodoc_member_order = "bysource"
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_typehints = "description"
+autodoc_typehints_description_target = "documented"  # no type list of undocumented (and private) parameters
 myst_heading_anchors = 3
 nitpicky = False
 
@@ -61,3 +63,25 @@ def _write_keys_page() -> None:
 
 _write_keys_page()
 suppress_warnings = ["myst.header"]  # the guide pages start at a README section (## or ###) under their own # title
+
+
+def _public_signature(app, what, name, obj, options, signature, return_annotation):
+    """A class's signature without its private parameters (``VGCRLSAC``'s ``_init_setup_model``, SB3's habit)."""
+    import inspect
+
+    if what != "class" or signature is None:
+        return None
+    try:
+        parameters = inspect.signature(obj).parameters
+    except (TypeError, ValueError):
+        return None
+    private = [p for p in parameters if p.startswith("_")]
+    if not private:
+        return None
+    for parameter in private:
+        signature = re.sub(rf",?\s*{parameter}\s*(:\s*[^,=)]+)?(\s*=\s*[^,)]+)?", "", signature)
+    return signature, return_annotation
+
+
+def setup(app):
+    app.connect("autodoc-process-signature", _public_signature)

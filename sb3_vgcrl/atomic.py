@@ -56,7 +56,9 @@ def _alive(pid: int) -> bool:
 
 def remove_stale_temp_files(folder: Union[str, pathlib.Path]) -> List[pathlib.Path]:
     """Remove the temporary files (and staging folders) that a killed process (SIGKILL, power loss)
-    left in ``folder``; those of live processes stay. :return: the removed paths."""
+    left in ``folder``; those of live processes stay.
+
+    :return: the removed paths."""
     removed = []
     for path in pathlib.Path(folder).glob(".*.tmp-*"):
         pid = _temp_owner(path)

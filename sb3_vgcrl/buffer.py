@@ -207,7 +207,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
                              virtual_env_idx: np.ndarray, with_grad: bool) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:
         """Relabel the first ``n`` rows and score every row with one density evaluation.
 
-        :param real_latents: stored z, ``(batch, G)``. :param next_goals: g' ``(batch, dim_g)``.
+        :param real_latents: stored z, ``(batch, G)``.
+        :param next_goals: g' ``(batch, dim_g)``.
         :param virtual_batch_idx: buffer indices of the ``n`` rows to relabel (and ``virtual_env_idx``).
         :param with_grad: run q's forward on ``g'`` with autograd, for q's own step.
         :return: the batch's latents (relabelled first), their rewards ``(batch,)`` (no

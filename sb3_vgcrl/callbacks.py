@@ -156,7 +156,9 @@ class SafeCheckpointCallback(CheckpointCallback):
         return True
 
     def save_checkpoint(self) -> pathlib.Path:
-        """Write the checkpoint of the current step. :return: the model's zip."""
+        """Write the checkpoint of the current step.
+
+        :return: the model's zip."""
         vec_normalize = self.model.get_vec_normalize_env()
         if self.save_vecnormalize and vec_normalize is not None:
             with atomic_path(self._checkpoint_path("vecnormalize_", extension="pkl")) as tmp:

@@ -25,7 +25,9 @@ MAX_SEED = 2**31 - 1
 
 def check_int(name: str, value: Any, minimum: Optional[int] = None, message: Optional[str] = None,
               maximum: Optional[int] = None) -> int:
-    """An integer (not a bool) ``>= minimum`` and ``<= maximum``. :return: it as ``int``.
+    """An integer (not a bool) ``>= minimum`` and ``<= maximum``.
+
+    :return: it as ``int``.
 
     :param message: what the error says instead of "must be an integer >= minimum".
     """
@@ -53,7 +55,9 @@ def check_int_flags(args: Any, minimums: Dict[str, int], maximums: Optional[Dict
 
 def check_number(name: str, value: Any, minimum: Optional[float] = None, maximum: Optional[float] = None,
                  strict_minimum: bool = False, strict_maximum: bool = False) -> float:
-    """A finite real number (not a bool) within the bounds. :return: it as ``float``."""
+    """A finite real number (not a bool) within the bounds.
+
+    :return: it as ``float``."""
     ok = not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
     if ok and minimum is not None:
         ok = value > minimum if strict_minimum else value >= minimum
@@ -71,7 +75,9 @@ def check_number(name: str, value: Any, minimum: Optional[float] = None, maximum
 
 
 def check_choice(name: str, value: Any, allowed: Iterable[str]) -> str:
-    """One of ``allowed``. :return: ``value``."""
+    """One of ``allowed``.
+
+    :return: ``value``."""
     allowed = tuple(allowed)
     if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name}: unknown value {value!r}; allowed: {', '.join(allowed)}")

@@ -128,7 +128,9 @@ class PosteriorConfig:
         return family
 
     def validate(self, prior: Prior, goal_dim: int) -> None:
-        """All checks. :raises ValueError: naming the field, the value and what is allowed."""
+        """All checks.
+
+        :raises ValueError: naming the field, the value and what is allowed."""
         self.check_choices(prior)
         if self.custom:
             return
@@ -176,7 +178,9 @@ def is_custom_family(family: Any) -> bool:
 
 
 def check_spectral_norm(c: Any) -> float:
-    """The Lipschitz scale c of ``spectral_norm`` (0 = off). :return: it as ``float``."""
+    """The Lipschitz scale c of ``spectral_norm`` (0 = off).
+
+    :return: it as ``float``."""
     try:
         return check_number("spectral_norm", c, minimum=0.0)
     except ValueError:
@@ -234,7 +238,8 @@ class Posterior(nn.Module):
         return self._device_anchor.device
 
     def log_prob(self, z: th.Tensor, g: th.Tensor) -> th.Tensor:
-        """:param z: ``(batch, G)`` (one-hot for categorical). :param g: ``(batch, goal_dim)``.
+        """:param z: ``(batch, G)`` (one-hot for categorical).
+        :param g: ``(batch, goal_dim)``.
         :return: ``log q(z | g)`` in nats, ``(batch,)``."""
         raise NotImplementedError
 
@@ -423,7 +428,9 @@ class Discriminator(Posterior):
         return LipschitzLinear(n_in, n_out, self.lipschitz) if self.lipschitz > 0 else nn.Linear(n_in, n_out)
 
     def params(self, g: th.Tensor) -> Dict[str, th.Tensor]:
-        """One forward pass. :param g: shape ``(batch, goal_dim)``.
+        """One forward pass.
+
+        :param g: shape ``(batch, goal_dim)``.
 
         :return: ``mean`` ``(batch, G)`` (GMM: ``(batch, K, G)``; categorical: logits
             ``(batch, K)``) and, where the family has them, ``log_std`` (same shape as
@@ -521,7 +528,8 @@ class Discriminator(Posterior):
         ``TanhTransform.log_abs_det_jacobian``): the same numbers without building four distribution objects
         per call on SAC's hot path (tests/test_discriminator.py checks values and gradients against them).
 
-        :param z: latents inside the support, ``(batch, G)``. :return: ``(batch,)``, nats.
+        :param z: latents inside the support, ``(batch, G)``.
+        :return: ``(batch,)``, nats.
         """
         cfg, mean = self.config, params["mean"]
         u = th.atanh(z) if self.use_tanh else z
@@ -568,7 +576,8 @@ class Discriminator(Posterior):
         return self._inside_box(th.tanh(mean)) if self.use_tanh else mean
 
     def log_prob(self, z: th.Tensor, g: th.Tensor) -> th.Tensor:
-        """:param z: ``(batch, G)`` (one-hot for categorical). :param g: ``(batch, goal_dim)``.
+        """:param z: ``(batch, G)`` (one-hot for categorical).
+        :param g: ``(batch, goal_dim)``.
 
         :return: ``log q(z | g)`` in nats, shape ``(batch,)``, tanh Jacobian included.
         """

@@ -48,7 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_vector(flag: str, text: str) -> np.ndarray:
-    """``"0.5,-0.2"`` as a float32 vector. :raises ValueError: naming the flag."""
+    """``"0.5,-0.2"`` as a float32 vector.
+
+    :raises ValueError: naming the flag."""
     try:
         return np.array([float(v) for v in text.split(",")], dtype=np.float32)
     except ValueError:

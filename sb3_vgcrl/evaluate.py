@@ -53,7 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def read_goals(path: str, goal_dim: int) -> np.ndarray:
-    """``--goals``: ``(n, goal_dim)`` finite goal features. :raises UserError: naming the file and the shape."""
+    """``--goals``: ``(n, goal_dim)`` finite goal features.
+
+    :raises UserError: naming the file and the shape."""
     try:
         goals = np.load(path) if path.endswith(".npy") else np.loadtxt(path, delimiter="," if path.endswith(".csv") else None,
                                                                         ndmin=2)

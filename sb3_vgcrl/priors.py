@@ -37,7 +37,8 @@ class Prior:
         return self.distribution(device).sample((n,)).float()
 
     def log_prob(self, z: th.Tensor) -> th.Tensor:
-        """:param z: shape ``(batch, dim)``. :return: ``log p(z)`` in nats, shape ``(batch,)``.
+        """:param z: shape ``(batch, dim)``.
+        :return: ``log p(z)`` in nats, shape ``(batch,)``.
 
         The uniform priors give the constant ``log_prob_constant`` (the support is not checked:
         relabelled or clamped z sit on its edge); the normal prior overrides this.

@@ -70,7 +70,9 @@ class SkillEnv(gym.Env):
         return np.clip(action, self.action_space.low, self.action_space.high)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None) -> Tuple[np.ndarray, Dict[str, Any]]:
-        """Reset the env; :return: its own observation and info (the skill is set by the first step)."""
+        """Reset the env.
+
+        :return: its own observation and info (the skill is set by the first step)."""
         super().reset(seed=seed)
         # a fixed latent until the first skill step sets one: drawing it would use the env's random numbers
         placeholder = self.latent_of(np.zeros(self.model.prior.dim, dtype=np.float32))

@@ -253,7 +253,9 @@ def publish_trial(log_root: pathlib.Path, publish_root: pathlib.Path, trial: Dic
                   n_timesteps: int) -> bool:
     """Copy a finished trial (see ``--publish``) unless it is published already. Each file appears
     complete (copied to a temporary name, then renamed) and the model last, so a published model
-    means a complete copy. :return: whether the trial is published now."""
+    means a complete copy.
+
+    :return: whether the trial is published now."""
     target = run_folder_of(publish_root, trial)
     if finished_steps(target, trial["env"]) >= n_timesteps:
         return True

@@ -477,8 +477,10 @@ def _train(args: argparse.Namespace, argv: List[str], stop: Optional["StopOnSign
 
 def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.Namespace, callbacks: List[Any],
                    n_steps: int, continuing: bool, stop: Optional["StopOnSignal"] = None) -> int:
-    """Train, then save, whatever stopped the training. :return: the exit code: 0 done, 1 non-finite,
-    128 + the signal's number when a signal stopped it.
+    """Train, then save, whatever stopped the training.
+
+    :return: the exit code: 0 done, 1 non-finite,
+        128 + the signal's number when a signal stopped it.
 
     :param stop: installed as the handler of the stop signals (None: the caller owns the signals).
     """

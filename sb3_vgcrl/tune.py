@@ -230,7 +230,9 @@ def best_row(rows: List[Dict[str, Any]], spec: Dict[str, Any]) -> Optional[Dict[
 
 
 def write_outputs(rows: List[Dict[str, Any]], spec: Dict[str, Any], log_root: pathlib.Path) -> Optional[pathlib.Path]:
-    """``trials.csv``, ``trials.md`` and ``best.yml`` (see the module's docstring); :return: best.yml or None."""
+    """Write ``trials.csv``, ``trials.md`` and ``best.yml`` (see the module's docstring).
+
+    :return: best.yml or None."""
     with atomic_open(log_root / "trials.csv", "w") as file:
         writer = csv.DictWriter(file, fieldnames=list(rows[0]))
         writer.writeheader()

@@ -64,6 +64,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
         The episode's end must be seen here (a TimeLimit inside this wrapper, as
         ``gym.make`` builds it).
+
     :param keep_env_goal: a GoalEnv's own ``desired_goal`` is appended to the policy's observation.
 
     Like a GoalEnv, it offers vectorised :meth:`compute_reward`, :meth:`compute_terminated` and
@@ -155,7 +156,9 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.discriminator = discriminator
 
     def goal_features(self, obs: Any, info: Dict[str, Any], at_reset: bool = False) -> np.ndarray:
-        """g = phi(s), shape ``(dim_g,)``, float32. :param obs: the env's observation (a GoalEnv's dict)."""
+        """g = phi(s), shape ``(dim_g,)``, float32.
+
+        :param obs: the env's observation (a GoalEnv's dict)."""
         if self.goal_info_keys is None:
             if self.env_goal_space is not None and self.goal_indices is None:
                 return np.asarray(obs["achieved_goal"], dtype=np.float32)

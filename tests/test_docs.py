@@ -118,3 +118,43 @@ def test_the_callbacks_page_example_runs(tmp_path, monkeypatch):
     assert (tmp_path / "logs" / "best_model.zip").is_file() and (tmp_path / "point_vgcrl.zip").is_file()
     assert {p.name for p in (tmp_path / "logs" / "checkpoints").glob("*.zip")} >= {"rl_model_300_steps.zip", "rl_model_600_steps.zip"}
     assert math.isfinite(namespace["mean_return"])
+
+
+#: a reST field of a docstring (``:param x:``, ``:return:``, ``:raises E:``)
+FIELD = re.compile(r":(param|return|returns|raises|rtype|type)\b[^:\n]*:")
+
+
+def test_docstring_fields_start_their_own_lines():
+    """A field after text on its line, or on the line right after a paragraph, renders as raw text on the API pages."""
+    import ast
+
+    raw = []
+    for path in SOURCES:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            lines = (ast.get_docstring(node) or "").splitlines()
+            for i, line in enumerate(lines):
+                match = FIELD.search(line)
+                if match is None:
+                    continue
+                j = i - 1  # the lines above, up to a blank one, must be fields or their indented continuations
+                while j >= 0 and lines[j].strip() and not FIELD.match(lines[j].strip()) and lines[j].startswith(" "):
+                    j -= 1
+                after_text = j >= 0 and lines[j].strip() and not FIELD.match(lines[j].strip())
+                if line[:match.start()].strip() or after_text:
+                    raw.append(f"{path.relative_to(ROOT)}:{getattr(node, 'lineno', 1)}: {line.strip()[:80]}")
+    assert not raw, raw
+
+
+@pytest.mark.slow
+def test_the_api_pages_show_no_raw_fields_and_no_private_parameters(tmp_path):
+    import subprocess
+    import sys
+
+    built = subprocess.run([sys.executable, "-m", "sphinx", "-q", "-b", "html", str(ROOT / "docs"), str(tmp_path)],
+                           capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stderr[-2000:]
+    text = re.sub(r"<[^>]+>", "", (tmp_path / "api.html").read_text())
+    assert not re.findall(r":(?:param|return|returns|raises)\b[^:\n]{0,40}:", text), "a docstring field rendered as text"
+    assert "_init_setup_model" not in text

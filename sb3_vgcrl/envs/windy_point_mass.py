@@ -26,7 +26,8 @@ WALL = 1.5
 
 
 class WindyPointMassEnv(gym.Env):
-    """:param n_dims: N >= 1. :param wind: R_i >= 0 per dimension (length N); default ``11 i``."""
+    """:param n_dims: N >= 1.
+    :param wind: R_i >= 0 per dimension (length N); default ``11 i``."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 

@@ -69,6 +69,7 @@ class _Step:
 
 def _episode(env: TargetVelocityWrapper, model: Any, target: np.ndarray, seed: int) -> Tuple[List[_Step], bool]:
     """One deterministic episode of ``model`` asked for ``target`` (``model=None``: zero actions).
+
     :return: its steps and whether it ended in a fall (termination)."""
     layout, data = env.layout, env.unwrapped.data  # type: ignore[attr-defined]
     obs, _ = env.reset(seed=seed, options={"target_velocity": target})
