@@ -8,7 +8,8 @@ import sb3_vgcrl
 project = "sb3-vgcrl"
 author = "the sb3-vgcrl developers"
 release = version = sb3_vgcrl.__version__
-extensions = ["sphinx.ext.autodoc", "sphinx.ext.mathjax", "sphinx.ext.viewcode", "myst_parser"]
+# sphinx-mathjax-offline (the docs extra) ships MathJax with the site: the math renders without a network
+extensions = ["sphinx.ext.autodoc", "sphinx.ext.mathjax", "sphinx-mathjax-offline", "sphinx.ext.viewcode", "myst_parser"]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build"]
 html_theme = "sphinx_rtd_theme"
@@ -19,8 +20,7 @@ autodoc_typehints_description_target = "documented"  # no type list of undocumen
 myst_heading_anchors = 3
 nitpicky = False
 
-# Offline preview (no CDN): SB3_VGCRL_MATHJAX=file:///usr/share/javascript/mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML
-# (Debian's libjs-mathjax) renders the math from a local MathJax; the published site uses Sphinx's default CDN.
+# Another MathJax than the shipped one: SB3_VGCRL_MATHJAX=<its URL or file:// path>.
 if os.environ.get("SB3_VGCRL_MATHJAX"):
     mathjax_path = os.environ["SB3_VGCRL_MATHJAX"]
 

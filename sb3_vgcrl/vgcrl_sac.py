@@ -372,6 +372,11 @@ class VGCRLSAC(LeanSAC):
         self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[arg-type]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """SB3's ``set_env`` (the new env must have the same spaces), then this model's q attached to it.
+
+        :param env: a LatentGoalWrapper env or a VecEnv of them, with the model's prior.
+        :param force_reset: reset the env before the next ``learn`` (SB3's meaning).
+        """
         super().set_env(env, force_reset)
         self.attach(self.env)
 

@@ -155,6 +155,26 @@ def test_the_api_pages_show_no_raw_fields_and_no_private_parameters(tmp_path):
     built = subprocess.run([sys.executable, "-m", "sphinx", "-q", "-b", "html", str(ROOT / "docs"), str(tmp_path)],
                            capture_output=True, text=True, timeout=600)
     assert built.returncode == 0, built.stderr[-2000:]
-    text = re.sub(r"<[^>]+>", "", (tmp_path / "api.html").read_text())
+    pages = sorted((tmp_path / "api").glob("*.html"))
+    assert len(pages) >= 6
+    text = re.sub(r"<[^>]+>", "", "".join(page.read_text() for page in pages))
     assert not re.findall(r":(?:param|return|returns|raises)\b[^:\n]{0,40}:", text), "a docstring field rendered as text"
     assert "_init_setup_model" not in text
+
+
+API_EXAMPLES = [(path.relative_to(ROOT).as_posix(), block.group(1)) for path in sorted((ROOT / "docs" / "api").glob("*.rst"))
+                for block in re.finditer(r"\.\. code-block:: python\n\n((?:   .*\n|\n)+)", path.read_text())]
+
+
+def test_every_api_page_has_an_example():
+    pages = {path.relative_to(ROOT).as_posix() for path in (ROOT / "docs" / "api").glob("*.rst")}
+    assert len(pages) >= 6 and pages == {where for where, _ in API_EXAMPLES}
+
+
+@pytest.mark.parametrize("where, code", API_EXAMPLES, ids=[where for where, _ in API_EXAMPLES])
+def test_the_api_pages_examples_run(tmp_path, monkeypatch, capsys, where, code):
+    import textwrap
+
+    monkeypatch.chdir(tmp_path)
+    exec(compile(textwrap.dedent(code), where, "exec"), {})
+    assert capsys.readouterr().out.strip(), "an example prints what it shows"
