@@ -156,4 +156,4 @@ def test_shipped_grids_and_searches_load_by_bare_name_from_any_folder(tmp_path, 
     assert shipped_file("halfcheetah_q", "searches").name == "halfcheetah_q.yml"
     assert main(["halfcheetah_smal", "--list"]) == 2
     err = capsys.readouterr().err
-    assert "'halfcheetah_smal' is not a file nor a shipped grid; shipped: ant_pilot, halfcheetah_small" in err
+    assert "'halfcheetah_smal' is not a file nor a shipped grid; shipped: ant, ant_pilot, halfcheetah_small" in err
