@@ -157,3 +157,15 @@ def test_shipped_grids_and_searches_load_by_bare_name_from_any_folder(tmp_path, 
     assert main(["halfcheetah_smal", "--list"]) == 2
     err = capsys.readouterr().err
     assert "'halfcheetah_smal' is not a file nor a shipped grid; shipped: ant, ant_pilot, halfcheetah_small" in err
+
+
+def test_every_shipped_grid_passes_trains_checks():
+    import importlib.resources
+
+    from sb3_vgcrl.sweep import check_trials, load_grid, trials_of
+
+    folder = importlib.resources.files("sb3_vgcrl.data").joinpath("grids")
+    names = sorted(p.name for p in folder.iterdir() if p.name.endswith(".yml"))
+    assert {"ant.yml", "ant_pilot.yml", "seeds_200k.yml", "table5.yml"} <= set(names)
+    for name in names:
+        check_trials(trials_of(load_grid(pathlib.Path(str(folder.joinpath(name))))))
