@@ -1,6 +1,6 @@
 """What ``python -m sb3_vgcrl.train --env ENV`` builds, from Python: a preset's hyperparameters, its env and its model.
 
-    from sb3_vgcrl import VGCRLSAC, make_env
+    from sb3_vgcrl import VGCRLSAC, make_env, preset_config
 
     model = VGCRLSAC.from_preset("Ant-v4", seed=0)              # the model and env train --env Ant-v4 builds
     model.learn(preset_config("Ant-v4").n_timesteps)           # the preset's budget
