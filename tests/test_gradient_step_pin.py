@@ -8,6 +8,7 @@ training:
 
 import json
 import pathlib
+import platform
 from typing import Any, Dict
 
 import numpy as np
@@ -29,6 +30,17 @@ CASES: Dict[str, Dict[str, Any]] = {
 PROBES = 16
 
 
+def machine() -> str:
+    """The CPU model and torch version: float kernels (and so the last bits of every step) follow them."""
+    model = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as file:
+            model = next(line.split(":", 1)[1].strip() for line in file if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{model}; torch {th.__version__}"
+
+
 def _pinned_numbers(case: str) -> Dict[str, Dict[str, Any]]:
     """Train a tiny model 160 env steps (60 gradient steps after 100 random ones) and read its parameters."""
     th.manual_seed(0)
@@ -47,7 +59,11 @@ def _pinned_numbers(case: str) -> Dict[str, Dict[str, Any]]:
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_parameters_after_gradient_steps_equal_the_pinned_ones(case):
-    pinned = json.loads(PIN.read_text())[case]
+    """To 1e-6 on the CPU model and torch the numbers were pinned on; elsewhere (other float kernels, whose last
+    bits Adam's sign-like steps can grow) to 1e-3, which a change of the step still fails."""
+    data = json.loads(PIN.read_text())
+    pinned = data[case]
+    tolerance = 1e-6 if data.get("_machine") == machine() else 1e-3
     now = _pinned_numbers(case)
     assert now["_counts"] == pinned["_counts"]
     assert sorted(now) == sorted(pinned)
@@ -55,10 +71,11 @@ def test_parameters_after_gradient_steps_equal_the_pinned_ones(case):
         if name == "_counts":
             continue
         for key in ("sum", "sum_sq", "probes"):
-            np.testing.assert_allclose(now[name][key], pinned[name][key], rtol=1e-6, atol=1e-6, err_msg=f"{case} {name} {key}")
+            np.testing.assert_allclose(now[name][key], pinned[name][key], rtol=tolerance, atol=tolerance,
+                                       err_msg=f"{case} {name} {key}")
 
 
 if __name__ == "__main__":
     th.set_num_threads(1)
-    PIN.write_text(json.dumps({case: _pinned_numbers(case) for case in CASES}, indent=1) + "\n")
+    PIN.write_text(json.dumps({"_machine": machine(), **{case: _pinned_numbers(case) for case in CASES}}, indent=1) + "\n")
     print(f"wrote {PIN}")
