@@ -99,13 +99,10 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
             obs, _, dones, infos = vec_env.step(actions)
             steps += 1
             for i in np.flatnonzero(live):
-                reached = infos[i]["terminal_observation"] if dones[i] else {k: v[i] for k, v in obs.items()}  # type: ignore[union-attr]
+                reached = _reached(obs, bool(dones[i]), infos[i], int(i))
                 trace_g[i].append(reached["achieved_goal"])
                 trace_o[i].append(reached["observation"])
-                if maze is not None:  # a maze's position is its x-y, its achieved goal
-                    trace_p[i].append(list(reached["achieved_goal"][:2]))
-                else:
-                    trace_p[i].append([infos[i][k] for k in position_keys if k in infos[i]])
+                trace_p[i].append(_position(reached, infos[i], maze, position_keys))
                 if dones[i]:
                     live[i] = False
         vec_env.close()
@@ -113,6 +110,20 @@ def rollout(policy: Any, make_env: Callable[[], LatentGoalWrapper], latents: np.
         observations += [np.array(t, dtype=np.float32) for t in trace_o]
         positions += [np.array(t, dtype=np.float32) for t in trace_p]
     return Rollouts(np.asarray(latents, dtype=np.float32), goals, observations, positions, maze)
+
+
+def _reached(obs: Any, done: bool, info: Dict[str, Any], i: int) -> Dict[str, np.ndarray]:
+    """Env ``i``'s state after a VecEnv step: after a ``done`` the VecEnv has reset, so it is the info's
+    ``terminal_observation``."""
+    return info["terminal_observation"] if done else {key: value[i] for key, value in obs.items()}
+
+
+def _position(reached: Dict[str, np.ndarray], info: Dict[str, Any], maze: Optional[Any],
+              position_keys: Sequence[str]) -> List[float]:
+    """The torso position coverage counts: a maze's x-y (its achieved goal), else the ``info`` entries."""
+    if maze is not None:
+        return list(reached["achieved_goal"][:2])
+    return [info[k] for k in position_keys if k in info]
 
 
 class EvaluationEpisodes:
@@ -143,16 +154,13 @@ class EvaluationEpisodes:
         and ``new_observations`` (after a ``done`` the VecEnv has reset: the reached state is the info's
         ``terminal_observation``)."""
         i, done, info = locals_["i"], bool(locals_["done"]), locals_["info"]
-        reached = info["terminal_observation"] if done else {k: v[i] for k, v in locals_["new_observations"].items()}
+        reached = _reached(locals_["new_observations"], done, info, i)
         episode = self._running[i]
         episode["rewards"].append(float(locals_["reward"]))
         episode["latent"] = [reached["desired_goal"]]
         episode["goals"].append(reached["achieved_goal"])
         episode["observations"].append(reached["observation"])
-        if self.maze is not None:
-            episode["positions"].append(list(reached["achieved_goal"][:2]))
-        else:
-            episode["positions"].append([info[k] for k in self.position_keys if k in info])
+        episode["positions"].append(_position(reached, info, self.maze, self.position_keys))
         if done:
             monitor = info.get("episode")
             self.returns.append(float(monitor["r"]) if monitor else float(np.sum(episode["rewards"])))
@@ -296,21 +304,27 @@ def evaluate_metrics(policy: Any, discriminator: Posterior, prior: Prior, make_e
     rng = np.random.default_rng(seed)
     latents = np.stack([prior.sample_numpy(rng) for _ in range(n_episodes)])
     episodes = rollout(policy, make_env, latents, seed, max_steps, batch_envs, position_keys)
-    result: Dict[str, Optional[float]] = {
-        "F": intrinsic_objective(episodes, discriminator, prior),
-        "LGR_z": None,
-        "LGR_v": None,
-        "coverage": coverage(episodes),
-    }
-    if episodes.maze is not None:
-        result["coverage_fine"] = fine_coverage(episodes)
+    result: Dict[str, Optional[float]] = {"F": intrinsic_objective(episodes, discriminator, prior), "LGR_z": None,
+                                          "LGR_v": None, **episode_metrics(episodes)}
     if target_goals is not None:
-        z_star = target_latents(discriminator, target_goals)
-        reaching = rollout(policy, make_env, z_star, seed + 100_000, max_steps, batch_envs)
-        result["LGR_z"] = latent_goal_reaching(reaching, discriminator)
-        if target_observations is not None and velocity_indices is not None:
-            result["LGR_v"] = velocity_goal_reaching(reaching, target_observations, velocity_indices)
+        result["LGR_z"], result["LGR_v"] = goal_reaching(policy, discriminator, make_env, target_goals,
+                                                         target_observations, velocity_indices, max_steps, seed,
+                                                         batch_envs)
     return result
+
+
+def goal_reaching(policy: Any, discriminator: Posterior, make_env: Callable[[], LatentGoalWrapper],
+                  target_goals: np.ndarray, target_observations: Optional[np.ndarray] = None,
+                  velocity_indices: Optional[Sequence[int]] = None, max_steps: Optional[int] = None, seed: int = 0,
+                  batch_envs: int = 32) -> Tuple[float, Optional[float]]:
+    """LGR(z) and LGR_v(s) (None without ``target_observations`` and ``velocity_indices``) of one episode per
+    target, on z* = mode q(z | g(s*)), seeded ``seed + 100_000`` (apart from the evaluation's own episodes)."""
+    z_star = target_latents(discriminator, target_goals)
+    reaching = rollout(policy, make_env, z_star, seed + 100_000, max_steps, batch_envs)
+    lgr_v = None
+    if target_observations is not None and velocity_indices is not None:
+        lgr_v = velocity_goal_reaching(reaching, target_observations, velocity_indices)
+    return latent_goal_reaching(reaching, discriminator), lgr_v
 
 
 def episode_metrics(episodes: Rollouts) -> Dict[str, Optional[float]]:
@@ -325,7 +339,7 @@ def lgr_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any =
                 n_targets: Optional[int] = None, max_steps: Optional[int] = None, seed: int = 0,
                 normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
     """LGR(z) and LGR_v(s) of a trained VGCRL-SAC model on ``env_id`` built as ``config`` says: one episode per
-    target state, on its own (``seed + 100_000``, as :func:`evaluate_metrics`).
+    target state, on its own (:func:`goal_reaching`).
 
     :param target_states: a :class:`~sb3_vgcrl.target_states.TargetStates`, or None (then both are None). A set
         with reference rollouts adds ``LGR_v_zero``, ``LGR_v_expert``, ``LGR_z_zero`` and ``LGR_z_expert``: the
@@ -345,11 +359,9 @@ def lgr_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any =
         chosen = np.linspace(0, len(chosen) - 1, n_targets).round().astype(int)
     goals = target_states.goal_features(wrapper.get("goal_indices"), wrapper.get("goal_info_keys"))
     policy = model if normalize_obs is None else NormalizedPolicy(model, normalize_obs)
-    z_star = target_latents(model.discriminator, goals[chosen])
-    reaching = rollout(policy, lambda: make_latent_env(env_id, config), z_star, seed + 100_000, max_steps)
-    result["LGR_z"] = latent_goal_reaching(reaching, model.discriminator)
-    result["LGR_v"] = velocity_goal_reaching(reaching, target_states.observations[chosen],
-                                             target_states.velocity_obs_indices)
+    result["LGR_z"], result["LGR_v"] = goal_reaching(policy, model.discriminator, lambda: make_latent_env(env_id, config),
+                                                     goals[chosen], target_states.observations[chosen],
+                                                     target_states.velocity_obs_indices, max_steps, seed)
     if target_states.reference:
         result.update(target_states.reference_scores(chosen, model.discriminator, wrapper.get("goal_indices"),
                                                      wrapper.get("goal_info_keys")))

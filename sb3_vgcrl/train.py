@@ -65,7 +65,7 @@ from sb3_vgcrl.hyperparams import (
     load_classes,
     parse_key_values,
 )
-from sb3_vgcrl.metrics import model_metrics
+from sb3_vgcrl.metrics import maze_of_vec_env, model_metrics
 from sb3_vgcrl.presets import config_for
 from sb3_vgcrl.runs import (
     ALGO,
@@ -316,7 +316,7 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
         eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
         extra_metrics = None
         # LGR needs target states; coverage needs positions (a maze, or an env with torso-position keys).
-        has_positions = bool(layouts.position_keys(args.env)) or layouts.maze_of(eval_env.envs[0]) is not None
+        has_positions = bool(layouts.position_keys(args.env)) or maze_of_vec_env(eval_env) is not None
         if target_states is not None or has_positions:
             extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config,
                                               target_states=target_states, n_targets=args.eval_lgr_targets, seed=seed,
