@@ -30,3 +30,6 @@ variants:
                  env_kwargs: {terminate_when_unhealthy: false, max_episode_steps: 200}}
   # 1 update per env step (the shipped preset's ratio)
   vel_r1: {goal_info_keys: null, goal_indices: [13, 14]}
+  # second round (after the first six): 200-step episodes at 1 update per 8 env steps, the two cheapest levers together
+  vel_ep200_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1,
+                 env_kwargs: {terminate_when_unhealthy: false, max_episode_steps: 200}}
