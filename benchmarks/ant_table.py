@@ -30,13 +30,15 @@ COLUMNS = ("trial", "q reads", "episode steps", "updates per env step", "q std",
 
 def q_reads(config: Dict[str, Any]) -> str:
     """What q's goal g is, in words, from a run's config.yml."""
+    parts = []
+    indices = config.get("goal_indices")
+    if indices is not None:
+        parts.append("torso x-y velocity" if list(indices) == [13, 14] else f"observation {list(indices)}")
     if config.get("goal_info_keys"):
         keys = list(config["goal_info_keys"])
-        return "torso x-y position" if keys == ["x_position", "y_position"] else ", ".join(keys)
-    indices = config.get("goal_indices")
-    if indices is None:
-        return "observation"
-    return "torso x-y velocity" if list(indices) == [13, 14] else f"observation {list(indices)}"
+        parts.append("torso x-y position" if keys == ["x_position", "y_position"] else ", ".join(keys))
+    scale = (config.get("posterior") or {}).get("input_scale", 1.0)
+    return " + ".join(parts or ["observation"]) + (f" (x{scale:g})" if scale != 1.0 else "")
 
 
 def updates_per_step(config: Dict[str, Any]) -> str:

@@ -66,6 +66,8 @@ class PosteriorConfig:
     :param tanh: squash continuous z with tanh into the box prior's support. ``None``
         (default) turns it on for continuous z; ``False`` gives the plain Gaussian of
         GCRL (appendix B).
+    :param input_scale: q reads ``input_scale * g`` (decision; default 1). braxlines' VGCRL scales the
+        Ant's torso velocity x5; under spectral norm it widens what q can resolve of a small feature.
     """
 
     family: Any = "gaussian"
@@ -77,6 +79,7 @@ class PosteriorConfig:
     log_std_min: float = math.log(0.3)
     log_std_max: float = math.log(10.0)
     tanh: Optional[bool] = None
+    input_scale: float = 1.0
     #: your own q's keyword arguments (a custom ``family`` only)
     kwargs: Dict[str, Any] = dataclasses.field(default_factory=dict)
 
@@ -162,6 +165,7 @@ class PosteriorConfig:
             raise ValueError(
                 f"posterior.log_std_min/log_std_max: need min < max, got {self.log_std_min} and {self.log_std_max}"
             )
+        check_number("posterior.input_scale", self.input_scale, minimum=0.0, strict_minimum=True)
         if any(h < 1 for h in self.hidden_sizes) or not self.hidden_sizes:
             raise ValueError(f"posterior.hidden_sizes: need at least one positive size, got {self.hidden_sizes}")
         if self.tanh and prior.discrete:
@@ -437,6 +441,8 @@ class Discriminator(Posterior):
             ``mean``, clipped), ``off_diag`` ``(batch, G(G-1)/2)``, ``mix_logits`` ``(batch, K)``.
         """
         cfg = self.config
+        if cfg.input_scale != 1.0:
+            g = g * cfg.input_scale
         out: Dict[str, th.Tensor] = {}
         if self.torso is not None and self.head is not None:
             outputs = self.head(self.torso(g)).split([size for _, size in self.head_sizes], dim=-1)

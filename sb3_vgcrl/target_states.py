@@ -64,15 +64,15 @@ class TargetStates:
         given ``observations`` / ``positions`` of other states of this env)."""
         observations = self.observations if observations is None else observations
         positions = self.positions if positions is None else positions
+        parts = [] if goal_indices is None and goal_info_keys is not None else \
+            [observations if goal_indices is None else observations[:, list(goal_indices)]]
         if goal_info_keys is not None:
             keys = list(self.metadata["position_info_keys"])
             missing = [k for k in goal_info_keys if k not in keys]
             if missing:
                 raise ValueError(f"goal_info_keys: {missing} are not stored in the target states (stored: {keys})")
-            return positions[:, [keys.index(k) for k in goal_info_keys]]
-        if goal_indices is not None:
-            return observations[:, list(goal_indices)]
-        return observations
+            parts.append(positions[:, [keys.index(k) for k in goal_info_keys]])
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
     def reference_scores(self, chosen: Optional[np.ndarray] = None, discriminator: Any = None,
                          goal_indices: Optional[Sequence[int]] = None,

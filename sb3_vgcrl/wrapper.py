@@ -51,7 +51,8 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param goal_indices: indices of the (policy's) observation that form g; default: all of it (a GoalEnv's
         ``achieved_goal``).
     :param goal_info_keys: names of scalar ``info`` entries that form g instead (e.g.
-        ``["x_position", "y_position"]`` for Ant-v4's torso). Exclusive with ``goal_indices``.
+        ``["x_position", "y_position"]`` for Ant-v4's torso). With ``goal_indices`` too, g is both:
+        the observation's entries, then the info's.
     :param step_reward: what ``step`` returns as reward (decision; default ``"episode"``):
 
         - ``"episode"``: 0 until the episode ends, then the episode's intrinsic return
@@ -106,30 +107,32 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"{', '.join(GOAL_ENV_KEYS)}, got {env.observation_space!r} for {env!r}"
             )
         self.prior = prior if isinstance(prior, Prior) else make_prior(prior, latent_dim)
-        if goal_indices is not None and goal_info_keys is not None:
-            raise ValueError("goal_indices, goal_info_keys: give one of them, not both")
         n_obs = obs_space.shape[0]
         self.goal_indices: Optional[np.ndarray] = None
         self.goal_info_keys: Optional[List[str]] = None
+        if goal_indices is not None:
+            indices = np.asarray(goal_indices)
+            if indices.ndim != 1 or indices.size == 0 or not np.issubdtype(indices.dtype, np.integer):
+                raise ValueError(f"goal_indices: need a non-empty list of integers, got {goal_indices!r}")
+            bad = [int(i) for i in indices if not -n_obs <= i < n_obs]
+            if bad:
+                raise ValueError(f"goal_indices: {bad} out of range for an observation of size {n_obs}")
+            self.goal_indices = indices % n_obs
         if goal_info_keys is not None:
             keys = [goal_info_keys] if isinstance(goal_info_keys, str) else list(goal_info_keys)
             if not keys or not all(isinstance(k, str) for k in keys):
                 raise ValueError(f"goal_info_keys: need a non-empty list of info key names, got {goal_info_keys!r}")
             self.goal_info_keys = keys
-            goal_low: np.ndarray = np.full(len(keys), -np.inf, dtype=np.float32)
-            goal_high: np.ndarray = -goal_low
+        # g = (observation entries, info entries): either part, or both in that order
+        if self.goal_indices is None and self.goal_info_keys is not None:
+            goal_low = goal_high = np.empty(0, dtype=np.float32)
         else:
-            if goal_indices is not None:
-                indices = np.asarray(goal_indices)
-                if indices.ndim != 1 or indices.size == 0 or not np.issubdtype(indices.dtype, np.integer):
-                    raise ValueError(f"goal_indices: need a non-empty list of integers, got {goal_indices!r}")
-                bad = [int(i) for i in indices if not -n_obs <= i < n_obs]
-                if bad:
-                    raise ValueError(f"goal_indices: {bad} out of range for an observation of size {n_obs}")
-                self.goal_indices = indices % n_obs
             source = self.env_goal_space if self.env_goal_space is not None and self.goal_indices is None else obs_space
             goal_low = source.low if self.goal_indices is None else source.low[self.goal_indices]
             goal_high = source.high if self.goal_indices is None else source.high[self.goal_indices]
+        if self.goal_info_keys is not None:
+            unbounded = np.full(len(self.goal_info_keys), np.inf, dtype=np.float32)
+            goal_low, goal_high = np.concatenate([goal_low, -unbounded]), np.concatenate([goal_high, unbounded])
         z_space = spaces.Box(*self.prior.latent_bounds, (self.prior.dim,), dtype=np.float32)
         self._dict_space = spaces.Dict(
             {
@@ -159,12 +162,15 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """g = phi(s), shape ``(dim_g,)``, float32.
 
         :param obs: the env's observation (a GoalEnv's dict)."""
-        if self.goal_info_keys is None:
-            if self.env_goal_space is not None and self.goal_indices is None:
-                return np.asarray(obs["achieved_goal"], dtype=np.float32)
+        if self.goal_indices is None and self.goal_info_keys is not None:
+            parts: List[np.ndarray] = []
+        elif self.env_goal_space is not None and self.goal_indices is None:
+            parts = [np.asarray(obs["achieved_goal"], dtype=np.float32)]
+        else:
             own = self._policy_observation(obs)
-            g = own if self.goal_indices is None else own[self.goal_indices]
-            return np.asarray(g, dtype=np.float32)
+            parts = [np.asarray(own if self.goal_indices is None else own[self.goal_indices], dtype=np.float32)]
+        if self.goal_info_keys is None:
+            return parts[0]
         values = []
         for key in self.goal_info_keys:
             if key in info:
@@ -176,7 +182,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     f"goal_info_keys: {key!r} is not in the env's {'reset ' if at_reset else ''}info "
                     f"(keys: {sorted(info)})"
                 )
-        return np.asarray(values, dtype=np.float32)
+        return np.concatenate(parts + [np.asarray(values, dtype=np.float32)])
 
     def _policy_observation(self, obs: Any) -> np.ndarray:
         """What the policy sees of the env's observation: all of a Box env's; a GoalEnv's ``observation``

@@ -315,3 +315,24 @@ def test_written_out_sample_equals_torch_distributions(tanh):
     torchs = q._inside_box(q.distribution_from(params).sample())
     assert ours.shape == (BATCH, G) and not ours.requires_grad
     th.testing.assert_close(ours, torchs, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("family, mapping", [("gaussian", "mlp"), ("gaussian", "identity"), ("gmm", "linear")])
+def test_input_scale_is_q_of_the_scaled_features(family, mapping):
+    prior = make_prior("uniform", 2)
+    th.manual_seed(0)
+    scaled = Discriminator(2, prior, PosteriorConfig(family=family, mapping=mapping, input_scale=5.0), lipschitz=2.0)
+    scaled.eval()  # as q runs outside its own update: spectral norm's power iteration stands still
+    plain = copy.deepcopy(scaled)
+    plain.config.input_scale = 1.0
+    g, z = th.randn(16, 2) * 0.3, th.rand(16, 2) * 1.8 - 0.9
+    for name, value in scaled.params(g).items():
+        th.testing.assert_close(value, plain.params(5.0 * g)[name])
+    th.testing.assert_close(scaled.log_prob(z, g), plain.log_prob(z, 5.0 * g))
+    assert not th.allclose(scaled.log_prob(z, g), plain.log_prob(z, g))
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "5"])
+def test_input_scale_must_be_positive(bad):
+    with pytest.raises(ValueError, match=r"posterior.input_scale: must be a finite number > 0.0, got"):
+        Discriminator(2, make_prior("uniform", 2), PosteriorConfig(input_scale=bad))

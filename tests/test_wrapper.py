@@ -107,3 +107,28 @@ def test_without_a_discriminator():
     assert reward == 0.0
     with pytest.raises(RuntimeError, match="no discriminator"):
         env.compute_reward(np.zeros(3), np.zeros(3), {})
+
+
+def test_ant_torso_velocity_and_position_together():
+    """goal_indices and goal_info_keys together: g is the observation's entries, then the info's, in the
+    wrapper, in its goal space, in the target states' features (LGR) and through training."""
+    from sb3_vgcrl.target_states import load_target_states
+
+    env = LatentGoalWrapper(gym.make("Ant-v4", terminate_when_unhealthy=False), goal_indices=[13, 14],
+                            goal_info_keys=["x_position", "y_position"])
+    space = env.observation_space["achieved_goal"]
+    assert space.shape == (4,) and np.isinf(space.low).all() and np.isinf(space.high).all()
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs["achieved_goal"], np.r_[obs["observation"][[13, 14]], env.unwrapped.data.qpos[:2]],
+                               atol=1e-6)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(env.action_space.sample())
+        np.testing.assert_allclose(obs["achieved_goal"][:2], obs["observation"][[13, 14]], rtol=1e-6)
+        np.testing.assert_allclose(obs["achieved_goal"][2:], [info["x_position"], info["y_position"]], atol=1e-6)
+    targets = load_target_states("Ant-v4")
+    both = targets.goal_features([13, 14], ["x_position", "y_position"])
+    np.testing.assert_array_equal(both, np.concatenate([targets.goal_features([13, 14]),
+                                                        targets.goal_features(None, ["x_position", "y_position"])], axis=1))
+    model = VGCRLSAC("MultiInputPolicy", env, **{**TINY_SAC, "learning_starts": 50}, seed=0)
+    model.learn(80)
+    assert model.discriminator.goal_dim == 4 and model.replay_buffer.next_observations["achieved_goal"].shape[-1] == 4

@@ -30,6 +30,12 @@ variants:
                  env_kwargs: {terminate_when_unhealthy: false, max_episode_steps: 200}}
   # 1 update per env step (the shipped preset's ratio)
   vel_r1: {goal_info_keys: null, goal_indices: [13, 14]}
-  # second round (after the first six): 200-step episodes at 1 update per 8 env steps, the two cheapest levers together
+  # second round (after the first six), one lever at a time from vel_r8, the best per core-hour:
+  # 200-step episodes
   vel_ep200_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1,
                  env_kwargs: {terminate_when_unhealthy: false, max_episode_steps: 200}}
+  # q over the torso's x-y velocity and its x-y position together (g = (vx, vy, x, y))
+  vel_pos_r8: {goal_indices: [13, 14], goal_info_keys: [x_position, y_position], train_freq: 8, gradient_steps: 1}
+  # q's input scaled x5, as braxlines' VGCRL (posterior.input_scale)
+  vel_x5_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1,
+              posterior: {family: gaussian, std: learned, mapping: mlp, input_scale: 5.0}}
