@@ -23,22 +23,22 @@ import yaml
 from stable_baselines3.common.monitor import load_results
 
 from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.table import goal_of
 
 COLUMNS = ("trial", "q reads", "episode steps", "updates per env step", "q std", "F", "LGR(z)", "LGR(z) zero-action",
            "LGR_v(s)", "LGR_v(s) zero-action", "cells", "distance (m)", "env steps", "wall (h)", "cells per core-hour")
 
 
+#: Ant-v4's goal features in words
+ANT_GOALS = {"observation[13, 14]": "torso x-y velocity", "info[x_position, y_position]": "torso x-y position"}
+
+
 def q_reads(config: Dict[str, Any]) -> str:
     """What q's goal g is, in words, from a run's config.yml."""
-    parts = []
-    indices = config.get("goal_indices")
-    if indices is not None:
-        parts.append("torso x-y velocity" if list(indices) == [13, 14] else f"observation {list(indices)}")
-    if config.get("goal_info_keys"):
-        keys = list(config["goal_info_keys"])
-        parts.append("torso x-y position" if keys == ["x_position", "y_position"] else ", ".join(keys))
-    scale = (config.get("posterior") or {}).get("input_scale", 1.0)
-    return " + ".join(parts or ["observation"]) + (f" (x{scale:g})" if scale != 1.0 else "")
+    goal = goal_of(config)
+    for text, words in ANT_GOALS.items():
+        goal = goal.replace(text, words)
+    return goal
 
 
 def updates_per_step(config: Dict[str, Any]) -> str:

@@ -108,11 +108,15 @@ def _gap_markers(values: np.ndarray) -> Dict[str, Any]:
 
 
 def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, metrics: Sequence[str] = ("F",),
-                       title: str = "", aggregate: str = "mean") -> pathlib.Path:
+                       title: str = "", aggregate: str = "mean",
+                       references: Optional[Mapping[str, Mapping[str, float]]] = None) -> pathlib.Path:
     """One panel per metric; per group, against env steps, the mean over its runs (seeds) and, with
     several, a band of +- one standard deviation (``aggregate="mean"``), or their IQM and its 95 %
     stratified-bootstrap interval (``"iqm"``). The F panel has a dashed ``log K`` line for groups with a
     categorical prior (the most F can be).
+
+    :param references: per metric, ``{label: value}``: a grey horizontal line each (the paper's value, the
+        zero-action policy's score), in the legend.
 
     :raises ValueError: when no run has evaluations of any requested metric.
     """
@@ -150,6 +154,8 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
                 if config.get("prior") == "categorical":
                     ax.axhline(np.log(config["latent_dim"]), color=line.get_color(), linestyle="--", linewidth=1,
                                label=f"log K = {np.log(config['latent_dim']):.2f}")
+        for (label, value), style in zip((references or {}).get(metric, {}).items(), (":", "-.", "--")):
+            ax.axhline(value, color="0.4", linestyle=style, linewidth=1.2, label=f"{label}: {value:.3f}")
         ax.set(ylabel=f"{metric}" + (" (nats per step)" if metric == "F" else ""), title=metric)
         _steps_axis(ax)
         ax.grid(alpha=0.3)

@@ -6,7 +6,7 @@
 Each argument is a run folder, a folder holding runs (a sweep's grid folder, a log folder), or a quoted
 glob. A run's cell is read off its ``<Env>/config.yml``: the goal size |G| (``latent_dim``), the variant
 (q's family and std, P-HER on when ``n_sampled_goal > 0``, SN on when ``spectral_norm > 0``, named as in
-:data:`sb3_vgcrl.sweep.VARIANTS`) and the env; its values are those of its last evaluation
+:data:`sb3_vgcrl.sweep.VARIANTS`), what q reads (:func:`goal_of`) and the env; its values are those of its last evaluation
 (``evaluations.npz``: F in nats per step, LGR_v(s), LGR(z)). A cell shows the mean +- std over its runs
 (seeds) and, in brackets, the paper's value (``sb3_vgcrl/data/table5.csv``, the appendix's Table 5), then
 the interquartile mean over the runs with its 95 % stratified-bootstrap interval (rliable; see
@@ -14,7 +14,8 @@ the interquartile mean over the runs with its 95 % stratified-bootstrap interval
 The last two columns are the target-state set's reference scores on the same targets (mean over the
 cell's runs): LGR_v(s) and LGR(z) of a zero-action policy and of the set's expert (LGR(z) through each
 run's own q), so that a cell reads against standing still and against the expert.
-Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``).
+Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``),
+with the paper's value and the zero-action policy's score as horizontal lines.
 """
 
 import argparse
@@ -62,12 +63,27 @@ def variant_of(config: Dict) -> str:
     return name
 
 
+def goal_of(config: Dict) -> str:
+    """What q reads, from a run's config: ``observation`` (the paper's q(z|s); a GoalEnv's achieved goal),
+    ``observation[13, 14]``, ``info[x_position, y_position]`` or both joined by `` + ``; `` x5`` when q
+    scales its input (``posterior.input_scale``)."""
+    parts = []
+    if config.get("goal_indices") is not None:
+        parts.append(f"observation{list(config['goal_indices'])}")
+    if config.get("goal_info_keys"):
+        parts.append(f"info[{', '.join(config['goal_info_keys'])}]")
+    posterior = config.get("posterior")
+    scale = posterior.get("input_scale", 1.0) if isinstance(posterior, dict) else 1.0
+    return " + ".join(parts or ["observation"]) + (f" x{scale:g}" if scale != 1.0 else "")
+
+
 @dataclasses.dataclass
 class Run:
     folder: pathlib.Path
     env_id: str
     latent_dim: int
     variant: str
+    goal: str
     timesteps: int
     values: Dict[str, float]
 
@@ -87,16 +103,17 @@ def find_runs(specs: List[str]) -> List[Run]:
             continue
         config = yaml.safe_load(configs[0].read_text())
         runs.append(Run(folder, configs[0].parent.name, int(config.get("latent_dim", 2)), variant_of(config),
-                        int(rows[-1]["timesteps"]), {m: rows[-1][m] for m in (*TABLE_METRICS, *REFERENCE_KEYS)}))
+                        goal_of(config), int(rows[-1]["timesteps"]), {m: rows[-1][m] for m in (*TABLE_METRICS, *REFERENCE_KEYS)}))
     if not runs:
         raise UserError(f"table: no run with evaluations under {', '.join(specs)}")
     return runs
 
 
-def cells(runs: List[Run]) -> Dict[Tuple[int, str, str], List[Run]]:
-    grouped: Dict[Tuple[int, str, str], List[Run]] = {}
+def cells(runs: List[Run]) -> Dict[Tuple[int, str, str, str], List[Run]]:
+    """(|G|, variant, env, what q reads) -> its runs."""
+    grouped: Dict[Tuple[int, str, str, str], List[Run]] = {}
     for run in runs:
-        grouped.setdefault((run.latent_dim, run.variant, run.env_id), []).append(run)
+        grouped.setdefault((run.latent_dim, run.variant, run.env_id, run.goal), []).append(run)
     return dict(sorted(grouped.items()))
 
 
@@ -104,8 +121,9 @@ def summary_rows(runs: List[Run]) -> List[Dict[str, object]]:
     """One row per cell: mean and std over seeds of each metric, and the paper's value."""
     paper = paper_table()
     rows = []
-    for (latent_dim, variant, env_id), members in cells(runs).items():
-        row: Dict[str, object] = {"G": latent_dim, "variant": variant, "env": env_id, "n_runs": len(members),
+    for (latent_dim, variant, env_id, goal), members in cells(runs).items():
+        row: Dict[str, object] = {"G": latent_dim, "variant": variant, "env": env_id, "q_reads": goal,
+                                  "n_runs": len(members),
                                   "timesteps": min(r.timesteps for r in members)}
         reference = paper.get((latent_dim, variant, env_id.split("-v")[0]))
         for metric in TABLE_METRICS:
@@ -138,16 +156,29 @@ def _pair(row: Dict[str, object], metric: str) -> str:
 
 
 def markdown(rows: List[Dict[str, object]]) -> str:
-    lines = ["| G | variant | env | runs | steps | F (paper) | LGR_v(s) (paper) | LGR(z) (paper) "
+    lines = ["| G | variant | env | q reads | runs | steps | F (paper) | LGR_v(s) (paper) | LGR(z) (paper) "
              "| F IQM [95% CI] | LGR_v(s) IQM [95% CI] | LGR(z) IQM [95% CI] "
              "| LGR_v(s) zero-action / expert | LGR(z) zero-action / expert |",
-             "|" + " --- |" * 13]
+             "|" + " --- |" * 14]
     for row in rows:
-        lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['n_runs']} | {row['timesteps']} | "
+        lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['q_reads']} | {row['n_runs']} | "
+                     f"{row['timesteps']} | "
                      + " | ".join(_cell(row, m) for m in TABLE_METRICS) + " | "
                      + " | ".join(_iqm(row, m) for m in TABLE_METRICS)
                      + f" | {_pair(row, 'LGR_v')} | {_pair(row, 'LGR_z')} |")
     return "\n".join(lines) + "\n"
+
+
+def reference_lines(row: Dict[str, object]) -> Dict[str, Dict[str, float]]:
+    """A summary row's references for its curves: metric -> {label: value}; the paper's value (at 1M steps)
+    and the zero-action policy's LGR score, where known."""
+    lines: Dict[str, Dict[str, float]] = {}
+    for metric in ("F", "LGR_z"):
+        refs = {"paper (1M steps)": float(row[f"paper_{metric}"])}  # type: ignore[arg-type]
+        if f"{metric}_zero" in row:
+            refs["zero-action"] = float(row[f"{metric}_zero"])  # type: ignore[arg-type]
+        lines[metric] = {label: value for label, value in refs.items() if np.isfinite(value)}
+    return lines
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -175,10 +206,13 @@ def table(argv: Optional[List[str]] = None) -> int:
             writer.writerows(rows)
         print(f"table: {out}.md, {out}.csv")
         if args.curves:
-            for (latent_dim, variant, env_id), members in cells(runs).items():
-                png = out.with_name(f"{out.name}_{env_id}_G{latent_dim}_{variant}.png")
+            shared_goal = len({r.goal for r in runs}) == 1  # file names as before unless q's input tells cells apart
+            for row, ((latent_dim, variant, env_id, goal), members) in zip(rows, cells(runs).items()):
+                suffix = "" if shared_goal else "_" + "".join(c if c.isalnum() else "-" for c in goal).strip("-")
+                png = out.with_name(f"{out.name}_{env_id}_G{latent_dim}_{variant}{suffix}.png")
                 plot_metric_curves({variant: [r.folder for r in members]}, png, ("F", "LGR_z"),
-                                   title=f"{env_id} |G|={latent_dim} {variant}")
+                                   title=f"{env_id} |G|={latent_dim} {variant}, q reads {goal}",
+                                   references=reference_lines(row))
                 print(f"curves: {png}")
     return 0
 

@@ -124,6 +124,8 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 raise ValueError(f"goal_info_keys: need a non-empty list of info key names, got {goal_info_keys!r}")
             self.goal_info_keys = keys
         # g = (observation entries, info entries): either part, or both in that order
+        goal_low: np.ndarray
+        goal_high: np.ndarray
         if self.goal_indices is None and self.goal_info_keys is not None:
             goal_low = goal_high = np.empty(0, dtype=np.float32)
         else:

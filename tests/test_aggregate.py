@@ -96,3 +96,30 @@ def test_a_learning_curve_without_evaluations_says_so_in_its_panel(tmp_path, mon
     (fig,) = figures
     panel = fig.axes[1]
     assert [t.get_text() for t in panel.texts] == ["no evaluations"] and not panel.get_xticks().size
+
+
+def test_table_tells_cells_apart_by_what_q_reads_and_draws_the_references(tmp_path, monkeypatch):
+    """The Ant pilots (published) share |G|, variant and env; q's input makes their cells, and each cell's
+    curves carry the paper's value and the zero-action score as lines."""
+    from sb3_vgcrl import plots, table
+
+    pilots = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "ant_pilot"
+    runs = [str(pilots / name) for name in ("Ant-v4_G2_vel_r4_s0", "Ant-v4_G2_vel_r8_s0", "Ant-v4_G2_pos_r4_s0")]
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, out: figures.append((fig, pathlib.Path(out))) or pathlib.Path(out))
+    assert table.table([*runs, "-o", str(tmp_path / "t"), "--curves"]) == 0
+    rows = {line.split(" | ")[3]: line for line in (tmp_path / "t.md").read_text().splitlines()[2:]}
+    assert sorted(rows) == ["info[x_position, y_position]", "observation[13, 14]"]
+    assert " | 2 | 200000 | " in rows["observation[13, 14]"] and " | 1 | 200000 | " in rows["info[x_position, y_position]"]
+    assert sorted(out.name for _, out in figures) == ["t_Ant-v4_G2_learned+pher+sn_info-x-position--y-position.png",
+                                                      "t_Ant-v4_G2_learned+pher+sn_observation-13--14.png"]
+    csv_rows = {row["q_reads"]: row for row in __import__("csv").DictReader(open(tmp_path / "t.csv"))}
+    for fig, out in figures:
+        goal = "observation[13, 14]" if "observation" in out.name else "info[x_position, y_position]"
+        f_panel, lgr_panel = fig.axes
+        lines = {line.get_label(): line.get_ydata()[0] for ax in (f_panel, lgr_panel) for line in ax.get_lines()
+                 if line.get_label().startswith(("paper", "zero-action"))}
+        zero = float(csv_rows[goal]["LGR_z_zero"])
+        assert lines == {"paper (1M steps): 2.352": 2.352, "paper (1M steps): 0.023": 0.023,
+                         f"zero-action: {zero:.3f}": pytest.approx(zero)}
+        assert [t.get_text() for t in f_panel.get_legend().get_texts()][-1] == "paper (1M steps): 2.352"
