@@ -54,6 +54,8 @@ def main() -> int:
     parser.add_argument("--trajectories", type=int, default=48)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--checkpoints", type=int, nargs="*", default=[],
+                        help="also count each run's checkpoints of these steps (a run folder that still has them)")
     parser.add_argument("--out", type=pathlib.Path, required=True)
     args = parser.parse_args()
     rows: List[Dict[str, Any]] = []
@@ -67,9 +69,11 @@ def main() -> int:
         rows.append({"policy": "untrained preset policy", **count(untrained, untrained.policy(), args.trajectories,
                                                                     args.steps, args.seed)})
     for folder in args.runs:
-        trained = load_run_folder(folder)
-        rows.append({"policy": str(folder), "num_timesteps": int(trained.model.num_timesteps),
-                     **count(trained, trained.policy(), args.trajectories, args.steps, args.seed)})
+        for checkpoint in [*args.checkpoints, None]:
+            trained = load_run_folder(folder, checkpoint)
+            rows.append({"policy": str(folder), "num_timesteps": int(trained.model.num_timesteps),
+                         **({} if checkpoint is None else {"checkpoint": checkpoint}),
+                         **count(trained, trained.policy(), args.trajectories, args.steps, args.seed)})
     for row in rows:
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

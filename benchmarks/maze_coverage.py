@@ -23,7 +23,7 @@ import pathlib
 import subprocess
 import sys
 import time
-from typing import Any, Dict
+from typing import Any, Dict, Optional
 
 import numpy as np
 
@@ -47,10 +47,11 @@ class RandomPolicy:
         return np.stack([self.action_space.sample() for _ in range(n)]), None
 
 
-def load_run_folder(run: pathlib.Path) -> Any:
-    """The trained run in ``run`` (``<log folder>/vgcrl_sac/<Env>_<N>``): its env id and N read off its name."""
+def load_run_folder(run: pathlib.Path, checkpoint: Optional[int] = None) -> Any:
+    """The trained run in ``run`` (``<log folder>/vgcrl_sac/<Env>_<N>``): its env id and N read off its name;
+    its checkpoint of ``checkpoint`` steps instead of its final model when given."""
     env_id, exp_id = run.name.rsplit("_", 1)
-    return load_run(str(run.parent.parent), env_id, exp_id=int(exp_id), device="cpu")
+    return load_run(str(run.parent.parent), env_id, exp_id=int(exp_id), load_checkpoint=checkpoint, device="cpu")
 
 
 def train_maze(maze: str, steps: int, logs: pathlib.Path, seed: int) -> float:

@@ -84,17 +84,21 @@ def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_c
 @pytest.mark.slow
 def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
-    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "Ant-v4", "-n", "1", "-f", str(tmp_path),
-                              "--eval-freq", "-1", "--verbose", "0"], env=env, timeout=300, capture_output=True, text=True)
+    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "Ant-v4", "-n", "40", "-f", str(tmp_path),
+                              "--eval-freq", "-1", "--save-freq", "20", "--verbose", "0"], env=env, timeout=300,
+                             capture_output=True, text=True)
     assert trained.returncode == 0, trained.stderr[-2000:]
     out = tmp_path / "results" / "coverage.json"
     done = subprocess.run([sys.executable, str(BENCHMARKS / "ant_coverage.py"), str(tmp_path / "vgcrl_sac" / "Ant-v4_1"),
-                           "--trajectories", "3", "--steps", "20", "--out", str(out)], capture_output=True, text=True,
-                          env=env, timeout=300)
+                           "--trajectories", "3", "--steps", "20", "--checkpoints", "20", "--out", str(out)],
+                          capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     written = json.loads(out.read_text())
     assert [row["policy"] for row in written["results"][:2]] == ["random actions", "untrained preset policy"]
-    assert written["results"][2]["policy"].endswith("Ant-v4_1") and written["results"][2]["num_timesteps"] == 1
+    checkpoint, final = written["results"][2:]
+    assert checkpoint["policy"] == final["policy"] and final["policy"].endswith("Ant-v4_1")
+    assert (checkpoint["checkpoint"], checkpoint["num_timesteps"], final["num_timesteps"]) == (20, 20, 40)
+    assert "checkpoint" not in final
     for row in written["results"]:
         # 20 steps from a reset near the origin move the torso well under a metre: only the 4 unit cells about it
         assert (row["trajectories"], row["steps"]) == (3, 20) and 1 <= row["cells"] <= 4
