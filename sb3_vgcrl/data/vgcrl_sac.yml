@@ -3,7 +3,7 @@
 #
 # Keys beyond SAC's (see sb3_vgcrl/hyperparams.py for the full list and types):
 #   prior, latent_dim            p(z): "uniform" box [-1,1]^G (latent_dim = G) or "categorical" (K)
-#   goal_indices, goal_info_keys goal features g = phi(s): observation indices, or scalar info entries
+#   goal_indices, goal_info_keys goal features g = phi(s): observation indices, scalar info entries, or both
 #   step_reward                  the env's reported reward: "episode" (default), "step" or "off"
 #   posterior                    q(z|g): family, std, mapping, ... (sb3_vgcrl.PosteriorConfig)
 #   spectral_norm                Lipschitz scale c of every layer of q (0 = off); the paper uses 2.0
@@ -61,8 +61,13 @@ Ant-v4:
   batch_size: 256
   prior: uniform
   latent_dim: 2
-  # The torso's x-y position: not in Ant-v4's observation, only in its info.
-  goal_info_keys: [x_position, y_position]
+  # q reads the torso's x-y velocity (observation entries 13-14), and SAC takes 1 gradient step per 8 env
+  # steps: issue 37's pilots (benchmarks/results/ant_pilot) chose this by cells per core-hour. q over the
+  # x-y position (goal_info_keys: [x_position, y_position]) and the paper's q over the whole observation
+  # (goal_indices: null) are the `ant` grid's other variants.
+  goal_indices: [13, 14]
+  train_freq: 8
+  gradient_steps: 1
   posterior: {family: gaussian, std: learned, mapping: mlp}
   spectral_norm: 2.0
   n_sampled_goal: 4
@@ -77,7 +82,10 @@ Humanoid-v4:
   batch_size: 256
   prior: uniform
   latent_dim: 2
-  goal_info_keys: [x_position, y_position]
+  # As Ant (issue 37): the torso's x-y velocity (observation entries 22-23), 1 gradient step per 8 env steps.
+  goal_indices: [22, 23]
+  train_freq: 8
+  gradient_steps: 1
   posterior: {family: gaussian, std: learned, mapping: mlp}
   spectral_norm: 2.0
   n_sampled_goal: 4
@@ -107,7 +115,9 @@ Ant-v5:
   batch_size: 256
   prior: uniform
   latent_dim: 2
-  goal_info_keys: [x_position, y_position]
+  goal_indices: [13, 14]
+  train_freq: 8
+  gradient_steps: 1
   posterior: {family: gaussian, std: learned, mapping: mlp}
   spectral_norm: 2.0
   n_sampled_goal: 4
@@ -122,7 +132,9 @@ Humanoid-v5:
   batch_size: 256
   prior: uniform
   latent_dim: 2
-  goal_info_keys: [x_position, y_position]
+  goal_indices: [22, 23]
+  train_freq: 8
+  gradient_steps: 1
   posterior: {family: gaussian, std: learned, mapping: mlp}
   spectral_norm: 2.0
   n_sampled_goal: 4
