@@ -15,6 +15,7 @@ paper's full grid, and ``halfcheetah_small.yml``, which fits 2 CPU cores)::
     env_variants: {Ant-v4: [learned+pher+sn]}   # optional: an env's own variants instead of ``variants``
     n_timesteps: 100000
     hyperparams: {learning_starts: 5000}   # over each env's entry, for every trial
+    env_hyperparams: {Ant-v4: {goal_indices: null, train_freq: 1}}   # optional: over one env's entry, under the variant's
     eval_freq: 10000
     eval_episodes: 10
     save_freq: 10000               # checkpoints with their replay buffers: what a stopped grid continues from
@@ -96,7 +97,7 @@ VARIANTS: Dict[str, Dict[str, Any]] = {
 GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "envs": list, "latent_dims": list, "variants": (list, dict), "seeds": list, "n_timesteps": (int, float),
     "hyperparams": dict, "eval_freq": int, "eval_episodes": int, "save_freq": int, "eval_target_states": str,
-    "eval_lgr_targets": int, "env_variants": dict,
+    "eval_lgr_targets": int, "env_variants": dict, "env_hyperparams": dict,
 }
 METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", *REFERENCE_KEYS)
 
@@ -172,6 +173,11 @@ def load_grid(path: pathlib.Path) -> Dict[str, Any]:
         if unknown:
             raise UserError(f"{path}: env_variants: {env_id}: {unknown!r} must be a list of the grid's variants or of "
                             f"{', '.join(VARIANTS)}")
+    for env_id, overrides in grid.get("env_hyperparams", {}).items():
+        if env_id not in grid["envs"]:
+            raise UserError(f"{path}: env_hyperparams: {env_id!r} is not one of the grid's envs {grid['envs']}")
+        if not isinstance(overrides, dict):
+            raise UserError(f"{path}: env_hyperparams: {env_id}: {overrides!r} must be a mapping of hyperparameters")
     for seed in grid["seeds"]:
         check_int(f"{path}: seeds", seed, minimum=0)
     return grid
@@ -184,7 +190,8 @@ def trials_of(grid: Dict[str, Any]) -> List[Dict[str, Any]]:
     for env_id, latent_dim, (variant, overrides), seed in (
             (env_id, latent_dim, variant, seed) for env_id in grid["envs"] for latent_dim in grid["latent_dims"]
             for variant in _variants_of(grid, env_id) for seed in grid["seeds"]):
-        hyperparams = {**grid.get("hyperparams", {}), **overrides}
+        # the grid's, then the env's, then the variant's: a variant's own setting always holds
+        hyperparams = {**grid.get("hyperparams", {}), **grid.get("env_hyperparams", {}).get(env_id, {}), **overrides}
         if latent_dim is not None:
             hyperparams["latent_dim"] = latent_dim
         size = f"_G{latent_dim}" if latent_dim is not None else ""

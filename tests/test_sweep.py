@@ -17,7 +17,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_vgcrl
 from sb3_vgcrl import VGCRLSAC
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.sweep import VARIANTS, check_trials, load_grid, trials_of
+from sb3_vgcrl.sweep import VARIANTS, check_trials, load_grid, shipped_file, trials_of
 from sb3_vgcrl.table import paper_table, variant_of
 from tests.helpers import ENV, run
 
@@ -144,6 +144,20 @@ def test_the_seeds_grid_has_its_twelve_trials_and_env_variants_are_checked(tmp_p
         load_grid(write_grid(tmp_path, env_variants={"Hopper-v5": ["learned+pher"]}))
     with pytest.raises(UserError, match=r"env_variants: WindyPointMass2D-v0: \['nope'\] must be a list"):
         load_grid(write_grid(tmp_path, env_variants={ENV: ["nope"]}))
+    with pytest.raises(UserError, match=r"env_hyperparams: 'Hopper-v5' is not one of the grid's envs"):
+        load_grid(write_grid(tmp_path, env_hyperparams={"Hopper-v5": {"train_freq": 2}}))
+    with pytest.raises(UserError, match=r"env_hyperparams: WindyPointMass2D-v0: 3 must be a mapping"):
+        load_grid(write_grid(tmp_path, env_hyperparams={ENV: 3}))
+    # the grid's hyperparams, then the env's, then the variant's
+    layered = load_grid(write_grid(tmp_path, hyperparams={"train_freq": 2, "batch_size": 64},
+                                   env_hyperparams={ENV: {"train_freq": 3, "tau": 0.01}},
+                                   variants={"v": {"tau": 0.02}}))
+    (trial,) = trials_of(layered)[:1]
+    params = trial["argv"][trial["argv"].index("-params") + 1:]
+    assert {"train_freq:3", "batch_size:64", "tau:0.02"} <= set(params) and "tau:0.01" not in params
+    table5 = trials_of(load_grid(shipped_file("table5", "grids")))
+    ant = next(t for t in table5 if t["name"] == "Ant-v4_G2_learned+pher+sn_s0")["argv"]
+    assert {"goal_indices:null", "goal_info_keys:null", "train_freq:1"} <= set(ant), "Table 5's Ant: the paper's q(z|s)"
 
 
 def test_shipped_grids_and_searches_load_by_bare_name_from_any_folder(tmp_path, monkeypatch, capsys):
@@ -169,3 +183,36 @@ def test_every_shipped_grid_passes_trains_checks():
     assert {"ant.yml", "ant_pilot.yml", "seeds_200k.yml", "table5.yml"} <= set(names)
     for name in names:
         check_trials(trials_of(load_grid(pathlib.Path(str(folder.joinpath(name))))))
+
+
+@pytest.mark.parametrize("results", ["ant_pilot", "seeds_200k", "ant"])
+def test_published_trials_are_what_their_grid_runs_today(results):
+    """A grid's variants are written against the presets; when a preset changes, every published trial must
+    still be the trial its grid file names (spelled-out settings, env_hyperparams), or rerunning it would
+    silently run something else."""
+    from sb3_vgcrl import train
+    from sb3_vgcrl.hyperparams import RunConfig
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / results
+    trials = {t["name"]: t for t in trials_of(load_grid(shipped_file(results, "grids")))}
+    published = sorted(root.glob("*/vgcrl_sac/*/*/config.yml"))
+    if results == "ant" and not published:
+        pytest.skip("no trial of the ant grid published yet")
+    assert published or results == "ant"
+    for path in published:
+        trial = trials[path.parents[3].name]
+        today = train.resolve_config(train.build_parser().parse_args(trial["argv"])).hyperparams()
+        ran = RunConfig.from_hyperparams(yaml.safe_load(path.read_text())).hyperparams()
+        assert settled(today) == settled(ran), path.parents[3].name
+
+
+def settled(hyperparams):
+    """Hyperparameters with what leaving a key out means filled in: SB3 SAC's default update ratio
+    (train_freq 1, gradient_steps 1), and a null key (goal_indices: null) dropped."""
+    import inspect
+
+    from stable_baselines3 import SAC
+
+    defaults = {name: p.default for name, p in inspect.signature(SAC.__init__).parameters.items()}
+    filled = {**{k: defaults[k] for k in ("train_freq", "gradient_steps")}, **hyperparams}
+    return {k: v for k, v in filled.items() if v is not None}

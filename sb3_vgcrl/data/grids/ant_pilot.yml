@@ -23,13 +23,13 @@ variants:
   # q's std fixed (log sigma 0 in u space), as braxlines' VGCRL
   vel_fixed_r4: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 4, gradient_steps: 1,
                  posterior: {family: gaussian, std: fixed, fixed_log_std: 0.0, mapping: mlp}}
-  # q over the torso's x-y position (the shipped preset's q) at the base's ratio
-  pos_r4: {train_freq: 4, gradient_steps: 1}
+  # q over the torso's x-y position (the preset's q before this pilot) at the base's ratio
+  pos_r4: {goal_indices: null, goal_info_keys: [x_position, y_position], train_freq: 4, gradient_steps: 1}
   # 200-step episodes (METRA's and DADS's length)
   vel_ep200_r4: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 4, gradient_steps: 1,
                  env_kwargs: {terminate_when_unhealthy: false, max_episode_steps: 200}}
-  # 1 update per env step (the shipped preset's ratio)
-  vel_r1: {goal_info_keys: null, goal_indices: [13, 14]}
+  # 1 update per env step (the preset's ratio before this pilot)
+  vel_r1: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 1, gradient_steps: 1}
   # second round (after the first six), one lever at a time from vel_r8, the best per core-hour:
   # 200-step episodes
   vel_ep200_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1,

@@ -11,6 +11,8 @@ envs: [HalfCheetah-v4, Ant-v4]
 latent_dims: [2]
 variants: [learned+pher+sn, learned+pher, fixed+pher]
 env_variants: {Ant-v4: [learned+pher+sn]}
+# the Ant-v4 preset of its day (before issue 37): q over the torso's x-y position, one update per env step
+env_hyperparams: {Ant-v4: {goal_indices: null, goal_info_keys: [x_position, y_position], train_freq: 1, gradient_steps: 1}}
 seeds: [0, 1, 2]
 n_timesteps: 200000
 eval_freq: 10000

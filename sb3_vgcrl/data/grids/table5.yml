@@ -13,3 +13,8 @@ eval_freq: 25000
 eval_episodes: 10
 eval_lgr_targets: 16
 save_freq: 50000
+# the paper's q(z|s) over the policy's observation at one update per env step (the Ant and Humanoid presets
+# differ: their q reads the torso's x-y velocity, at 1 update per 8 env steps)
+env_hyperparams:
+  Ant-v4: {goal_indices: null, goal_info_keys: null, train_freq: 1, gradient_steps: 1}
+  Humanoid-v4: {goal_indices: null, goal_info_keys: null, train_freq: 1, gradient_steps: 1}
