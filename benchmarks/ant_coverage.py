@@ -57,6 +57,8 @@ def main() -> int:
     parser.add_argument("--checkpoints", type=int, nargs="*", default=[],
                         help="also count each run's checkpoints of these steps (a run folder that still has them)")
     parser.add_argument("--out", type=pathlib.Path, required=True)
+    parser.add_argument("--plot", type=pathlib.Path, default=None,
+                        help="also draw cells and distance against env steps per run (PNG), random actions as a line")
     args = parser.parse_args()
     rows: List[Dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as logs:
@@ -80,7 +82,37 @@ def main() -> int:
     with atomic_open(args.out, "w") as file:
         file.write(json.dumps({"meta": run_metadata(), "settings": {k: str(v) for k, v in vars(args).items()},
                                "results": rows}, indent=1) + "\n")
+    if args.plot is not None:
+        plot(rows, args.plot)
     return 0
+
+
+def plot(rows: List[Dict[str, Any]], out: pathlib.Path) -> None:
+    """Cells and mean distance against env steps, one line per run (named by its trial folder, two levels above
+    ``vgcrl_sac``); random actions and the untrained policy as horizontal lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    runs: Dict[str, List[Dict[str, Any]]] = {}
+    for row in rows:
+        if "num_timesteps" in row:
+            runs.setdefault(pathlib.Path(row["policy"]).parents[1].name, []).append(row)
+    for ax, key, unit in zip(axes, ("cells", "distance"), ("distinct 1 x 1 m cells", "m in 200 steps")):
+        for name, points in sorted(runs.items()):
+            points = sorted(points, key=lambda r: r["num_timesteps"])
+            ax.plot([r["num_timesteps"] for r in points], [r[key] for r in points], marker="o", label=name)
+        for row, style in zip(rows[:2], (":", "--")):
+            ax.axhline(row[key], color="0.4", linestyle=style, label=f"{row['policy']}: {row[key]:g}")
+        ax.set(xlabel="env steps", ylabel=unit, title=f"{key} of {rows[0]['trajectories']} skills")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -90,7 +90,8 @@ def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
     assert trained.returncode == 0, trained.stderr[-2000:]
     out = tmp_path / "results" / "coverage.json"
     done = subprocess.run([sys.executable, str(BENCHMARKS / "ant_coverage.py"), str(tmp_path / "vgcrl_sac" / "Ant-v4_1"),
-                           "--trajectories", "3", "--steps", "20", "--checkpoints", "20", "--out", str(out)],
+                           "--trajectories", "3", "--steps", "20", "--checkpoints", "20", "--out", str(out),
+                           "--plot", str(tmp_path / "coverage.png")],
                           capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     written = json.loads(out.read_text())
@@ -99,6 +100,7 @@ def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
     assert checkpoint["policy"] == final["policy"] and final["policy"].endswith("Ant-v4_1")
     assert (checkpoint["checkpoint"], checkpoint["num_timesteps"], final["num_timesteps"]) == (20, 20, 40)
     assert "checkpoint" not in final
+    assert (tmp_path / "coverage.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for row in written["results"]:
         # 20 steps from a reset near the origin move the torso well under a metre: only the 4 unit cells about it
         assert (row["trajectories"], row["steps"]) == (3, 20) and 1 <= row["cells"] <= 4
