@@ -98,8 +98,8 @@ def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(t
 
     table = run("sb3_vgcrl.table", str(published), "-o", str(tmp_path / "t5"))
     lines = [line for line in table.stdout.splitlines() if line.startswith("| 2 | learned+pher")]
-    assert len(lines) == 2 and all(f"| {ENV} | 1 | {BUDGET} |" in line for line in lines)
-    assert (tmp_path / "t5.md").is_file() and (tmp_path / "t5.csv").read_text().startswith("G,variant,env,n_runs")
+    assert len(lines) == 2 and all(f"| {ENV} | observation[0, 1] | 1 | {BUDGET} |" in line for line in lines)
+    assert (tmp_path / "t5.md").is_file() and (tmp_path / "t5.csv").read_text().startswith("G,variant,env,q_reads,n_runs")
     assert "| F IQM [95% CI] |" in table.stdout, "IQM beside mean +- std (one seed a cell here: no interval)"
     rows = list(csv.DictReader((tmp_path / "t5.csv").open()))
     assert all(float(r["F_iqm"]) == pytest.approx(float(r["F_mean"])) and r["F_ci_low"] == "nan" for r in rows)
