@@ -33,7 +33,7 @@ from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
 from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
 from sb3_vgcrl.priors import spread_latents  # noqa: E402
-from sb3_vgcrl.runs import load_run  # noqa: E402
+from sb3_vgcrl.runs import RunNotFound, load_run  # noqa: E402
 
 ENV = "Ant-v4"
 
@@ -55,7 +55,7 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--checkpoints", type=int, nargs="*", default=[],
-                        help="also count each run's checkpoints of these steps (a run folder that still has them)")
+                        help="also count each run's checkpoints of these steps (those it has; the others are skipped)")
     parser.add_argument("--out", type=pathlib.Path, required=True)
     parser.add_argument("--plot", type=pathlib.Path, default=None,
                         help="also draw cells and distance against env steps per run (PNG), random actions as a line")
@@ -72,7 +72,11 @@ def main() -> int:
                                                                     args.steps, args.seed)})
     for folder in args.runs:
         for checkpoint in [*args.checkpoints, None]:
-            trained = load_run_folder(folder, checkpoint)
+            try:
+                trained = load_run_folder(folder, checkpoint)
+            except RunNotFound as error:  # a run that did not save this checkpoint (one continued from another)
+                print(f"ant_coverage: {folder}: no checkpoint of {checkpoint} steps, skipped ({error})", file=sys.stderr)
+                continue
             rows.append({"policy": str(folder), "num_timesteps": int(trained.model.num_timesteps),
                          **({} if checkpoint is None else {"checkpoint": checkpoint}),
                          **count(trained, trained.policy(), args.trajectories, args.steps, args.seed)})
