@@ -5,7 +5,7 @@ env step, q's std) and its cost (env steps, wall time on one core, cells per cor
 
     python benchmarks/ant_table.py benchmarks/results/ant_pilot --coverage benchmarks/results/ant_pilot/ant_coverage.json
 
-Writes ``DIR/table.md`` and ``DIR/table.csv`` (atomically). Wall time is the monitor file's clock at the last
+Writes ``DIR/table.md`` and ``DIR/table.csv`` (atomically; ``-o OUT``: ``OUT.md``, ``OUT.csv``). Wall time is the monitor file's clock at the last
 episode (``t``: training and evaluations, as the trial ran, beside whatever else the machine ran).
 """
 
@@ -73,11 +73,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("root", type=pathlib.Path, help="a grid's --publish folder")
     parser.add_argument("--coverage", type=pathlib.Path, default=None, help="ant_coverage.py's JSON over its runs")
+    parser.add_argument("-o", "--out", type=pathlib.Path, default=None,
+                        help="write OUT.md and OUT.csv (default: DIR/table, beside the grid's trials)")
     args = parser.parse_args()
+    out = args.root / "table" if args.out is None else args.out
     coverage: Dict[str, Dict[str, Any]] = {}
     references: List[Dict[str, Any]] = []
     if args.coverage is not None and args.coverage.is_file():
         for row in json.loads(args.coverage.read_text())["results"]:
+            if "checkpoint" in row:
+                continue  # a run's earlier checkpoint: the table is of final models
             if "num_timesteps" in row:
                 coverage[row["policy"]] = row
             else:
@@ -95,9 +100,9 @@ def main() -> int:
     for ref in references:
         text.write(f"\n{ref['policy']}: {ref['cells']} cells, {ref.get('distance', '-')} m "
                    f"({ref['trajectories']} trajectories of {ref['steps']} steps)")
-    with atomic_open(args.root / "table.md", "w") as file:
+    with atomic_open(out.with_name(out.name + ".md"), "w") as file:
         file.write(text.getvalue().rstrip("\n") + "\n")
-    with atomic_open(args.root / "table.csv", "w") as file:
+    with atomic_open(out.with_name(out.name + ".csv"), "w") as file:
         table.to_csv(file, index=False, quoting=csv.QUOTE_MINIMAL)
     print(text.getvalue())
     return 0
