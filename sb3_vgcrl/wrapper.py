@@ -184,7 +184,8 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     f"goal_info_keys: {key!r} is not in the env's {'reset ' if at_reset else ''}info "
                     f"(keys: {sorted(info)})"
                 )
-        return np.concatenate(parts + [np.asarray(values, dtype=np.float32)])
+        info_part = np.asarray(values, dtype=np.float32)
+        return np.concatenate(parts + [info_part]) if parts else info_part
 
     def _policy_observation(self, obs: Any) -> np.ndarray:
         """What the policy sees of the env's observation: all of a Box env's; a GoalEnv's ``observation``

@@ -1,6 +1,7 @@
 """IQM and its stratified-bootstrap interval over seeds (issue 23, item 3): equal to rliable's own call; the curves
 over seeds drawn from them."""
 
+import csv
 import pathlib
 import warnings
 
@@ -113,7 +114,8 @@ def test_table_tells_cells_apart_by_what_q_reads_and_draws_the_references(tmp_pa
     assert " | 2 | 200000 | " in rows["observation[13, 14]"] and " | 1 | 200000 | " in rows["info[x_position, y_position]"]
     assert sorted(out.name for _, out in figures) == ["t_Ant-v4_G2_learned+pher+sn_info-x-position--y-position.png",
                                                       "t_Ant-v4_G2_learned+pher+sn_observation-13--14.png"]
-    csv_rows = {row["q_reads"]: row for row in __import__("csv").DictReader(open(tmp_path / "t.csv"))}
+    with open(tmp_path / "t.csv") as file:
+        csv_rows = {row["q_reads"]: row for row in csv.DictReader(file)}
     for fig, out in figures:
         goal = "observation[13, 14]" if "observation" in out.name else "info[x_position, y_position]"
         f_panel, lgr_panel = fig.axes

@@ -196,9 +196,7 @@ def test_published_trials_are_what_their_grid_runs_today(results):
     root = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / results
     trials = {t["name"]: t for t in trials_of(load_grid(shipped_file(results, "grids")))}
     published = sorted(root.glob("*/vgcrl_sac/*/*/config.yml"))
-    if results == "ant" and not published:
-        pytest.skip("no trial of the ant grid published yet")
-    assert published or results == "ant"
+    assert published
     for path in published:
         trial = trials[path.parents[3].name]
         today = train.resolve_config(train.build_parser().parse_args(trial["argv"])).hyperparams()
