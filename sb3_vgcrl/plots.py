@@ -109,7 +109,8 @@ def _gap_markers(values: np.ndarray) -> Dict[str, Any]:
 
 def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, metrics: Sequence[str] = ("F",),
                        title: str = "", aggregate: str = "mean",
-                       references: Optional[Mapping[str, Mapping[str, float]]] = None) -> pathlib.Path:
+                       references: Optional[Mapping[str, Mapping[str, float]]] = None,
+                       reference_curves: Optional[Mapping[str, Mapping[str, str]]] = None) -> pathlib.Path:
     """One panel per metric; per group, against env steps, the mean over its runs (seeds) and, with
     several, a band of +- one standard deviation (``aggregate="mean"``), or their IQM and its 95 %
     stratified-bootstrap interval (``"iqm"``). The F panel has a dashed ``log K`` line for groups with a
@@ -117,6 +118,8 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
 
     :param references: per metric, ``{label: value}``: a grey horizontal line each (the paper's value, the
         zero-action policy's score), in the legend.
+    :param reference_curves: per metric, ``{label: evaluations.npz key}``: a grey dashed curve each, the mean
+        over all the groups' runs at each evaluation (the zero-action policy's LGR(z), which moves with q).
 
     :raises ValueError: when no run has evaluations of any requested metric.
     """
@@ -154,6 +157,14 @@ def plot_metric_curves(groups: Mapping[str, Sequence[PathLike]], out: PathLike, 
                 if config.get("prior") == "categorical":
                     ax.axhline(np.log(config["latent_dim"]), color=line.get_color(), linestyle="--", linewidth=1,
                                label=f"log K = {np.log(config['latent_dim']):.2f}")
+        every_run = [pathlib.Path(r) for runs in groups.values() for r in runs]
+        for (label, key), style in zip((reference_curves or {}).get(metric, {}).items(), ("--", (0, (5, 1, 1, 1)))):
+            steps, values = _group_evaluations(every_run, key)
+            if steps is not None:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    ax.plot(steps, np.nanmean(values, axis=0), color="0.4", linestyle=style, linewidth=1.2,
+                            label=f"{label} (each evaluation)")
         for (label, value), style in zip((references or {}).get(metric, {}).items(), (":", "-.", "--")):
             ax.axhline(value, color="0.4", linestyle=style, linewidth=1.2, label=f"{label}: {value:.3f}")
         ax.set(ylabel=f"{metric}" + (" (nats per step)" if metric == "F" else ""), title=metric)

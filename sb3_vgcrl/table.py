@@ -15,7 +15,8 @@ The last two columns are the target-state set's reference scores on the same tar
 cell's runs): LGR_v(s) and LGR(z) of a zero-action policy and of the set's expert (LGR(z) through each
 run's own q), so that a cell reads against standing still and against the expert.
 Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``),
-with the paper's value and the zero-action policy's score as horizontal lines.
+with the paper's value as a horizontal line and the zero-action policy's LGR(z) as a dashed curve (it
+is scored through q, so it moves as q trains).
 """
 
 import argparse
@@ -170,15 +171,17 @@ def markdown(rows: List[Dict[str, object]]) -> str:
 
 
 def reference_lines(row: Dict[str, object]) -> Dict[str, Dict[str, float]]:
-    """A summary row's references for its curves: metric -> {label: value}; the paper's value (at 1M steps)
-    and the zero-action policy's LGR score, where known."""
+    """A summary row's references for its curves: metric -> {label: value}; the paper's value (at 1M steps),
+    where known. The zero-action score is a curve (:data:`REFERENCE_CURVES`): LGR(z)'s moves with q."""
     lines: Dict[str, Dict[str, float]] = {}
     for metric in ("F", "LGR_z"):
-        refs = {"paper (1M steps)": float(row[f"paper_{metric}"])}  # type: ignore[arg-type]
-        if f"{metric}_zero" in row:
-            refs["zero-action"] = float(row[f"{metric}_zero"])  # type: ignore[arg-type]
-        lines[metric] = {label: value for label, value in refs.items() if np.isfinite(value)}
+        value = float(row[f"paper_{metric}"])  # type: ignore[arg-type]
+        lines[metric] = {"paper (1M steps)": value} if np.isfinite(value) else {}
     return lines
+
+
+#: the curves' per-evaluation references: metric -> {label: evaluations.npz key}
+REFERENCE_CURVES = {"LGR_z": {"zero-action": "LGR_z_zero"}}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -212,7 +215,7 @@ def table(argv: Optional[List[str]] = None) -> int:
                 png = out.with_name(f"{out.name}_{env_id}_G{latent_dim}_{variant}{suffix}.png")
                 plot_metric_curves({variant: [r.folder for r in members]}, png, ("F", "LGR_z"),
                                    title=f"{env_id} |G|={latent_dim} {variant}, q reads {goal}",
-                                   references=reference_lines(row))
+                                   references=reference_lines(row), reference_curves=REFERENCE_CURVES)
                 print(f"curves: {png}")
     return 0
 

@@ -120,8 +120,14 @@ def test_table_tells_cells_apart_by_what_q_reads_and_draws_the_references(tmp_pa
         goal = "observation[13, 14]" if "observation" in out.name else "info[x_position, y_position]"
         f_panel, lgr_panel = fig.axes
         lines = {line.get_label(): line.get_ydata()[0] for ax in (f_panel, lgr_panel) for line in ax.get_lines()
-                 if line.get_label().startswith(("paper", "zero-action"))}
-        zero = float(csv_rows[goal]["LGR_z_zero"])
-        assert lines == {"paper (1M steps): 2.352": 2.352, "paper (1M steps): 0.023": 0.023,
-                         f"zero-action: {zero:.3f}": pytest.approx(zero)}
+                 if line.get_label().startswith("paper")}
+        assert lines == {"paper (1M steps): 2.352": 2.352, "paper (1M steps): 0.023": 0.023}
         assert [t.get_text() for t in f_panel.get_legend().get_texts()][-1] == "paper (1M steps): 2.352"
+        # the zero-action score moves with q: a curve, each evaluation's mean over the cell's runs
+        (zero,) = [line for line in lgr_panel.get_lines() if line.get_label() == "zero-action (each evaluation)"]
+        members = [run for run in runs if ("pos" in run) == ("info" in goal)]
+        expected = np.mean([np.load(pathlib.Path(run) / "vgcrl_sac" / "Ant-v4_1" / "evaluations.npz")["LGR_z_zero"]
+                            for run in members], axis=0)
+        assert zero.get_xdata()[-1] == 200_000 and np.allclose(zero.get_ydata(), expected)
+        assert zero.get_ydata()[-1] == pytest.approx(float(csv_rows[goal]["LGR_z_zero"]))
+        assert np.ptp(zero.get_ydata()) > 0.05  # not a constant: why it is a curve
