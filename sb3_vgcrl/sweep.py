@@ -36,7 +36,8 @@ of its run folder (``DIR/<trial>/vgcrl_sac/<Env>_1``: the final model without re
 ``evaluations.npz``, monitor files, ``<Env>/`` with args and config), enough for ``table DIR``, ``plot`` and
 ``enjoy``/``evaluate``, and its training logs (``DIR/<trial>/tensorboard``: every trial runs with ``-tb``,
 ``tensorboard --logdir DIR`` shows them all). A trial published there counts as finished and is not run again, so a grid whose log
-folder is lost (a fresh machine) but whose ``DIR`` is committed continues with the trials that are not.
+folder is lost (a fresh machine) but whose ``DIR`` is committed continues with the trials that are not; a
+trial that another sweep publishes there while this one waits is not run either.
 """
 
 import argparse
@@ -256,6 +257,11 @@ def finished_steps(run: pathlib.Path, env_id: str) -> int:
         return 0
 
 
+def is_published(publish_root: pathlib.Path, trial: Dict[str, Any], n_timesteps: int) -> bool:
+    """Whether ``publish_root`` holds the trial's final model of ``n_timesteps`` env steps (or more)."""
+    return finished_steps(run_folder_of(publish_root, trial), trial["env"]) >= n_timesteps
+
+
 def publish_trial(log_root: pathlib.Path, publish_root: pathlib.Path, trial: Dict[str, Any],
                   n_timesteps: int) -> bool:
     """Copy a finished trial (see ``--publish``) unless it is published already. Each file appears
@@ -264,7 +270,7 @@ def publish_trial(log_root: pathlib.Path, publish_root: pathlib.Path, trial: Dic
 
     :return: whether the trial is published now."""
     target = run_folder_of(publish_root, trial)
-    if finished_steps(target, trial["env"]) >= n_timesteps:
+    if is_published(publish_root, trial, n_timesteps):
         return True
     run = run_folder_of(log_root, trial)
     if finished_steps(run, trial["env"]) < n_timesteps:
@@ -315,6 +321,12 @@ def run_trial(config: Dict[str, Any]) -> None:
     run = run_folder_of(log_root, trial)
     publish_root = pathlib.Path(config["publish_root"]) if config.get("publish_root") else None
     folder = trial_folder_of(log_root, trial)
+    if publish_root is not None and is_published(publish_root, trial, config["n_timesteps"]):
+        # published since this sweep started (by another driver): its results stand, it does not run again
+        rows = evaluation_rows(run_folder_of(publish_root, trial))
+        for row in rows or [{"timesteps": 0}]:
+            tune.report({**row, "trial": trial["name"]})
+        return
     if (run / trial["env"] / "args.yml").is_file():
         argv = ["--resume", str(run), "--verbose", "0"]
     else:
@@ -426,7 +438,8 @@ def sweep(argv: Optional[List[str]] = None) -> int:
         n_errors = tuner.fit().num_errors
     summary, n_finished = [], 0
     for trial in trials:
-        run = run_folder_of(publish_root if trial["name"] in published else log_root, trial)  # type: ignore[arg-type]
+        published_now = publish_root is not None and is_published(publish_root, trial, grid["n_timesteps"])
+        run = run_folder_of(publish_root if published_now else log_root, trial)  # type: ignore[arg-type]
         rows = evaluation_rows(run)
         steps = finished_steps(run, trial["env"])
         n_finished += steps >= grid["n_timesteps"]

@@ -214,3 +214,29 @@ def settled(hyperparams):
     defaults = {name: p.default for name, p in inspect.signature(SAC.__init__).parameters.items()}
     filled = {**{k: defaults[k] for k in ("train_freq", "gradient_steps")}, **hyperparams}
     return {k: v for k, v in filled.items() if v is not None}
+
+
+def test_a_trial_published_after_the_sweep_started_does_not_run_again(tmp_path, monkeypatch):
+    """Two drivers on one publish folder: a trial the other published meanwhile reports the published
+    evaluations and starts no training (it would take its core for 20-90 minutes)."""
+    from sb3_vgcrl import sweep
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "ant_pilot"
+    (trial,) = [t for t in trials_of(load_grid(shipped_file("ant_pilot", "grids"))) if t["name"] == "Ant-v4_G2_vel_r8_s0"]
+    reports = []
+    monkeypatch.setattr(sweep.tune, "report", reports.append)
+    config = {"trial": trial, "log_root": str(tmp_path), "publish_root": str(root), "n_timesteps": 200_000,
+              "poll_s": 0.1, "cpus_per_trial": 1}
+    sweep.run_trial(config)
+    assert not list(tmp_path.iterdir()), "no train.log, no run folder"
+    published = np.load(root / trial["name"] / "vgcrl_sac" / "Ant-v4_1" / "evaluations.npz")
+    assert [r["timesteps"] for r in reports] == list(published["timesteps"])
+    assert [r["trial"] for r in reports] == [trial["name"]] * len(published["timesteps"])
+
+    def would_train(*args, **kwargs):
+        raise RuntimeError("would train")
+
+    monkeypatch.setattr(sweep.subprocess, "Popen", would_train)
+    with pytest.raises(RuntimeError, match="would train"):  # published at a smaller budget than asked: it trains
+        sweep.run_trial({**config, "n_timesteps": 300_000})
+    assert (tmp_path / trial["name"] / "train.log").is_file()
