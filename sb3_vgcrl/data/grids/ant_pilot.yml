@@ -39,3 +39,10 @@ variants:
   # q's input scaled x5, as braxlines' VGCRL (posterior.input_scale)
   vel_x5_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1,
               posterior: {family: gaussian, std: learned, mapping: mlp, input_scale: 5.0}}
+  # third round (fourteenth session), q's mean mapping, from vel_r8: the paper's GCRL special cases on the
+  # velocity, identity mapping mu(g) = g (each z asks for a torso velocity atanh(z) in m/s); with the std
+  # fixed (log sigma 0: q has no parameters, as GCRL) and learned (adaptive-variance GCRL)
+  vel_id_fixed_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1,
+                    posterior: {family: gaussian, std: fixed, fixed_log_std: 0.0, mapping: identity}}
+  vel_id_r8: {goal_info_keys: null, goal_indices: [13, 14], train_freq: 8, gradient_steps: 1,
+              posterior: {family: gaussian, std: learned, mapping: identity}}
