@@ -1,7 +1,7 @@
 """The Ant tables of issue 37: one row per published trial of a grid (``sweep --publish DIR``), with what its
 evaluations say at the last one (F, LGR(z), LGR_v(s) against their zero-action scores), what
 ``ant_coverage.py`` counts (cells and distance per skill), its settings (what q reads, episode length, updates per
-env step, q's std) and its cost (env steps, wall time on one core, cells per core-hour).
+env step, q's std and mean mapping) and its cost (env steps, wall time on one core, cells per core-hour).
 
     python benchmarks/ant_table.py benchmarks/results/ant_pilot --coverage benchmarks/results/ant_pilot/ant_coverage.json
 
@@ -25,7 +25,7 @@ from stable_baselines3.common.monitor import load_results
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.table import goal_of
 
-COLUMNS = ("trial", "q reads", "episode steps", "updates per env step", "q std", "F", "LGR(z)", "LGR(z) zero-action",
+COLUMNS = ("trial", "q reads", "episode steps", "updates per env step", "q std", "q mean", "F", "LGR(z)", "LGR(z) zero-action",
            "LGR_v(s)", "LGR_v(s) zero-action", "cells", "distance (m)", "env steps", "wall (h)", "cells per core-hour")
 
 
@@ -63,6 +63,7 @@ def row_of(evaluations: pathlib.Path, root: pathlib.Path, coverage: Dict[str, Di
     return {"trial": trial, "q reads": q_reads(config),
             "episode steps": config.get("env_kwargs", {}).get("max_episode_steps", 1000),
             "updates per env step": updates_per_step(config), "q std": std,
+            "q mean": posterior.get("mapping", "mlp") if isinstance(posterior, dict) else "mlp",
             "F": last.get("F"), "LGR(z)": last.get("LGR_z"), "LGR(z) zero-action": last.get("LGR_z_zero"),
             "LGR_v(s)": last.get("LGR_v"), "LGR_v(s) zero-action": last.get("LGR_v_zero"),
             "cells": cells, "distance (m)": counted.get("distance"), "env steps": int(data["timesteps"][-1]),
