@@ -93,11 +93,8 @@ def main() -> int:
 
 def plot(rows: List[Dict[str, Any]], out: pathlib.Path) -> None:
     """Cells and mean distance against env steps, one line per run (named by its trial folder, two levels above
-    ``vgcrl_sac``); random actions and the untrained policy as horizontal lines."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    ``vgcrl_sac``); random actions and the untrained policy as horizontal lines. Written atomically."""
+    from sb3_vgcrl.plots import _save, _steps_axis, plt  # the package's PNG writer and step axis, on Agg
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     runs: Dict[str, List[Dict[str, Any]]] = {}
@@ -110,13 +107,11 @@ def plot(rows: List[Dict[str, Any]], out: pathlib.Path) -> None:
             ax.plot([r["num_timesteps"] for r in points], [r[key] for r in points], marker="o", label=name)
         for row, style in zip(rows[:2], (":", "--")):
             ax.axhline(row[key], color="0.4", linestyle=style, label=f"{row['policy']}: {row[key]:g}")
-        ax.set(xlabel="env steps", ylabel=unit, title=f"{key} of {rows[0]['trajectories']} skills")
+        ax.set(ylabel=unit, title=f"{key} of {rows[0]['trajectories']} skills")
+        _steps_axis(ax)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    _save(fig, out)
 
 
 if __name__ == "__main__":

@@ -125,7 +125,7 @@ def test_table_tells_cells_apart_by_what_q_reads_and_draws_the_references(tmp_pa
         assert [t.get_text() for t in f_panel.get_legend().get_texts()][-1] == "paper (1M steps): 2.352"
         # the zero-action score moves with q: a curve, each evaluation's mean over the cell's runs
         (zero,) = [line for line in lgr_panel.get_lines() if line.get_label() == "zero-action (each evaluation)"]
-        members = [run for run in runs if ("pos" in run) == ("info" in goal)]
+        members = [run for run in runs if ("_pos_" in pathlib.Path(run).name) == ("info" in goal)]
         expected = np.mean([np.load(pathlib.Path(run) / "vgcrl_sac" / "Ant-v4_1" / "evaluations.npz")["LGR_z_zero"]
                             for run in members], axis=0)
         assert zero.get_xdata()[-1] == 200_000 and np.allclose(zero.get_ydata(), expected)
