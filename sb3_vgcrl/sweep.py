@@ -19,6 +19,8 @@ paper's full grid, and ``halfcheetah_small.yml``, which fits 2 CPU cores)::
     eval_freq: 10000
     eval_episodes: 10
     save_freq: 10000               # checkpoints with their replay buffers: what a stopped grid continues from
+    cells: [{env: Ant-v4, latent_dim: 5, seed: 0}]   # optional: these env x |G| x seed cells, in this order,
+                                   # instead of the product of envs, latent_dims and seeds (each with every variant)
 
 Each trial is an ordinary ``train`` run in its own rl-zoo log folder, ``<-f>/<grid>/<trial>/vgcrl_sac/<Env>_1``,
 named by its settings (``HalfCheetah-v4_G2_learned+pher+sn_s0``), run as a subprocess (it dies with its
@@ -98,8 +100,9 @@ VARIANTS: Dict[str, Dict[str, Any]] = {
 GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "envs": list, "latent_dims": list, "variants": (list, dict), "seeds": list, "n_timesteps": (int, float),
     "hyperparams": dict, "eval_freq": int, "eval_episodes": int, "save_freq": int, "eval_target_states": str,
-    "eval_lgr_targets": int, "env_variants": dict, "env_hyperparams": dict,
+    "eval_lgr_targets": int, "env_variants": dict, "env_hyperparams": dict, "cells": list,
 }
+CELL_KEYS = ("env", "latent_dim", "seed")
 METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", *REFERENCE_KEYS)
 
 
@@ -154,8 +157,20 @@ def load_grid(path: pathlib.Path) -> Dict[str, Any]:
 
     :raises UserError: naming the file, the key, the value and what is allowed.
     """
-    grid = read_checked_yaml(path, "grid", GRID_KEYS, ("envs", "seeds", "n_timesteps"))
+    grid = read_checked_yaml(path, "grid", GRID_KEYS, ("n_timesteps",) if "cells" in _peek(path) else
+                             ("envs", "seeds", "n_timesteps"))
     grid.setdefault("name", path.stem)
+    if "cells" in grid:
+        for key in ("envs", "latent_dims", "seeds"):
+            if key in grid:
+                raise UserError(f"{path}: {key!r} and 'cells' exclude each other: the cells name their envs, goal "
+                                f"sizes and seeds")
+        for cell in grid["cells"]:
+            if not isinstance(cell, dict) or sorted(cell) != sorted(CELL_KEYS):
+                raise UserError(f"{path}: cells: {cell!r} must be a mapping of exactly {', '.join(CELL_KEYS)}")
+            check_int(f"{path}: cells: latent_dim", cell["latent_dim"], minimum=1)
+        grid["envs"] = list(dict.fromkeys(cell["env"] for cell in grid["cells"]))
+        grid["seeds"] = [cell["seed"] for cell in grid["cells"]]
     grid.setdefault("latent_dims", [None])
     grid.setdefault("variants", {"preset": {}})
     grid["n_timesteps"] = int(grid["n_timesteps"])
@@ -184,13 +199,27 @@ def load_grid(path: pathlib.Path) -> Dict[str, Any]:
     return grid
 
 
+def _peek(path: pathlib.Path) -> Dict[str, Any]:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return {}  # read_checked_yaml says what is wrong
+    return data if isinstance(data, dict) else {}
+
+
+def _cells_of(grid: Dict[str, Any]) -> List[Tuple[str, Optional[int], Tuple[str, Dict[str, Any]], int]]:
+    if "cells" in grid:
+        return [(cell["env"], cell["latent_dim"], variant, cell["seed"]) for cell in grid["cells"]
+                for variant in _variants_of(grid, cell["env"])]
+    return [(env_id, latent_dim, variant, seed) for env_id in grid["envs"] for latent_dim in grid["latent_dims"]
+            for variant in _variants_of(grid, env_id) for seed in grid["seeds"]]
+
+
 def trials_of(grid: Dict[str, Any]) -> List[Dict[str, Any]]:
-    """One trial per env x goal size x variant x seed (the env's own list of ``env_variants`` where it has one):
-    its name and the train command's arguments."""
+    """One trial per env x goal size x variant x seed (the env's own list of ``env_variants`` where it has one),
+    or per cell x variant in the order of ``cells``: its name and the train command's arguments."""
     trials = []
-    for env_id, latent_dim, (variant, overrides), seed in (
-            (env_id, latent_dim, variant, seed) for env_id in grid["envs"] for latent_dim in grid["latent_dims"]
-            for variant in _variants_of(grid, env_id) for seed in grid["seeds"]):
+    for env_id, latent_dim, (variant, overrides), seed in _cells_of(grid):
         # the grid's, then the env's, then the variant's: a variant's own setting always holds
         hyperparams = {**grid.get("hyperparams", {}), **grid.get("env_hyperparams", {}).get(env_id, {}), **overrides}
         if latent_dim is not None:

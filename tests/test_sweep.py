@@ -160,6 +160,26 @@ def test_the_seeds_grid_has_its_twelve_trials_and_env_variants_are_checked(tmp_p
     assert {"goal_indices:null", "goal_info_keys:null", "train_freq:1"} <= set(ant), "Table 5's Ant: the paper's q(z|s)"
 
 
+def test_a_grid_of_cells_runs_them_in_order_and_is_checked(tmp_path):
+    grid = load_grid(shipped_file("table5_beyond", "grids"))
+    names = [t["name"] for t in trials_of(grid)]
+    assert names == ["Humanoid-v4_G2_learned+pher+sn_s0", "HalfCheetah-v4_G5_learned+pher+sn_s0",
+                     "Ant-v4_G5_learned+pher+sn_s0", "HalfCheetah-v4_G10_learned+pher+sn_s0",
+                     "Ant-v4_G10_learned+pher+sn_s0", "Humanoid-v4_G2_learned+pher+sn_s1",
+                     "Humanoid-v4_G2_learned+pher+sn_s2"], "issue 45's order: Humanoid s0 and HalfCheetah G5 first"
+    table5 = {t["name"]: t["argv"] for t in trials_of(load_grid(shipped_file("table5", "grids")))}
+    for trial in trials_of(grid):
+        assert trial["argv"][trial["argv"].index("-params") + 1:] == \
+            table5[trial["name"]][table5[trial["name"]].index("-params") + 1:], "the table5 grid's settings"
+    check_trials(trials_of(grid))
+    with pytest.raises(UserError, match="'envs' and 'cells' exclude each other"):
+        load_grid(write_grid(tmp_path, cells=[{"env": ENV, "latent_dim": 2, "seed": 0}]))
+    path = tmp_path / "cells.yml"
+    path.write_text("n_timesteps: 10\ncells: [{env: X, seed: 0}]\n")
+    with pytest.raises(UserError, match="must be a mapping of exactly env, latent_dim, seed"):
+        load_grid(path)
+
+
 def test_shipped_grids_and_searches_load_by_bare_name_from_any_folder(tmp_path, monkeypatch, capsys):
     from sb3_vgcrl.sweep import main, shipped_file
 
