@@ -33,7 +33,7 @@ from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
 from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
 from sb3_vgcrl.priors import spread_latents  # noqa: E402
-from sb3_vgcrl.runs import RunNotFound, load_run  # noqa: E402
+from sb3_vgcrl.zoo.runs import RunNotFound, load_run  # noqa: E402
 
 ENV = "Ant-v4"
 
@@ -62,7 +62,7 @@ def main() -> int:
     args = parser.parse_args()
     rows: List[Dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as logs:
-        subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "1", "-f", logs, "--seed",
+        subprocess.run([sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-n", "1", "-f", logs, "--seed",
                         str(args.seed), "--eval-freq", "-1", "--verbose", "0"], check=True)
         untrained = load_run(logs, ENV, device="cpu")
         rows.append({"policy": "random actions", **count(untrained, RandomPolicy(untrained.make_env().action_space,
@@ -94,7 +94,7 @@ def main() -> int:
 def plot(rows: List[Dict[str, Any]], out: pathlib.Path) -> None:
     """Cells and mean distance against env steps, one line per run (named by its trial folder, two levels above
     ``vgcrl_sac``); random actions and the untrained policy as horizontal lines. Written atomically."""
-    from sb3_vgcrl.plots import _save, _steps_axis, plt  # the package's PNG writer and step axis, on Agg
+    from sb3_vgcrl.zoo.plots import _save, _steps_axis, plt  # the package's PNG writer and step axis, on Agg
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     runs: Dict[str, List[Dict[str, Any]]] = {}

@@ -23,7 +23,7 @@ import yaml
 from stable_baselines3.common.monitor import load_results
 
 from sb3_vgcrl.atomic import atomic_open
-from sb3_vgcrl.table import goal_of
+from sb3_vgcrl.experiments.table import goal_of
 
 COLUMNS = ("trial", "q reads", "episode steps", "updates per env step", "q std", "q mean", "F", "LGR(z)", "LGR(z) zero-action",
            "LGR_v(s)", "LGR_v(s) zero-action", "cells", "distance (m)", "env steps", "wall (h)", "cells per core-hour")

@@ -6,7 +6,7 @@
 For every evaluation of ``EVALUATIONS`` (a run's ``evaluations.npz`` or a published ``evaluations_<trial>.npz``)
 it loads the checkpoint of that step (``rl_model_<step>_steps.zip`` in the run below ``--models``; for the last
 evaluation the final model too), and recomputes LGR_v(s), LGR(z) and the set's zero-action and expert scores
-with :func:`sb3_vgcrl.metrics.lgr_metrics`, called exactly as the run's own evaluations called it (the run's
+with :func:`sb3_vgcrl.zoo.run_metrics.lgr_metrics`, called exactly as the run's own evaluations called it (the run's
 seed, ``--eval-episodes`` and ``--eval-lgr-targets`` from its ``args.yml``). F and its episodes are kept: they
 do not depend on the target states. An evaluation without a checkpoint keeps NaN in the LGR columns, so no
 number from the old set stays under the new set's name. The final model is not quite the last evaluation's:
@@ -24,9 +24,9 @@ import time
 import numpy as np
 
 from sb3_vgcrl.atomic import atomic_open
-from sb3_vgcrl.metrics import lgr_metrics
-from sb3_vgcrl.runs import RunNotFound, load_run
 from sb3_vgcrl.target_states import REFERENCE_KEYS, target_states_for
+from sb3_vgcrl.zoo.run_metrics import lgr_metrics
+from sb3_vgcrl.zoo.runs import RunNotFound, load_run
 
 #: what a target-state set changes: LGR and the set's reference scores (the keys lgr_metrics returns)
 LGR_KEYS = ("LGR_v", "LGR_z", *REFERENCE_KEYS)

@@ -32,9 +32,9 @@ def _write_keys_page() -> None:
     import pathlib
 
     from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
-    from sb3_vgcrl.hyperparams import KEYS, init_parameters
     from sb3_vgcrl.vgcrl_sac import VGCRLSAC
     from sb3_vgcrl.wrapper import LatentGoalWrapper
+    from sb3_vgcrl.zoo.hyperparams import KEYS, init_parameters
 
     classes = {"model": VGCRLSAC, "buffer": PosteriorHerReplayBuffer, "wrapper": LatentGoalWrapper}
     where = {"model": "`VGCRLSAC` / SAC argument", "buffer": "`replay_buffer_kwargs` (P-HER)",

@@ -1,14 +1,21 @@
-"""sb3-vgcrl: variational goal-conditioned RL (Choi et al., ICML 2021) for Stable-Baselines3."""
+"""sb3-vgcrl: variational goal-conditioned RL (Choi et al., ICML 2021) for Stable-Baselines3.
+
+The package is the SB3 extension (the latent-goal wrapper, priors, q, the P-HER buffer, the algorithm and its
+callbacks); ``sb3_vgcrl.zoo`` is the rl-zoo layer above it (hyperparameter files and presets, run folders, the
+commands), ``sb3_vgcrl.experiments`` the grids, searches and tables, ``sb3_vgcrl.experts`` the expert tooling.
+``import sb3_vgcrl`` loads the extension only; the preset entry points load the zoo layer on first use.
+"""
+
+import importlib
+import warnings
+from typing import Any
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback
-from sb3_vgcrl.discriminator import Discriminator, LipschitzLinear, Posterior, PosteriorConfig, intrinsic_reward
-from sb3_vgcrl.envs import WindyPointMassEnv, register_envs
-from sb3_vgcrl.lean_sac import LeanSAC
-from sb3_vgcrl.presets import make_env, preset_config
-from sb3_vgcrl.priors import Prior, StandardNormalPrior, UniformBoxPrior, UniformCategoricalPrior, make_prior
-from sb3_vgcrl.skills import SkillEnv
-from sb3_vgcrl.vgcrl_sac import VGCRLSAC, DiscriminatorTrainer
+from sb3_vgcrl.discriminator import Posterior
+from sb3_vgcrl.envs import register_envs
+from sb3_vgcrl.priors import Prior, StandardNormalPrior, UniformBoxPrior, UniformCategoricalPrior
+from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 __version__ = "0.1.0"
@@ -17,23 +24,41 @@ register_envs()
 
 __all__ = [
     "VGCRLSAC",
-    "Discriminator",
-    "DiscriminatorTrainer",
     "IntrinsicEvalCallback",
     "LatentGoalWrapper",
-    "LeanSAC",
-    "LipschitzLinear",
     "Posterior",
-    "PosteriorConfig",
     "PosteriorHerReplayBuffer",
     "Prior",
-    "SkillEnv",
     "StandardNormalPrior",
     "UniformBoxPrior",
     "UniformCategoricalPrior",
-    "WindyPointMassEnv",
-    "intrinsic_reward",
     "make_env",
-    "make_prior",
     "preset_config",
+    "preset_model",
 ]
+
+#: the preset entry points: names of the zoo layer, imported when first read
+_PRESETS = {"make_env", "preset_config", "preset_model"}
+
+#: names this package exported before 0.2 and their modules: they still import, with a DeprecationWarning
+_MOVED = {
+    "Discriminator": "sb3_vgcrl.discriminator",
+    "DiscriminatorTrainer": "sb3_vgcrl.vgcrl_sac",
+    "LeanSAC": "sb3_vgcrl.lean_sac",
+    "LipschitzLinear": "sb3_vgcrl.discriminator",
+    "PosteriorConfig": "sb3_vgcrl.discriminator",
+    "SkillEnv": "sb3_vgcrl.skills",
+    "WindyPointMassEnv": "sb3_vgcrl.envs",
+    "intrinsic_reward": "sb3_vgcrl.discriminator",
+    "make_prior": "sb3_vgcrl.priors",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _PRESETS:
+        return getattr(importlib.import_module("sb3_vgcrl.zoo.presets"), name)
+    if name in _MOVED:
+        warnings.warn(f"sb3_vgcrl.{name} is deprecated: import it from {_MOVED[name]}", DeprecationWarning,
+                      stacklevel=2)
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module 'sb3_vgcrl' has no attribute {name!r}")

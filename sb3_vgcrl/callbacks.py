@@ -30,7 +30,7 @@ class IntrinsicEvalCallback(EvalCallback):
 
     :param extra_metrics: called with the model and the evaluation's episodes
         (:class:`~sb3_vgcrl.metrics.Rollouts`) at each evaluation; its values (e.g. coverage of those
-        episodes and LGR on target rollouts, :func:`sb3_vgcrl.metrics.model_metrics`) are logged as
+        episodes and LGR on target rollouts, :func:`sb3_vgcrl.zoo.run_metrics.model_metrics`) are logged as
         ``eval/<key>`` and stored under ``<key>`` in ``evaluations.npz`` (NaN for None).
     :param position_keys: ``info`` entries of the torso position the episodes record (for coverage).
     :param eval_seed: reseed the eval env with it before every evaluation, so that each one runs the

@@ -2,7 +2,7 @@
 
 They raise :class:`ValueError` before anything long starts; the commands report a
 ``ValueError`` (:class:`UserError` is one) as one line with exit code 2
-(:func:`sb3_vgcrl.cli.exit_on_user_error`).
+(:func:`sb3_vgcrl.zoo.cli.exit_on_user_error`).
 """
 
 import importlib

@@ -28,7 +28,7 @@ class SkillEnv(gym.Env):
     :param model: the trained :class:`~sb3_vgcrl.VGCRLSAC` (not trained further here).
     :param skill_steps: env steps per skill step (k >= 1).
     :param policy: what acts on the env's raw observations: the model (default), or a run's
-        :meth:`~sb3_vgcrl.runs.TrainedRun.policy` (which normalises them when the run was trained with ``normalize``).
+        :meth:`~sb3_vgcrl.zoo.runs.TrainedRun.policy` (which normalises them when the run was trained with ``normalize``).
     :param skill_bound: the action box's half-width under the (unbounded) normal prior.
     """
 
@@ -57,7 +57,7 @@ class SkillEnv(gym.Env):
 
     @classmethod
     def from_run(cls, trained: Any, skill_steps: int = 10, **kwargs: Any) -> "SkillEnv":
-        """The skills of a run written by ``train`` (a :class:`~sb3_vgcrl.runs.TrainedRun`), its env built
+        """The skills of a run written by ``train`` (a :class:`~sb3_vgcrl.zoo.runs.TrainedRun`), its env built
         as the run's hyperparameters say."""
         return cls(trained.make_env(), trained.model, skill_steps, policy=trained.policy(), **kwargs)
 

@@ -188,7 +188,7 @@ class VGCRLSAC(LeanSAC):
 
     :param policy: as SAC (``"MultiInputPolicy"`` for the wrapper's dict observations).
     :param env: a LatentGoalWrapper env, or a VecEnv of them.
-    :param posterior: q's parameterisation: a :class:`~sb3_vgcrl.PosteriorConfig`, a dict of
+    :param posterior: q's parameterisation: a :class:`~sb3_vgcrl.discriminator.PosteriorConfig`, a dict of
         its fields (e.g. ``dict(family="gaussian", std="learned", mapping="mlp")``) or a family name.
     :param spectral_norm: Lipschitz scale c of every layer of q (0 = no spectral normalisation).
     :param disc_learning_rate: Adam learning rate of q: a number, or a schedule of the remaining progress
@@ -260,26 +260,6 @@ class VGCRLSAC(LeanSAC):
             self.prior = _prior_of(self.env)
         if _init_setup_model:
             self._setup_model()
-
-    @classmethod
-    def from_preset(cls, env_id: str, seed: Optional[int] = None, n_envs: Optional[int] = None,
-                    conf_file: Optional[str] = None, device: str = "auto", verbose: int = 0,
-                    tensorboard_log: Optional[str] = None, **overrides: Any) -> "VGCRLSAC":
-        """The model (and its env, ``model.get_env()``) that ``python -m sb3_vgcrl.train --env env_id`` builds from
-        the shipped hyperparameter file: its q, goal features, prior, P-HER and SAC settings.
-
-        >>> model = VGCRLSAC.from_preset("WindyPointMass2D-v0", seed=0, learning_starts=500)
-        >>> model.learn(1_000)
-
-        :param n_envs: envs in the DummyVecEnv (default: the preset's ``n_envs``); ``seed`` seeds them and the model.
-        :param conf_file: another hyperparameter file (``train -conf``).
-        :param overrides: hyperparameter keys over the preset's, as ``train -params key:value`` (``env_kwargs`` is
-            merged over the preset's, as ``--env-kwargs``). The budget is ``sb3_vgcrl.preset_config(env_id).n_timesteps``.
-        :raises UserError: an unknown env id, key or value, naming it (before any env is built).
-        """
-        import sb3_vgcrl.presets as presets  # on use: presets reads its keys off this class's signature
-
-        return presets.model_from_preset(env_id, seed, n_envs, conf_file, device, verbose, tensorboard_log, **overrides)
 
     def _setup_model(self) -> None:
         obs_space = self.observation_space
@@ -536,7 +516,7 @@ def _prior_of(env: VecEnv) -> Prior:
         env_id = getattr(spec, "id", None) or "ENV_ID"
         raise ValueError(f"env: VGCRLSAC needs an env wrapped in LatentGoalWrapper; wrap it: LatentGoalWrapper(gym.make("
                          f"{env_id!r}), prior=\"uniform\", latent_dim=2), or build what train --env {env_id} builds: "
-                         f"VGCRLSAC.from_preset({env_id!r})") from None
+                         f"sb3_vgcrl.preset_model({env_id!r})") from None
 
 
 def _eval_envs_of(callback: BaseCallback) -> List[VecEnv]:

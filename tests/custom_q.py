@@ -5,7 +5,8 @@ import torch as th
 from torch import nn
 from torch.distributions import Independent, Normal
 
-from sb3_vgcrl import LipschitzLinear, Posterior
+from sb3_vgcrl import Posterior
+from sb3_vgcrl.discriminator import LipschitzLinear
 
 
 class LinearGaussianQ(Posterior):

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from rliable import library, metrics
 
-from sb3_vgcrl.aggregate import BOOTSTRAP_REPS, iqm_curve_interval, iqm_interval, mean_std
-from sb3_vgcrl.plots import plot_metric_curves
+from sb3_vgcrl.zoo.aggregate import BOOTSTRAP_REPS, iqm_curve_interval, iqm_interval, mean_std
+from sb3_vgcrl.zoo.plots import plot_metric_curves
 
 
 def rliable_iqm(scores, seed):
@@ -84,7 +84,7 @@ def test_curves_say_which_runs_they_leave_out_and_why(tmp_path, capsys):
 def test_a_learning_curve_without_evaluations_says_so_in_its_panel(tmp_path, monkeypatch):
     import pandas as pd
 
-    from sb3_vgcrl import plots
+    from sb3_vgcrl.zoo import plots
 
     run = tmp_path / "run"
     run.mkdir()
@@ -102,7 +102,8 @@ def test_a_learning_curve_without_evaluations_says_so_in_its_panel(tmp_path, mon
 def test_table_tells_cells_apart_by_what_q_reads_and_draws_the_references(tmp_path, monkeypatch):
     """The Ant pilots (published) share |G|, variant and env; q's input makes their cells, and each cell's
     curves carry the paper's value and the zero-action score as lines."""
-    from sb3_vgcrl import plots, table
+    from sb3_vgcrl.experiments import table
+    from sb3_vgcrl.zoo import plots
 
     pilots = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "ant_pilot"
     runs = [str(pilots / name) for name in ("Ant-v4_G2_vel_r4_s0", "Ant-v4_G2_vel_r8_s0", "Ant-v4_G2_pos_r4_s0")]

@@ -6,8 +6,8 @@ import math
 import pytest
 import torch as th
 
-from sb3_vgcrl import Discriminator, PosteriorConfig, make_prior
-from sb3_vgcrl.discriminator import LipschitzLinear
+from sb3_vgcrl.discriminator import Discriminator, LipschitzLinear, PosteriorConfig
+from sb3_vgcrl.priors import make_prior
 
 G, DIM_G, BATCH = 3, 5, 64
 LOG_2PI = math.log(2 * math.pi)

@@ -11,6 +11,8 @@ from typing import Iterator, List, Tuple
 
 import pytest
 
+from sb3_vgcrl.zoo.cli import COMMAND_MODULES
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: what the site shows: the README (the front page), the docs pages (the manual), the results READMEs
 #: (the results page links them) and the package's docstrings (the API pages render them)
@@ -76,7 +78,7 @@ def test_the_site_shows_command_lines_of_every_command():
 @pytest.mark.parametrize("where, module, argv", COMMANDS, ids=[f"{w}:{m}:{' '.join(a)[:60]}" for w, m, a in COMMANDS])
 def test_every_command_line_shown_parses_with_its_parser(where, module, argv):
     """Flags renamed or removed, choices changed, values of the wrong type: the parser says so here."""
-    parser = importlib.import_module(f"sb3_vgcrl.{module}").build_parser()
+    parser = importlib.import_module(COMMAND_MODULES[module]).build_parser()
     errors = io.StringIO()
     try:
         with contextlib.redirect_stderr(errors), contextlib.redirect_stdout(io.StringIO()):

@@ -3,7 +3,10 @@
 import gymnasium as gym
 import pytest
 
-from sb3_vgcrl import VGCRLSAC, Discriminator, LatentGoalWrapper, PosteriorConfig, make_prior
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
+from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+from sb3_vgcrl.priors import make_prior
+from sb3_vgcrl.zoo.cli import COMMAND_MODULES
 from tests.helpers import TINY_SAC, pendulum
 
 
@@ -83,7 +86,7 @@ def test_model_on_an_unwrapped_env():
     with pytest.raises(ValueError, match="env: VGCRLSAC needs an env wrapped in LatentGoalWrapper"):
         VGCRLSAC("MlpPolicy", gym.make("Pendulum-v1"))
     wrap = r"wrap it: LatentGoalWrapper\(gym.make\('WindyPointMass2D-v0'\), prior=\"uniform\", latent_dim=2\)"
-    with pytest.raises(ValueError, match=wrap + r".*VGCRLSAC.from_preset\('WindyPointMass2D-v0'\)"):
+    with pytest.raises(ValueError, match=wrap + r".*sb3_vgcrl\.preset_model\('WindyPointMass2D-v0'\)"):
         VGCRLSAC("MultiInputPolicy", "WindyPointMass2D-v0")
 
 
@@ -112,7 +115,7 @@ def test_replay_buffer_class_must_recompute_rewards():
 def test_bad_numbers_on_the_command_line_exit_2_with_one_line_before_any_work(tmp_path, capsys, module, argv, message):
     import importlib
 
-    main = importlib.import_module(f"sb3_vgcrl.{module}").main
+    main = importlib.import_module(COMMAND_MODULES[module]).main
     folder = tmp_path / "logs"
     assert main(["--env", "WindyPointMass2D-v0", "-f", str(folder), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -125,7 +128,7 @@ def test_bad_numbers_on_the_command_line_exit_2_with_one_line_before_any_work(tm
     (["skills", "--env", "WindyPointMass2D-v0", "-o", "s.png", "--episode-steps", "-4"], "--episode-steps: must be an integer >= 1"),
 ])
 def test_bad_numbers_to_plot_skills(capsys, argv, message):
-    from sb3_vgcrl.plot import main
+    from sb3_vgcrl.zoo.plot import main
 
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -138,7 +141,7 @@ def test_bad_numbers_to_plot_skills(capsys, argv, message):
     ("--poll", "0", "--poll"),
 ])
 def test_bad_ray_flags_of_sweep_and_tune(tmp_path, capsys, flag, value, message):
-    from sb3_vgcrl import sweep, tune
+    from sb3_vgcrl.experiments import sweep, tune
 
     grid = tmp_path / "grid.yml"
     grid.write_text("envs: [WindyPointMass2D-v0]\nseeds: [0]\nn_timesteps: 300\n")
@@ -153,7 +156,7 @@ def test_bad_ray_flags_of_sweep_and_tune(tmp_path, capsys, flag, value, message)
 def test_algo_vgcrl_sac_is_accepted_and_any_other_refused(tmp_path, capsys, module):
     import importlib
 
-    command = importlib.import_module(f"sb3_vgcrl.{module}")
+    command = importlib.import_module(COMMAND_MODULES[module])
     assert command.build_parser().parse_args(["--env", "WindyPointMass2D-v0", "--algo", "vgcrl_sac"]).algo == "vgcrl_sac"
     assert command.main(["--env", "WindyPointMass2D-v0", "-f", str(tmp_path / "logs"), "--algo", "sac"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -162,7 +165,7 @@ def test_algo_vgcrl_sac_is_accepted_and_any_other_refused(tmp_path, capsys, modu
 
 
 def test_log_interval_says_what_minus_one_means(tmp_path, capsys):
-    from sb3_vgcrl.train import main
+    from sb3_vgcrl.zoo.train import main
 
     assert main(["--env", "WindyPointMass2D-v0", "-f", str(tmp_path), "--log-interval", "-2"]) == 2
     assert "--log-interval: must be an integer >= 1 (or -1: SB3's default), got -2" in capsys.readouterr().err

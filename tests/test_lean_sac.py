@@ -10,9 +10,11 @@ import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from sb3_vgcrl import VGCRLSAC, Discriminator, LeanSAC, PosteriorConfig
+from sb3_vgcrl import VGCRLSAC
+from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.priors import make_prior
-from sb3_vgcrl.runs import load_run
+from sb3_vgcrl.zoo.runs import load_run
 from tests.helpers import TINY_SAC, pendulum
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

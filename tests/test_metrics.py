@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_vgcrl import Discriminator, LatentGoalWrapper, PosteriorConfig, make_prior
+from sb3_vgcrl import LatentGoalWrapper
+from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
 from sb3_vgcrl.metrics import Rollouts, coverage, evaluate_metrics, intrinsic_objective, rollout
+from sb3_vgcrl.priors import make_prior
 
 CALM = dict(n_dims=2, wind=[0.0, 0.0])
 

@@ -1,11 +1,12 @@
-"""From Python, what ``train --env ENV`` builds: ``VGCRLSAC.from_preset`` and ``sb3_vgcrl.make_env`` (issue 39, item 2)."""
+"""From Python, what ``train --env ENV`` builds: ``sb3_vgcrl.preset_model`` and ``sb3_vgcrl.make_env`` (issue 39, item 2)."""
 
 import pytest
 import torch as th
 import yaml
 
-from sb3_vgcrl import VGCRLSAC, make_env, preset_config, train
+from sb3_vgcrl import VGCRLSAC, make_env, preset_config, preset_model
 from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.zoo import train
 
 
 @pytest.mark.slow
@@ -18,7 +19,7 @@ def test_from_preset_and_make_env_build_what_train_builds(tmp_path, env_id):
     assert preset_config(env_id, n_timesteps=1).hyperparams() == written
     assert preset_config(env_id).n_timesteps == 1_000_000 if env_id == "Ant-v4" else 15_000
 
-    model, trained = VGCRLSAC.from_preset(env_id, seed=3, device="cpu"), VGCRLSAC.load(run / f"{env_id}.zip", device="cpu")
+    model, trained = preset_model(env_id, seed=3, device="cpu"), VGCRLSAC.load(run / f"{env_id}.zip", device="cpu")
     for key in ("posterior", "spectral_norm", "learning_starts", "batch_size", "gamma", "tau", "buffer_size",
                 "disc_learning_rate", "disc_batch_size", "disc_gradient_steps", "replay_buffer_kwargs", "prior"):
         assert getattr(model, key) == getattr(trained, key), key
@@ -43,4 +44,4 @@ def test_overrides_are_hyperparameter_keys_and_bad_ones_name_themselves():
     with pytest.raises(UserError, match="overrides: unknown hyperparameter 'lerning_rate'"):
         preset_config("Ant-v4", lerning_rate=1e-3)
     with pytest.raises(UserError, match="env_id: unknown environment id 'Antt-v4'"):
-        VGCRLSAC.from_preset("Antt-v4")
+        preset_model("Antt-v4")

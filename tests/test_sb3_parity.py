@@ -12,8 +12,9 @@ from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.sac.policies import Actor, MultiInputPolicy, SACPolicy
 
-from sb3_vgcrl import VGCRLSAC, LeanSAC, optimizers
-from sb3_vgcrl.runs import load_run
+from sb3_vgcrl import VGCRLSAC, optimizers
+from sb3_vgcrl.lean_sac import LeanSAC
+from sb3_vgcrl.zoo.runs import load_run
 from tests.helpers import TINY_SAC, pendulum
 from tests.test_lean_sac import _assert_same, _train_alike
 
@@ -152,7 +153,7 @@ def test_torch_internals_that_moved_take_the_library_path(monkeypatch):
 
 
 def test_qs_learning_rate_takes_rl_zoos_linear_schedule(tmp_path):
-    from sb3_vgcrl.hyperparams import RunConfig
+    from sb3_vgcrl.zoo.hyperparams import RunConfig
 
     arguments = RunConfig.from_hyperparams({"disc_learning_rate": "lin_1e-3", **TINY_SAC}).model_arguments()
     model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **arguments)

@@ -13,11 +13,12 @@ import torch as th
 from stable_baselines3 import SAC
 
 import sb3_vgcrl
-from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper, evaluate
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.cli import COMMANDS
-from sb3_vgcrl.hyperparams import _NOT_KEYS, KEYS, RunConfig, check_ranges, entry_for, init_parameters, read_file
-from sb3_vgcrl.runs import load_run
+from sb3_vgcrl.zoo import evaluate
+from sb3_vgcrl.zoo.cli import COMMAND_MODULES, COMMANDS
+from sb3_vgcrl.zoo.hyperparams import _NOT_KEYS, KEYS, RunConfig, check_ranges, entry_for, init_parameters, read_file
+from sb3_vgcrl.zoo.runs import load_run
 
 PACKAGE = pathlib.Path(sb3_vgcrl.__file__).parent
 ROOT = PACKAGE.parent
@@ -42,9 +43,9 @@ def imports_of(path: pathlib.Path):
 
 
 #: the only modules imported inside functions, on use: each adds 0.5-1 s to the start of every command
-#: (``test_a_command_starts_without_the_slow_imports``); and sb3_vgcrl.presets in VGCRLSAC.from_preset, whose
+#: (``test_a_command_starts_without_the_slow_imports``); and sb3_vgcrl.zoo.presets in VGCRLSAC.from_preset, whose
 #: module imports the algorithm (its keys are read off VGCRLSAC's signature)
-DEFERRED = {"sb3_vgcrl.plots", "scipy.stats", "wandb", "sb3_vgcrl.presets"}
+DEFERRED = {"sb3_vgcrl.zoo.plots", "scipy.stats", "wandb", "sb3_vgcrl.zoo.presets"}
 
 
 def module_name(path: pathlib.Path) -> str:
@@ -71,6 +72,50 @@ def test_no_import_circles_between_modules():
         visit(module, [])
 
 
+#: the package's layers, lowest first, by folder: a module imports its own layer's modules and lower layers' only
+LAYERS = ("sb3_vgcrl", "sb3_vgcrl.zoo", "sb3_vgcrl.experiments", "sb3_vgcrl.experts")
+
+
+def layer_of(module: str) -> int:
+    return max(i for i, layer in enumerate(LAYERS) if module == layer or module.startswith(layer + "."))
+
+
+def is_command_entry(module: str) -> bool:
+    """``sb3_vgcrl.<command>``: what ``python -m sb3_vgcrl.<command>`` runs, the command's own module's ``main``."""
+    return module.count(".") == 1 and COMMAND_MODULES.get(module.split(".")[1]) not in (None, module)
+
+
+def test_layers_import_downward_only():
+    """The SB3 extension imports no module of the rl-zoo layer, which imports no experiment tool, which imports no
+    expert tool; the command entries import their command and nothing else of the package; the package's face
+    (``__init__``) imports the extension only (the preset entry points are read from the zoo layer on use)."""
+    graph = {module_name(p): imports_of(p)[0] for p in PACKAGE.rglob("*.py")}
+    for module, deps in sorted(graph.items()):
+        deps = {d for d in deps if d != "sb3_vgcrl"}
+        if is_command_entry(module):
+            assert deps == {COMMAND_MODULES[module.split(".")[1]]}, (module, deps)
+            continue
+        upward = sorted(d for d in deps if layer_of(d) > layer_of(module))
+        assert not upward, f"{module} imports a higher layer: {upward}"
+    entries = sorted(m for m in graph if is_command_entry(m))
+    assert entries == sorted(f"sb3_vgcrl.{c}" for c in COMMANDS if c != "experts"), entries
+
+
+def test_importing_the_package_loads_the_extension_only():
+    code = "import sys, sb3_vgcrl; print(sorted(m for m in sys.modules if m.startswith('sb3_vgcrl.')))"
+    loaded = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                       check=True).stdout.replace("'", '"'))
+    assert loaded and all(layer_of(m) == 0 and not is_command_entry(m) for m in loaded), loaded
+    assert len(sb3_vgcrl.__all__) <= 12 and all(getattr(sb3_vgcrl, name) is not None for name in sb3_vgcrl.__all__)
+    from sb3_vgcrl.zoo.presets import preset_model
+
+    assert sb3_vgcrl.preset_model is preset_model
+    with pytest.warns(DeprecationWarning, match="import it from sb3_vgcrl.discriminator"):
+        assert sb3_vgcrl.PosteriorConfig.__module__ == "sb3_vgcrl.discriminator"
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        sb3_vgcrl.nope  # noqa: B018
+
+
 def test_every_module_imports_at_module_level():
     for path in sorted(PACKAGE.rglob("*.py")):
         _, local = imports_of(path)
@@ -80,7 +125,7 @@ def test_every_module_imports_at_module_level():
 def test_a_command_starts_without_the_slow_imports():
     """train's and evaluate's start (bad input is refused in about 2.5 s here, not 7.4 s) imports neither
     matplotlib, scipy.stats, wandb nor torch._dynamo (which building any torch optimizer imports)."""
-    code = ("import sys, sb3_vgcrl.train, sb3_vgcrl.evaluate, sb3_vgcrl.enjoy; "
+    code = ("import sys, sb3_vgcrl.zoo.train, sb3_vgcrl.zoo.evaluate, sb3_vgcrl.zoo.enjoy; "
             "print(sorted(m for m in ('matplotlib', 'scipy.stats', 'wandb', 'torch._dynamo') if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "[]"
@@ -161,7 +206,7 @@ def test_rl_zoo_torch_names_in_policy_kwargs_go_through_a_fixed_table():
     import torch as th
 
     from sb3_vgcrl import VGCRLSAC
-    from sb3_vgcrl.hyperparams import RunConfig, check_ranges
+    from sb3_vgcrl.zoo.hyperparams import RunConfig, check_ranges
     from tests.helpers import pendulum
 
     config = RunConfig.from_hyperparams({"policy_kwargs": "dict(activation_fn=nn.Tanh, net_arch=dict(pi=[16], qf=[8]), "
@@ -188,7 +233,7 @@ def test_the_training_path_does_not_import_the_expert_tools():
     """train, evaluate, sweep and table read target-state sets through sb3_vgcrl.target_states; the expert's
     training and collection (sb3_vgcrl.experts) are tools apart."""
     graph = {module_name(p): imports_of(p)[0] for p in PACKAGE.rglob("*.py")}
-    for start in ("sb3_vgcrl.train", "sb3_vgcrl.evaluate", "sb3_vgcrl.sweep", "sb3_vgcrl.table"):
+    for start in ("sb3_vgcrl.zoo.train", "sb3_vgcrl.zoo.evaluate", "sb3_vgcrl.experiments.sweep", "sb3_vgcrl.experiments.table"):
         seen, todo = set(), [start]
         while todo:
             module = todo.pop()
@@ -203,7 +248,7 @@ def test_an_old_models_q_config_has_every_field_a_new_one_has():
     """A PosteriorConfig pickled before ``kwargs`` existed (logs_2cad57b) gets every later field at its default."""
     import dataclasses
 
-    from sb3_vgcrl import PosteriorConfig
+    from sb3_vgcrl.discriminator import PosteriorConfig
 
     trained = load_run(str(ROOT / "tests" / "data" / "logs_2cad57b"), "WindyPointMass2D-v0", device="cpu")
     for config in (trained.model.posterior, trained.model.discriminator.config):

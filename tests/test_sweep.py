@@ -17,8 +17,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_vgcrl
 from sb3_vgcrl import VGCRLSAC
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.sweep import VARIANTS, check_trials, load_grid, shipped_file, trials_of
-from sb3_vgcrl.table import paper_table, variant_of
+from sb3_vgcrl.experiments.sweep import VARIANTS, check_trials, load_grid, shipped_file, trials_of
+from sb3_vgcrl.experiments.table import paper_table, variant_of
 from tests.helpers import ENV, run
 
 BUDGET = 1500
@@ -35,7 +35,7 @@ def write_grid(folder, **changes):
 
 
 def sweep_command(grid, logs, *flags):
-    return [sys.executable, "-m", "sb3_vgcrl.sweep", str(grid), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5",
+    return [sys.executable, "-m", "sb3_vgcrl.experiments.sweep", str(grid), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5",
             *flags]
 
 
@@ -96,7 +96,7 @@ def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(t
     assert "2 trial(s) published in" in result.stdout and "Grid tiny: 2/2 trials finished" in result.stdout
     assert "trials on Ray" not in result.stdout and not run_folders(logs)
 
-    table = run("sb3_vgcrl.table", str(published), "-o", str(tmp_path / "t5"))
+    table = run("sb3_vgcrl.experiments.table", str(published), "-o", str(tmp_path / "t5"))
     lines = [line for line in table.stdout.splitlines() if line.startswith("| 2 | learned+pher")]
     assert len(lines) == 2 and all(f"| {ENV} | observation[0, 1] | 1 | {BUDGET} |" in line for line in lines)
     assert (tmp_path / "t5.md").is_file() and (tmp_path / "t5.csv").read_text().startswith("G,variant,env,q_reads,n_runs")
@@ -112,7 +112,7 @@ def test_grid_files_are_checked_before_ray_starts(tmp_path):
         load_grid(write_grid(tmp_path, variants=["learned+shn"]))
     with pytest.raises(UserError, match="'n_timesteps' must be int or float"):
         load_grid(write_grid(tmp_path, n_timesteps="many"))
-    result = run("sb3_vgcrl.sweep", str(write_grid(tmp_path, hyperparams={"gamma": 2})), "-f", str(tmp_path / "l"),
+    result = run("sb3_vgcrl.experiments.sweep", str(write_grid(tmp_path, hyperparams={"gamma": 2})), "-f", str(tmp_path / "l"),
                  check=False)
     assert result.returncode == 2 and "trial WindyPointMass2D-v0_learned+pher_s0: gamma: must be" in result.stderr
     assert not (tmp_path / "l").exists()
@@ -181,7 +181,7 @@ def test_a_grid_of_cells_runs_them_in_order_and_is_checked(tmp_path):
 
 
 def test_shipped_grids_and_searches_load_by_bare_name_from_any_folder(tmp_path, monkeypatch, capsys):
-    from sb3_vgcrl.sweep import main, shipped_file
+    from sb3_vgcrl.experiments.sweep import main, shipped_file
 
     monkeypatch.chdir(tmp_path)  # outside the checkout: no sb3_vgcrl/data/... here
     for name, trials in (("halfcheetah_small", 3), ("seeds_200k", 12), ("sb3_vgcrl/data/grids/seeds_200k.yml", 12)):
@@ -196,7 +196,7 @@ def test_shipped_grids_and_searches_load_by_bare_name_from_any_folder(tmp_path, 
 def test_every_shipped_grid_passes_trains_checks():
     import importlib.resources
 
-    from sb3_vgcrl.sweep import check_trials, load_grid, trials_of
+    from sb3_vgcrl.experiments.sweep import check_trials, load_grid, trials_of
 
     folder = importlib.resources.files("sb3_vgcrl.data").joinpath("grids")
     names = sorted(p.name for p in folder.iterdir() if p.name.endswith(".yml"))
@@ -210,8 +210,8 @@ def test_published_trials_are_what_their_grid_runs_today(results):
     """A grid's variants are written against the presets; when a preset changes, every published trial must
     still be the trial its grid file names (spelled-out settings, env_hyperparams), or rerunning it would
     silently run something else."""
-    from sb3_vgcrl import train
-    from sb3_vgcrl.hyperparams import RunConfig
+    from sb3_vgcrl.zoo import train
+    from sb3_vgcrl.zoo.hyperparams import RunConfig
 
     root = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / results
     trials = {t["name"]: t for t in trials_of(load_grid(shipped_file(results, "grids")))}
@@ -239,7 +239,7 @@ def settled(hyperparams):
 def test_a_trial_published_after_the_sweep_started_does_not_run_again(tmp_path, monkeypatch):
     """Two drivers on one publish folder: a trial the other published meanwhile reports the published
     evaluations and starts no training (it would take its core for 20-90 minutes)."""
-    from sb3_vgcrl import sweep
+    from sb3_vgcrl.experiments import sweep
 
     root = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "ant_pilot"
     (trial,) = [t for t in trials_of(load_grid(shipped_file("ant_pilot", "grids"))) if t["name"] == "Ant-v4_G2_vel_r8_s0"]

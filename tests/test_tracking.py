@@ -40,7 +40,7 @@ def wandb_records(path):
 def test_track_sends_config_metrics_and_files_in_offline_mode(tmp_path):
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
     result = subprocess.run(
-        [sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--seed", "2",
+        [sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--seed", "2",
          "--eval-freq", "200", "--eval-episodes", "2", "--verbose", "0", "--track", "--wandb-project-name", "vgcrl-test",
          "-tags", "tiny", "ci", *TINY], capture_output=True, text=True, timeout=300, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -74,7 +74,7 @@ def test_track_sends_config_metrics_and_files_in_offline_mode(tmp_path):
 
 
 def test_track_without_wandb_is_one_line_and_exit_2(tmp_path):
-    code = ("import sys; sys.modules['wandb'] = None; from sb3_vgcrl.train import main; "
+    code = ("import sys; sys.modules['wandb'] = None; from sb3_vgcrl.zoo.train import main; "
             f"sys.exit(main(['--env', '{ENV}', '-f', {str(tmp_path)!r}, '--track']))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2
@@ -89,7 +89,7 @@ def test_track_without_a_wandb_login_is_one_line_and_exit_2_before_any_folder(tm
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("WANDB_") and k != "NETRC"}
     env.update(HOME=str(home), PYTHONWARNINGS="ignore")
-    command = [sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "logs"), "--track", "-n", "300"]
+    command = [sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-f", str(tmp_path / "logs"), "--track", "-n", "300"]
     result = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
     assert result.returncode == 2, result.stderr[-2000:]
     lines = result.stderr.strip().splitlines()
@@ -97,10 +97,10 @@ def test_track_without_a_wandb_login_is_one_line_and_exit_2_before_any_folder(tm
     assert not (tmp_path / "logs").exists(), "refused before the run folder was made"
     (home / ".netrc").write_text("machine api.wandb.ai\n  login user\n  password " + "0" * 40 + "\n")
     (home / ".netrc").chmod(0o600)
-    found = subprocess.run([sys.executable, "-c", "from sb3_vgcrl.tracking import wandb_login_found as f; print(f())"],
+    found = subprocess.run([sys.executable, "-c", "from sb3_vgcrl.zoo.tracking import wandb_login_found as f; print(f())"],
                            capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
     assert found.stdout.strip() == "True", "the netrc entry wandb login writes is a login"
-    offline = subprocess.run([sys.executable, "-c", "from sb3_vgcrl.tracking import wandb_login_found as f; print(f())"],
+    offline = subprocess.run([sys.executable, "-c", "from sb3_vgcrl.zoo.tracking import wandb_login_found as f; print(f())"],
                              capture_output=True, text=True, timeout=120, env={**env, "WANDB_MODE": "offline",
                                                                                  "HOME": str(tmp_path)}, cwd=tmp_path)
     assert offline.stdout.strip() == "True", "offline runs need no login"

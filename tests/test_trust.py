@@ -12,7 +12,9 @@ import torch as th
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_vgcrl import VGCRLSAC, Discriminator, LatentGoalWrapper, PosteriorConfig, make_prior
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
+from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+from sb3_vgcrl.priors import make_prior
 
 TINY = dict(learning_starts=100, batch_size=64, buffer_size=5_000, policy_kwargs=dict(net_arch=[32, 32]))
 ROOT = pathlib.Path(__file__).resolve().parents[1]

@@ -11,7 +11,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
-from sb3_vgcrl import VGCRLSAC, Discriminator, PosteriorHerReplayBuffer
+from sb3_vgcrl import VGCRLSAC, PosteriorHerReplayBuffer
+from sb3_vgcrl.discriminator import Discriminator
 from tests.helpers import TINY_SAC, cheetah
 
 # A few thousand env steps with few gradient steps: behaviour, not learning.

@@ -6,7 +6,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sb3_vgcrl  # noqa: F401  (registers the ids)
-from sb3_vgcrl import LatentGoalWrapper, WindyPointMassEnv
+from sb3_vgcrl import LatentGoalWrapper
+from sb3_vgcrl.envs import WindyPointMassEnv
 
 
 @pytest.mark.parametrize("env_id, n_dims", [("WindyPointMass2D-v0", 2), ("WindyPointMass10D-v0", 10)])

@@ -18,8 +18,8 @@ from sb3_vgcrl.callbacks import SafeCheckpointCallback
 from sb3_vgcrl.envs.layouts import VelocityLayout, velocity_layout
 from sb3_vgcrl.envs.rotation import has_free_root, tilt_degrees
 from sb3_vgcrl.lean_sac import LeanSAC
-from sb3_vgcrl.runs import CHECKPOINT_PREFIX, checkpoint_step
 from sb3_vgcrl.stopping import stopping_at_a_step
+from sb3_vgcrl.zoo.runs import CHECKPOINT_PREFIX, checkpoint_step
 
 TARGET_SPEEDS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0)
 STATES_PER_TARGET = 6
@@ -321,7 +321,7 @@ def train_expert(env_id: str, n_timesteps: int, out: pathlib.Path, seed: int = 0
                  checkpoints: Optional[pathlib.Path] = None, env_kwargs: Optional[Dict[str, Any]] = None,
                  max_tilt: Optional[float] = None, penalty_beta: float = 1.0, ctrl_cost: Union[float, str] = 0.0,
                  speed_only: bool = False, refill_steps: int = REFILL_STEPS, **sac_kwargs: Any) -> Tuple[SAC, float]:
-    """SAC (:class:`~sb3_vgcrl.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
+    """SAC (:class:`~sb3_vgcrl.lean_sac.LeanSAC`, SB3's update; default hyperparameters) on the target-velocity
     task (``targets``, ``alive_bonus``, ``max_tilt``, ``penalty_beta``, ``ctrl_cost``, ``speed_only``:
     :class:`TargetVelocityWrapper`'s; ``env_kwargs`` go to
     ``gym.make``, e.g. ``terminate_when_unhealthy=False``), saved to ``out``. Resumable: a

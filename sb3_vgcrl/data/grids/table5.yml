@@ -1,7 +1,7 @@
 # The paper's Table 5 grid (Choi et al. 2021, appendix): 3 envs x 4 goal sizes x 8 variants x 3 seeds
 # = 288 runs of 1M steps. Far beyond one machine: run it on a Ray cluster,
 #   python -m sb3_vgcrl.sweep sb3_vgcrl/data/grids/table5.yml --address auto
-# and the same command again continues whatever stopped. The variants are sb3_vgcrl.sweep.VARIANTS:
+# and the same command again continues whatever stopped. The variants are sb3_vgcrl.experiments.sweep.VARIANTS:
 # q's family and std (fixed log std 0, learned, GMM with K = 8), P-HER on or off, spectral norm c = 2 or off.
 name: table5
 envs: [HalfCheetah-v4, Ant-v4, Humanoid-v4]

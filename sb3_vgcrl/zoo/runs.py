@@ -15,9 +15,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 
 from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.hyperparams import RunConfig, load_classes, parse_key_values
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
+from sb3_vgcrl.zoo.hyperparams import RunConfig, load_classes, parse_key_values
 
 ALGO = "vgcrl_sac"
 #: the eval envs of a run are seeded ``seed + EVAL_SEED_OFFSET`` (its training envs ``seed``)
@@ -264,13 +264,13 @@ def load_run_config(folder: pathlib.Path, env_id: str) -> RunConfig:
     """The hyperparameters a run was trained with (``<run>/<Env>/config.yml``)."""
     path = folder / env_id / "config.yml"
     if not path.is_file():
-        raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.train")
+        raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.zoo.train")
     return RunConfig.from_hyperparams(yaml.safe_load(path.read_text()), where=str(path))
 
 
 @dataclasses.dataclass
 class TrainedRun:
-    """A run written by ``sb3_vgcrl.train`` and its loaded model (enjoy, evaluate, plot)."""
+    """A run written by ``sb3_vgcrl.zoo.train`` and its loaded model (enjoy, evaluate, plot)."""
 
     env_id: str
     folder: pathlib.Path

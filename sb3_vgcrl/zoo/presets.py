@@ -1,8 +1,8 @@
 """What ``python -m sb3_vgcrl.train --env ENV`` builds, from Python: a preset's hyperparameters, its env and its model.
 
-    from sb3_vgcrl import VGCRLSAC, make_env, preset_config
+    from sb3_vgcrl import make_env, preset_config, preset_model
 
-    model = VGCRLSAC.from_preset("Ant-v4", seed=0)              # the model and env train --env Ant-v4 builds
+    model = preset_model("Ant-v4", seed=0)                      # the model and env train --env Ant-v4 builds
     model.learn(preset_config("Ant-v4").n_timesteps)           # the preset's budget
     env = make_env("HalfCheetah-v4", n_envs=2, latent_dim=3)   # the env alone, one hyperparameter changed
 
@@ -20,10 +20,10 @@ from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.discriminator import PosteriorConfig
-from sb3_vgcrl.hyperparams import RunConfig, check, check_ranges, close_matches, entry_for, read_file, uses_default_entry
 from sb3_vgcrl.priors import make_prior
-from sb3_vgcrl.runs import make_vec_envs, normalized
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
+from sb3_vgcrl.zoo.hyperparams import RunConfig, check, check_ranges, close_matches, entry_for, read_file, uses_default_entry
+from sb3_vgcrl.zoo.runs import make_vec_envs, normalized
 
 #: how the errors name what was passed (the command line's -params and --env otherwise)
 _FLAGS = ("overrides", "env_id")
@@ -90,7 +90,7 @@ def check_values(config: RunConfig) -> None:
 def preset_config(env_id: str, conf_file: Optional[str] = None, **overrides: Any) -> RunConfig:
     """The hyperparameters ``train --env env_id`` resolves, with ``overrides`` (see the module docstring).
 
-    :return: the checked :class:`~sb3_vgcrl.hyperparams.RunConfig`; ``.n_timesteps`` is the preset's budget and
+    :return: the checked :class:`~sb3_vgcrl.zoo.hyperparams.RunConfig`; ``.n_timesteps`` is the preset's budget and
         ``.hyperparams()`` is what ``train`` writes in the run's ``config.yml``.
     :raises UserError: an unknown env id, key or value, naming it.
     """
@@ -116,11 +116,21 @@ def make_env(env_id: str, n_envs: int = 1, seed: Optional[int] = None, conf_file
     return env_of(env_id, preset_config(env_id, conf_file, **overrides), n_envs, seed)
 
 
-def model_from_preset(env_id: str, seed: Optional[int] = None, n_envs: Optional[int] = None,
-                      conf_file: Optional[str] = None, device: str = "auto", verbose: int = 0,
-                      tensorboard_log: Optional[str] = None, **overrides: Any) -> VGCRLSAC:
-    """What :meth:`VGCRLSAC.from_preset <sb3_vgcrl.VGCRLSAC.from_preset>` returns: the model ``train --env env_id``
-    builds (its env is ``model.get_env()``)."""
+def preset_model(env_id: str, seed: Optional[int] = None, n_envs: Optional[int] = None,
+                 conf_file: Optional[str] = None, device: str = "auto", verbose: int = 0,
+                 tensorboard_log: Optional[str] = None, **overrides: Any) -> VGCRLSAC:
+    """The model (and its env, ``model.get_env()``) that ``python -m sb3_vgcrl.train --env env_id`` builds from
+    the shipped hyperparameter file: its q, goal features, prior, P-HER and SAC settings.
+
+    >>> model = preset_model("WindyPointMass2D-v0", seed=0, learning_starts=500)
+    >>> model.learn(1_000)
+
+    :param n_envs: envs in the DummyVecEnv (default: the preset's ``n_envs``); ``seed`` seeds them and the model.
+    :param conf_file: another hyperparameter file (``train -conf``).
+    :param overrides: hyperparameter keys over the preset's, as ``train -params key:value`` (``env_kwargs`` is
+        merged over the preset's, as ``--env-kwargs``). The budget is ``preset_config(env_id).n_timesteps``.
+    :raises UserError: an unknown env id, key or value, naming it (before any env is built).
+    """
     config = preset_config(env_id, conf_file, **overrides)
     env = env_of(env_id, config, n_envs, seed)
     arguments = config.model_arguments()

@@ -12,7 +12,7 @@ import sys
 from typing import Any, Callable, List, Optional
 
 from sb3_vgcrl.checks import UserError, check_int_flags
-from sb3_vgcrl.runs import ALGO, TrainedRun, checkpoint_step, load_run, run_folder
+from sb3_vgcrl.zoo.runs import ALGO, TrainedRun, checkpoint_step, load_run, run_folder
 
 #: what ``sb3-vgcrl --help`` says above the commands (the module's docstring is for readers of the code)
 CONSOLE_HELP = """Variational goal-conditioned RL (VGCRL) for Stable-Baselines3: train, watch, evaluate, plot, sweep
@@ -31,6 +31,13 @@ COMMANDS = {
     "sweep": "a grid of train runs on Ray Tune (Table 5 and smaller)",
     "tune": "a hyperparameter search on Ray Tune: Optuna samples, ASHA stops early",
     "table": "the Table 5 layout from finished runs, the paper's values beside",
+}
+
+#: each command's module (``python -m sb3_vgcrl.<command>`` runs its ``main`` through a module of that name)
+COMMAND_MODULES = {
+    **{name: f"sb3_vgcrl.zoo.{name}" for name in ("train", "enjoy", "evaluate", "plot")},
+    "experts": "sb3_vgcrl.experts",
+    **{name: f"sb3_vgcrl.experiments.{name}" for name in ("sweep", "tune", "table")},
 }
 
 
@@ -68,7 +75,7 @@ def import_gym_packages(modules: List[str]) -> None:
 
 
 def load_run_from_flags(args: argparse.Namespace) -> TrainedRun:
-    """The :class:`~sb3_vgcrl.runs.TrainedRun` that :func:`add_run_flags`' flags name."""
+    """The :class:`~sb3_vgcrl.zoo.runs.TrainedRun` that :func:`add_run_flags`' flags name."""
     import_gym_packages(args.gym_packages)
     checkpoint = args.load_checkpoint
     if args.load_last_checkpoint:
@@ -121,7 +128,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             sub.add_parser(name, help=text, add_help=False)
         parser.parse_args(argv[:1])  # prints usage and exits 2 for a missing or unknown command
         return 2
-    return importlib.import_module(f"sb3_vgcrl.{argv[0]}").main(argv[1:])
+    return importlib.import_module(COMMAND_MODULES[argv[0]]).main(argv[1:])
 
 
 if __name__ == "__main__":

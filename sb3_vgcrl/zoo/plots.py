@@ -11,8 +11,8 @@ import yaml
 from stable_baselines3.common.monitor import LoadMonitorResultsError
 from stable_baselines3.common.results_plotter import load_results
 
-from sb3_vgcrl.aggregate import iqm_curve_interval
 from sb3_vgcrl.atomic import atomic_open
+from sb3_vgcrl.zoo.aggregate import iqm_curve_interval
 
 matplotlib.use("Agg")  # files only, no screen; before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
