@@ -7,26 +7,32 @@ from typing import Any, Dict, NamedTuple, Optional, Tuple, Union
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_vgcrl.checks import check_choice, check_int
-from sb3_vgcrl.discriminator import Posterior, intrinsic_reward, repeat_rows
+from sb3_vgcrl.discriminator import Posterior, intrinsic_reward
 from sb3_vgcrl.priors import Prior
 
 RELABEL_LATENTS = ("sample", "mode")
 
 
-class RealPairs(NamedTuple):
-    """What q's step needs of a sampled batch: its REAL latents (never the relabelled ones) and, when q
-    trains on the batch, ``log q(z | g')`` of those real pairs with autograd."""
+class PosteriorReplayBufferSamples(NamedTuple):
+    """A P-HER batch: SB3's ``DictReplayBufferSamples`` fields, and what q's step reads of the same rows."""
 
-    #: the stored z of every row, ``(batch, G)``
+    observations: Dict[str, th.Tensor]
+    actions: th.Tensor
+    next_observations: Dict[str, th.Tensor]
+    dones: th.Tensor
+    #: ``log q(z | g') - log p(z)`` of every row's z (relabelled or real) under q as it was sampled, ``(batch, 1)``
+    rewards: th.Tensor
+    #: the stored z of every row, ``(batch, G)``: q trains on these, never on the relabelled ones
     latents: th.Tensor
-    #: ``log q(z | g')`` of the real pairs, ``(batch,)``, with autograd; ``None`` unless asked for
-    log_q: Optional[th.Tensor]
+    #: the goal features g' each row reached, raw (q's input, whatever VecNormalize does), ``(batch, goal_dim)``
+    next_goals: th.Tensor
+    #: SB3's n-step discounts (``n_steps`` is 1 here)
+    discounts: Optional[th.Tensor] = None
 
 
 class PosteriorHerReplayBuffer(HerReplayBuffer):
@@ -85,8 +91,6 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             self.her_ratio = 0.0
         self.discriminator: Optional[Posterior] = None
         self.prior: Optional[Prior] = None
-        #: mean reward of the last sampled batch (a 0-d tensor; read it when logging)
-        self.last_reward_mean: Optional[th.Tensor] = None
         #: the model's ``num_timesteps`` when this buffer was last saved (pairs a buffer with its checkpoint)
         self.saved_at_timestep: Optional[int] = None
 
@@ -173,21 +177,13 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             return self.discriminator.mode_from(hindsight_params)
         return self.discriminator.sample_from(hindsight_params)
 
-    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
-        """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled (pure data: no network is trained).
+    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> PosteriorReplayBufferSamples:  # type: ignore[override]
+        """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled, scored with q as it is now.
 
-        :return: SB3's ``DictReplayBufferSamples``; ``rewards`` ``(batch, 1)`` are
-            ``log q(z | g') - log p(z)`` under the discriminator as it is now.
-        """
-        return self.sample_with_real_pairs(batch_size, env)[0]
+        Data only: q's forwards run without gradient, and nothing of the buffer or of q changes.
 
-    def sample_with_real_pairs(self, batch_size: int, env: Optional[VecNormalize] = None,
-                               with_grad: bool = False) -> Tuple[DictReplayBufferSamples, RealPairs]:
-        """:meth:`sample`, and what q's step needs of the same batch (:class:`RealPairs`).
-
-        :param with_grad: run q's forward on the reached states ``g'`` with autograd (q in training mode) and
-            return ``log q(z | g')`` of the real pairs, so that q's step reuses the forward that scored the
-            rewards instead of evaluating a batch of its own. The rewards are detached either way.
+        :return: SB3's fields (``rewards`` ``(batch, 1)`` are ``log q(z | g') - log p(z)``), and each row's real
+            z and g' for q's step (:class:`PosteriorReplayBufferSamples`).
         """
         assert self.discriminator is not None and self.prior is not None, "attach() a discriminator before sampling"
         batch_idx, env_idx = self._sample_valid_indices(batch_size)
@@ -196,44 +192,39 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
                     if key != "desired_goal"}
         real_latents = self.to_torch(obs["desired_goal"])
+        next_goals = self.to_torch(next_obs["achieved_goal"])
         n_virtual = int(self.her_ratio * batch_size)
-        latents, rewards, log_q_real = self._latents_and_rewards(
-            real_latents, self.to_torch(next_obs["achieved_goal"]), batch_idx[:n_virtual], env_idx[:n_virtual], with_grad)
-        self.last_reward_mean = rewards.mean()
-        batch = self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env)
-        return batch, RealPairs(real_latents, log_q_real)
+        latents, rewards = self._latents_and_rewards(real_latents, next_goals, batch_idx[:n_virtual],
+                                                     env_idx[:n_virtual])
+        return self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env, real_latents,
+                              next_goals)
 
     def _latents_and_rewards(self, real_latents: th.Tensor, next_goals: th.Tensor, virtual_batch_idx: np.ndarray,
-                             virtual_env_idx: np.ndarray, with_grad: bool) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:
-        """Relabel the first ``n`` rows and score every row with one density evaluation.
+                             virtual_env_idx: np.ndarray) -> Tuple[th.Tensor, th.Tensor]:
+        """Relabel the first ``n`` rows and score every row with one density evaluation (no gradient).
 
         :param real_latents: stored z, ``(batch, G)``.
         :param next_goals: g' ``(batch, dim_g)``.
         :param virtual_batch_idx: buffer indices of the ``n`` rows to relabel (and ``virtual_env_idx``).
-        :param with_grad: run q's forward on ``g'`` with autograd, for q's own step.
-        :return: the batch's latents (relabelled first), their rewards ``(batch,)`` (no
-            gradient), and ``log q(z | g')`` of the REAL latents ``(batch,)`` when ``with_grad``.
+        :return: the batch's latents (relabelled first) and their rewards ``(batch,)``.
         """
-        q, batch_size, n_virtual = self.discriminator, len(real_latents), len(virtual_batch_idx)
+        q, n_virtual = self.discriminator, len(virtual_batch_idx)
         assert q is not None and self.prior is not None
-        # q's two forwards share its spectrally normalised weights (one power iteration, as before).
-        with q.weights_reused(), th.set_grad_enabled(with_grad):
-            next_params = q.training_params(next_goals) if with_grad else q.params(next_goals)
+        # q's two forwards share its spectrally normalised weights (computed once)
+        with q.weights_reused(), th.no_grad():
+            next_params = q.params(next_goals)
             new_latents = real_latents[:0]
             if n_virtual > 0:
-                with th.no_grad():
-                    hindsight_goals = self.to_torch(self._sample_goals(virtual_batch_idx, virtual_env_idx))
-                    new_latents = self.relabel_latents(q.params(hindsight_goals))
-            # Rows [0, batch) score the real z (q's loss), the rest the relabelled z (rewards).
-            log_q = q.log_prob_from(repeat_rows(next_params, n_virtual), th.cat((real_latents, new_latents)))
-        latents = th.cat((new_latents, real_latents[n_virtual:]))
-        reward_log_q = th.cat((log_q[batch_size:], log_q[n_virtual:batch_size]))
-        rewards = intrinsic_reward(q, self.prior, latents, log_q=reward_log_q)
-        return latents, rewards, log_q[:batch_size] if with_grad else None
+                hindsight_goals = self.to_torch(self._sample_goals(virtual_batch_idx, virtual_env_idx))
+                new_latents = self.relabel_latents(q.params(hindsight_goals))
+            # the relabelled rows' reached states score their new z: one evaluation for the whole batch
+            latents = th.cat((new_latents, real_latents[n_virtual:]))
+            log_q = q.log_prob_from(next_params, latents)
+        return latents, intrinsic_reward(q, self.prior, latents, log_q=log_q)
 
     def _assemble(self, obs: Dict[str, np.ndarray], next_obs: Dict[str, np.ndarray], latents: th.Tensor,
-                  rewards: th.Tensor, batch_idx: np.ndarray, env_idx: np.ndarray,
-                  env: Optional[VecNormalize]) -> DictReplayBufferSamples:
+                  rewards: th.Tensor, batch_idx: np.ndarray, env_idx: np.ndarray, env: Optional[VecNormalize],
+                  real_latents: th.Tensor, next_goals: th.Tensor) -> PosteriorReplayBufferSamples:
         """SB3's sample assembly with ``latents`` as both observations' z; VecNormalize as SB3 applies it."""
         dones = self.dones[batch_idx, env_idx] * (1 - self.timeouts[batch_idx, env_idx])
         if env is None:
@@ -248,12 +239,14 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             observations = {key: self.to_torch(value) for key, value in normalized.items()}
             next_observations = {key: self.to_torch(value) for key, value in normalized_next.items()}
             rewards = self.to_torch(self._normalize_reward(rewards.cpu().numpy(), env))
-        return DictReplayBufferSamples(
+        return PosteriorReplayBufferSamples(
             observations=observations,
             actions=self.to_torch(self.actions[batch_idx, env_idx]),
             next_observations=next_observations,
             dones=self.to_torch(dones).reshape(-1, 1),
             rewards=rewards,
+            latents=real_latents,
+            next_goals=next_goals,
         )
 
     def sample_latent_pairs(self, batch_size: int) -> Tuple[th.Tensor, th.Tensor]:

@@ -263,6 +263,9 @@ class Posterior(nn.Module):
         """:meth:`params` for q's own update."""
         return self.params(g)
 
+    def advance_spectral_norm(self) -> None:
+        """One power iteration of spectral norm's estimates (what :meth:`training_params` runs first); here none."""
+
     def log_prob_from(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
         return self.log_prob(z, params["g"])
 
@@ -506,6 +509,12 @@ class Discriminator(Posterior):
             for layer in self._lipschitz_layers:
                 layer.training = False
 
+    def advance_spectral_norm(self) -> None:
+        """One power iteration of every spectrally normalised layer, u and v updated in place (what
+        :meth:`training_params` runs first): q's trainer runs it before a batch that q's loss and the rewards share."""
+        for layer in self._lipschitz_layers:
+            layer._power_iteration(1)
+
     @contextlib.contextmanager
     def weights_reused(self) -> Iterator[None]:
         """Inside this context every spectrally normalised weight is computed once, at its first use
@@ -632,14 +641,6 @@ def _fill_below_diagonal(matrix: th.Tensor, rows: th.Tensor, cols: th.Tensor, va
     lower = th.zeros_like(matrix)
     lower[:, rows, cols] = values
     return matrix + lower
-
-
-def repeat_rows(params: Dict[str, th.Tensor], n: int) -> Dict[str, th.Tensor]:
-    """:meth:`Discriminator.params` of a batch with its first ``n`` rows appended again, ``(batch + n, ...)``.
-
-    Lets one density evaluation score two latents for the same state.
-    """
-    return {k: th.cat((v, v[:n])) for k, v in params.items()}
 
 
 def intrinsic_reward(

@@ -19,7 +19,7 @@ SB3's ``SAC.train`` (2.x) per gradient step, and what this one does instead:
   unless ``policy_kwargs["optimizer_kwargs"]`` chooses ``fused`` or ``foreach`` itself, and they step
   through torch's functional Adam without ``Optimizer.step``'s per-call Python (:mod:`sb3_vgcrl.optimizers`);
 - the actor's squashed Gaussian builds torch and SB3 distribution objects and validates their
-  arguments twice per gradient step: here the same draw and formulas on tensors (``_action_log_prob``;
+  arguments twice per gradient step: here the same draw and formulas on tensors (``action_log_prob``;
   SB3's validation raised on NaN parameters, VGCRLSAC's non-finite check names them after the call);
 - the entropy coefficient's loss is differentiated by autograd: here its gradient, a batch mean, is
   written directly (the loss is still logged);
@@ -32,7 +32,7 @@ the loop, by about 1e-8 per step).
 """
 
 import math
-from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
+from typing import Any, Dict, List, NamedTuple, Optional, Protocol, Tuple, Union
 
 import numpy as np
 import torch as th
@@ -41,14 +41,29 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
 from sb3_vgcrl import optimizers
 
 TensorObs = Union[th.Tensor, Dict[str, th.Tensor]]
-Samples = Union[ReplayBufferSamples, DictReplayBufferSamples]
+
+
+class Samples(Protocol):
+    """What a SAC step reads of a batch: SB3's ``ReplayBufferSamples`` and ``DictReplayBufferSamples``, and
+    P-HER's batches (:class:`~sb3_vgcrl.buffer.PosteriorReplayBufferSamples`)."""
+
+    @property
+    def observations(self) -> Any: ...
+    @property
+    def actions(self) -> th.Tensor: ...
+    @property
+    def next_observations(self) -> Any: ...
+    @property
+    def dones(self) -> th.Tensor: ...
+    @property
+    def rewards(self) -> th.Tensor: ...
+
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # torch's Normal.log_prob constant, computed as it does
 
 
@@ -70,10 +85,22 @@ class LeanSAC(SAC):
         own methods), else SB3's own body, said once at ``verbose >= 1``."""
         if self._uses_sb3_train():
             return SAC.train(self, gradient_steps, batch_size)
-        steps = self._begin_sac_steps()
+        logs, actor_parameters = self._begin_train()
         for gradient_step in range(gradient_steps):
-            self._sac_step(self.replay_buffer.sample(batch_size, env=self._vec_normalize_env), gradient_step, steps)  # type: ignore[union-attr]
-        self._end_sac_steps(gradient_steps, steps)
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            if self.use_sde:
+                self.actor.reset_noise()
+            actions_pi, log_prob, actor_features = action_log_prob(self.actor, replay_data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            ent_coef = self._entropy_step(log_prob, logs)
+            discounts = getattr(replay_data, "discounts", None)  # SB3 >= 2.7's n-step discounts
+            discounts = discounts if discounts is not None else self.gamma
+            critic_features = self._critic_step(replay_data, discounts, ent_coef, logs, actor_features)
+            self._actor_step(replay_data.observations, critic_features, actions_pi, log_prob, ent_coef,
+                             actor_parameters, logs)
+            if gradient_step % self.target_update_interval == 0:
+                self._update_targets()
+        self._end_train(gradient_steps, logs)
 
     def _uses_sb3_train(self) -> bool:
         """Whether this policy needs SB3's own ``SAC.train`` (see ``_policy_facts.not_lean``); said once at ``verbose >= 1``."""
@@ -85,8 +112,9 @@ class LeanSAC(SAC):
         self.__dict__["_told_not_lean"] = True
         return True
 
-    def _begin_sac_steps(self) -> "_SACSteps":
-        """What one ``train()`` call's SAC steps share: training mode and learning rates set, empty logs."""
+    def _begin_train(self) -> Tuple[Dict[str, List[th.Tensor]], List[th.Tensor]]:
+        """What one ``train()`` call's steps share: training mode and learning rates set, empty logs, and the
+        actor's trainable parameters (the only inputs the actor loss is differentiated for)."""
         self.policy.set_training_mode(True)
         scheduled = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -94,29 +122,13 @@ class LeanSAC(SAC):
         self._update_learning_rate(scheduled)
         logs: Dict[str, List[th.Tensor]] = {"ent_coef": [], "actor_loss": [], "critic_loss": [], "ent_coef_loss": []}
         actor_parameters = [p for group in self.actor.optimizer.param_groups for p in group["params"] if p.requires_grad]
-        return _SACSteps(logs, actor_parameters)
+        return logs, actor_parameters
 
-    def _sac_step(self, replay_data: Samples, gradient_step: int, steps: "_SACSteps") -> None:
-        """SAC's gradient step on one batch: entropy coefficient, critics, actor, then (every
-        ``target_update_interval`` steps) the target critics."""
-        discounts = getattr(replay_data, "discounts", None)  # SB3 >= 2.7's n-step discounts
-        discounts = discounts if discounts is not None else self.gamma
-        if self.use_sde:
-            self.actor.reset_noise()
-        actions_pi, log_prob, actor_features = _action_log_prob(self.actor, replay_data.observations)
-        log_prob = log_prob.reshape(-1, 1)
-        ent_coef = self._entropy_step(log_prob, steps.logs)
-        features = self._critic_step(replay_data, discounts, ent_coef, steps.logs, actor_features)
-        self._actor_step(replay_data.observations, features, actions_pi, log_prob, ent_coef, steps.actor_parameters,
-                         steps.logs)
-        if gradient_step % self.target_update_interval == 0:
-            self._update_targets()
-
-    def _end_sac_steps(self, gradient_steps: int, steps: "_SACSteps") -> None:
+    def _end_train(self, gradient_steps: int, logs: Dict[str, List[th.Tensor]]) -> None:
         """Count the steps and log SAC's ``train/*`` means (one device-to-host copy)."""
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values in _gathered(steps.logs).items():
+        for key, values in gathered(logs).items():
             self.logger.record(f"train/{key}", float(np.mean(values)))
 
     def _entropy_step(self, log_prob: th.Tensor, logs: Dict[str, List[th.Tensor]]) -> th.Tensor:
@@ -150,7 +162,7 @@ class LeanSAC(SAC):
         """
         facts = self._policy_facts
         with th.no_grad():
-            next_actions, next_log_prob, next_features = _action_log_prob(self.actor, replay_data.next_observations)
+            next_actions, next_log_prob, next_features = action_log_prob(self.actor, replay_data.next_observations)
             if next_features is None or not facts.features_shared:
                 next_features = _critic_features(self.critic_target, replay_data.next_observations)
             next_q_values = th.cat(_q_values(self.critic_target, next_features, next_actions), dim=1)
@@ -224,15 +236,6 @@ class LeanSAC(SAC):
                 optimizers.keep_fused(optimizer)
 
 
-class _SACSteps(NamedTuple):
-    """The state one ``train()`` call's SAC steps share."""
-
-    #: each step's losses and coefficient, 0-d or 1-element tensors, logged as means at the end
-    logs: Dict[str, List[th.Tensor]]
-    #: the actor's trainable parameters: the only inputs the actor loss is differentiated for
-    actor_parameters: List[th.Tensor]
-
-
 class _PolicyFacts(NamedTuple):
     """Facts of one SAC policy's modules that hold until the modules are replaced."""
 
@@ -302,7 +305,7 @@ def _relus_in_place(module: th.nn.Module) -> None:
                     layer.inplace = True
 
 
-def _gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
+def gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
     """The logged 0-d or 1-element tensors as floats, with one device-to-host copy for all of them."""
     keys = [key for key, values in logs.items() if values]
     if not keys:
@@ -315,7 +318,7 @@ def _gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
     return out
 
 
-def _action_log_prob(actor: Any, observations: TensorObs) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:
+def action_log_prob(actor: Any, observations: TensorObs) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:
     """SB3's ``Actor.action_log_prob`` for its squashed diagonal Gaussian: the same random draw and formulas
     (torch's ``Normal.rsample`` and ``log_prob``, SB3's tanh correction with its epsilon), without building
     the distribution objects or validating their arguments (about 0.13 ms per call on this machine).

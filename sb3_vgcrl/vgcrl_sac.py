@@ -1,28 +1,10 @@
 """VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q.
 
-One gradient step, in the order ``VGCRLSAC.train`` takes it (every line of it is in that method):
-
-1. sample: :meth:`~sb3_vgcrl.PosteriorHerReplayBuffer.sample_with_real_pairs` draws a batch of
-   transitions of finished episodes (uniform over them); its first ``her_ratio`` share of rows gets
-   z' ~ q(. | g_h) (or the mode) of a hindsight state g_h of the same episode (no gradient); one forward
-   of q on the reached states g' (with autograd when q shares the batch) scores the real z and the
-   relabelled z' together, and every row's reward is ``log q(z | g') - log p(z)`` under q as it is now
-   (detached). The buffer returns the batch and the real pairs' z and ``log q(z | g')``;
-2. q's step: :meth:`DiscriminatorTrainer.on_sac_batch`, the one owner of q's loss,
-   optimizer and logs. With ``disc_batch_size=None`` one Adam step on ``-mean log q(z | g')`` of the
-   batch's REAL pairs (reusing step 1's forward), then ``disc_gradient_steps - 1`` steps on real pairs
-   sampled for q alone (all ``disc_gradient_steps`` of them with an integer ``disc_batch_size``);
-3. SAC's step on the batch (:class:`~sb3_vgcrl.lean_sac.LeanSAC`'s ``_sac_step``, SB3 ``SAC.train``'s
-   losses and updates): entropy coefficient, critics, actor, target update;
-4. logs: SAC's ``train/*`` at the end of each ``train()`` call; q's ``train/disc_*`` by the
-   trainer at every episode end.
-
-A policy the lean step cannot take (a customised actor or critic) trains with SB3's own ``SAC.train``,
-after which q takes its steps on batches of its own. The buffer's ``sample()`` trains nothing.
-
-Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) AND an episode
-has finished (P-HER samples finished episodes only); a run continued without its replay
-buffer first collects ``learning_starts`` fresh transitions.
+``VGCRLSAC.train`` holds one gradient step, in order: the P-HER sample (relabelled and scored with q, data
+only), q's step (:class:`DiscriminatorTrainer`, the callback that owns q's loss, optimizer and logs), then
+SB3's SAC step (entropy coefficient, critics, actor, target critics; lean, tested equal to ``SAC.train``).
+Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) and an episode has finished (P-HER
+samples finished episodes only).
 """
 
 import io
@@ -40,9 +22,9 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
 
-from sb3_vgcrl import optimizers
+from sb3_vgcrl import lean_sac, optimizers
 from sb3_vgcrl.atomic import atomic_open, with_suffix
-from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
+from sb3_vgcrl.buffer import PosteriorHerReplayBuffer, PosteriorReplayBufferSamples
 from sb3_vgcrl.checks import check_int, check_number
 from sb3_vgcrl.discriminator import Discriminator, Posterior, PosteriorConfig, check_spectral_norm, intrinsic_reward, make_posterior
 from sb3_vgcrl.lean_sac import LeanSAC
@@ -89,18 +71,17 @@ Q_STD_GOALS = 256
 
 
 class DiscriminatorTrainer(BaseCallback):
-    """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's steps and logs.
+    """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's loss, steps and logs.
 
-    :class:`VGCRLSAC` builds it and installs it first in the callback list of every ``learn()``;
-    nothing else steps q's optimizer. ``VGCRLSAC.train`` calls :meth:`on_sac_batch` once per SAC
-    gradient step, with the real pairs of the batch it sampled, and q takes ``disc_gradient_steps``
-    steps there. With ``disc_batch_size=None`` the first of them trains on those pairs, whose
-    ``log q(z | g')`` the buffer computed with autograd while scoring the rewards; the others (all
-    of them with an integer ``disc_batch_size``) on batches of real pairs sampled for q alone.
+    :class:`VGCRLSAC` builds it and installs it first in the callback list of every ``learn()``; nothing else
+    steps q's optimizer (``model.disc_optimizer``). ``VGCRLSAC.train`` calls :meth:`begin_step` before it samples
+    each SAC batch and :meth:`train_on` with that batch: q takes ``disc_gradient_steps`` steps there. With
+    ``disc_batch_size=None`` the first trains on the batch's real pairs; the others (all of them with an integer
+    ``disc_batch_size``) on batches of real pairs sampled for q alone.
 
     Logs, recorded at every episode end (before SB3 dumps its rollout logs) from the latest
     step: ``train/disc_loss`` (nats), ``train/F_batch`` (batch estimate of F, nats),
-    ``train/intrinsic_reward`` (mean recomputed reward of the last SAC batch, nats),
+    ``train/intrinsic_reward`` (mean reward of the last SAC batch, nats),
     ``train/disc_n_updates`` and, for a Gaussian q, ``train/q_std`` (q's std in u space, the mean over
     dimensions and the goals of the newest :data:`Q_STD_GOALS` transitions: a collapse or a std at its
     clip shows here).
@@ -115,18 +96,28 @@ class DiscriminatorTrainer(BaseCallback):
         super().__init__(verbose)
         #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
         self.last_step: Optional[tuple] = None
+        #: mean reward of the last SAC batch q saw (nats, a 0-d tensor), or None
+        self.last_reward_mean: Optional[th.Tensor] = None
 
-    def on_sac_batch(self, log_q: Optional[th.Tensor], latents: Optional[th.Tensor]) -> None:
+    def begin_step(self) -> None:
+        """Before SAC's batch is sampled: when q's first step trains on that batch, spectral norm's power
+        iteration runs now, so that the batch's rewards and q's loss on it read the same weights."""
+        if self.model.shares_sac_batch:
+            self.model.discriminator.advance_spectral_norm()
+
+    def train_on(self, batch: Optional[PosteriorReplayBufferSamples]) -> None:
         """q's steps for one SAC gradient step.
 
-        :param log_q: ``log q(z | g')`` of the sampled batch's real pairs, ``(batch,)``, with autograd, when
-            q shares SAC's batch; ``None``: every step samples pairs of its own.
-        :param latents: the batch's real z, ``(batch, G)`` (read with ``log_q`` only).
+        :param batch: the SAC batch just sampled (its real ``latents`` and ``next_goals``), or ``None``: every step
+            samples pairs of its own (SB3's ``SAC.train`` sampled the batch).
         """
-        own_steps = self.model.disc_gradient_steps
-        if log_q is not None and latents is not None:
-            self.step(log_q, latents)
-            own_steps -= 1
+        model, own_steps = self.model, self.model.disc_gradient_steps
+        if batch is not None:
+            self.last_reward_mean = batch.rewards.mean()
+            if model.shares_sac_batch:
+                q = model.discriminator
+                self.step(q.log_prob_from(q.params(batch.next_goals), batch.latents), batch.latents)
+                own_steps -= 1
         for _ in range(own_steps):
             self.step_on_own_batch()
 
@@ -165,7 +156,7 @@ class DiscriminatorTrainer(BaseCallback):
             self.logger.record("train/disc_loss", loss.item())
             self.logger.record("train/F_batch", f_batch.item())
             self.logger.record("train/disc_n_updates", self.model.disc_n_updates, exclude="tensorboard")
-        last_reward = self.model.replay_buffer.last_reward_mean
+        last_reward = self.last_reward_mean
         if last_reward is not None:
             self.logger.record("train/intrinsic_reward", last_reward.item())
         q = self.model.discriminator
@@ -375,28 +366,42 @@ class VGCRLSAC(LeanSAC):
             update_learning_rate(self.disc_optimizer, self.current_disc_learning_rate())
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """``gradient_steps`` steps, each: sample and score a batch, q's step, SAC's step (the module docstring)."""
+        """``gradient_steps`` steps of SB3's ``SAC.train`` (the lean step of :mod:`sb3_vgcrl.lean_sac`), each on a
+        P-HER batch scored with q, after q's step on that batch."""
         if not self._ready_to_train():
             return
+        q_trainer = self.disc_trainer
+        if getattr(q_trainer, "model", None) is not self:
+            q_trainer.init_callback(self)  # train() called outside learn()
         if callable(self.disc_learning_rate):
             self._set_disc_learning_rate()
             self.logger.record("train/disc_learning_rate", self.current_disc_learning_rate())
-        trainer = self.disc_trainer
-        if getattr(trainer, "model", None) is not self:
-            trainer.init_callback(self)  # train() called outside learn()
-        buffer: PosteriorHerReplayBuffer = self.replay_buffer  # type: ignore[assignment]
-        if self._uses_sb3_train():
+        if self._uses_sb3_train():  # a customised actor or critic: SB3's own step, q's on batches of its own
             SAC.train(self, gradient_steps, batch_size)
             for _ in range(gradient_steps):
-                trainer.on_sac_batch(None, None)  # q's steps on batches of its own
-        else:
-            steps = self._begin_sac_steps()
-            for gradient_step in range(gradient_steps):
-                batch, real = buffer.sample_with_real_pairs(batch_size, env=self._vec_normalize_env,
-                                                            with_grad=self.shares_sac_batch)
-                trainer.on_sac_batch(real.log_q, real.latents)
-                self._sac_step(batch, gradient_step, steps)
-            self._end_sac_steps(gradient_steps, steps)
+                q_trainer.train_on(None)
+            self._check_finite()
+            return
+        logs, actor_parameters = self._begin_train()
+        for gradient_step in range(gradient_steps):
+            # the sample: P-HER's batch, relabelled and scored with q as it is now (data: no graph, no state)
+            q_trainer.begin_step()
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            # q's step(s): on the batch's real (z, g') pairs (and on pairs of its own)
+            q_trainer.train_on(replay_data)
+            # SAC's step, as SB3's SAC.train: the entropy coefficient, the critics, the actor, the target critics
+            if self.use_sde:
+                self.actor.reset_noise()
+            actions_pi, log_prob, actor_features = lean_sac.action_log_prob(self.actor, replay_data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            ent_coef = self._entropy_step(log_prob, logs)
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            critic_features = self._critic_step(replay_data, discounts, ent_coef, logs, actor_features)
+            self._actor_step(replay_data.observations, critic_features, actions_pi, log_prob, ent_coef,
+                             actor_parameters, logs)
+            if gradient_step % self.target_update_interval == 0:
+                self._update_targets()
+        self._end_train(gradient_steps, logs)
         self._check_finite()
 
     def _check_finite(self) -> None:
@@ -405,8 +410,8 @@ class VGCRLSAC(LeanSAC):
         if self.disc_trainer.last_step is not None:
             ours["train/disc_loss"], ours["train/F_batch"] = self.disc_trainer.last_step
         fallback: Dict[str, Any] = {}
-        if self.replay_buffer is not None and self.replay_buffer.last_reward_mean is not None:
-            fallback["train/F_batch"] = self.replay_buffer.last_reward_mean
+        if self.disc_trainer.last_reward_mean is not None:
+            fallback["train/F_batch"] = self.disc_trainer.last_reward_mean
         logged = self.logger.name_to_value
         for what, key, hint in _FINITE_CHECKS:
             value = ours.get(key, logged.get(key, fallback.get(key)))

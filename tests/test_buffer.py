@@ -106,25 +106,27 @@ def test_real_pairs_for_the_discriminator_are_never_relabelled():
     assert all(tuple(z) in stored for z in latents.numpy())
 
 
-def test_the_batch_comes_with_its_real_pairs_for_qs_step():
-    """With a shared batch, q's step gets log q(z | g') of each row's REAL z, with autograd,
-    while the rewards use the relabelled z; sample() itself trains nothing."""
+@pytest.mark.parametrize("spectral_norm", [0.0, 2.0])
+def test_the_batch_is_data_with_its_real_pairs_for_qs_step(spectral_norm):
+    """sample() returns plain tensors: each row's REAL z and g' for q's step beside the relabelled z the rewards
+    use; no autograd graph, and nothing of q changes (spectral norm's u and v included)."""
     model = filled_model(n_envs=2, posterior=dict(family="gaussian", std="learned"))
+    if spectral_norm:
+        model = VGCRLSAC("MultiInputPolicy", pendulum(), spectral_norm=spectral_norm, seed=0,
+                         posterior=dict(family="gaussian", std="learned", mapping="mlp"),
+                         **dict(TINY_SAC, learning_starts=10**6))
+        model.learn(400)
     buffer, q = model.replay_buffer, model.discriminator
     before = {k: v.clone() for k, v in q.state_dict().items()}
-    batch, real = buffer.sample_with_real_pairs(100, with_grad=True)
-    seen = [(real.log_q, real.latents, q.training)]
-    assert all(th.equal(v, q.state_dict()[k]) for k, v in before.items()), "sampling steps no optimizer"
-    assert buffer.sample_with_real_pairs(10)[1].log_q is None, "no autograd unless asked for"
-    (log_q, latents, in_training), = seen
-    assert in_training is False and not q.training, "q is back in eval mode when its step runs"
-    assert log_q.shape == (100,) and log_q.requires_grad
+    batch = buffer.sample(100)
+    assert all(th.equal(v, q.state_dict()[k]) for k, v in before.items()), "sampling changes nothing of q"
+    assert not q.training and not any(t.requires_grad for t in (batch.rewards, batch.latents, batch.next_goals))
+    assert batch.latents.shape == (100, 3) and batch.next_goals.shape == (100, q.goal_dim)
     real = [buffer.observations["desired_goal"][idx, env] for idx, env in locate(buffer, batch.observations["observation"].numpy())]
-    np.testing.assert_array_equal(latents.numpy(), np.stack(real))
-    g_next = batch.next_observations["achieved_goal"]
-    th.testing.assert_close(log_q.detach(), q.log_prob(latents, g_next).detach(), atol=1e-5, rtol=1e-5)
+    np.testing.assert_array_equal(batch.latents.numpy(), np.stack(real))
+    th.testing.assert_close(batch.next_goals, batch.next_observations["achieved_goal"])
     used = batch.observations["desired_goal"]
-    assert not th.equal(used[:80], latents[:80]) and th.equal(used[80:], latents[80:])
+    assert not th.equal(used[:80], batch.latents[:80]) and th.equal(used[80:], batch.latents[80:])
     th.testing.assert_close(batch.rewards.squeeze(1), expected_rewards(model, batch).detach(), atol=1e-5, rtol=1e-5)
 
 

@@ -108,8 +108,9 @@ def test_vgcrl_sac_step_equals_sb3_sac_train_on_the_same_batch(spectral_norm):
         """SAC.train's every sample() is followed by q's step on its real pairs, as VGCRLSAC.train orders them."""
 
         def sample(self, batch_size, env=None):
-            batch, real = self.sample_with_real_pairs(batch_size, env, with_grad=True)
-            reference.disc_trainer.on_sac_batch(real.log_q, real.latents)
+            reference.disc_trainer.begin_step()
+            batch = super().sample(batch_size, env)
+            reference.disc_trainer.train_on(batch)
             return batch
 
     class SB3Update(VGCRLSAC):
@@ -189,13 +190,13 @@ def test_reused_spectral_norm_weights_equal_recomputed_ones():
 def test_action_log_prob_equals_sb3s(use_sde):
     """LeanSAC's squashed-Gaussian sample and log-probability equal SB3's Actor.action_log_prob from the
     same random state: values and the actor's gradients (gSDE goes through SB3's method)."""
-    from sb3_vgcrl.lean_sac import _action_log_prob
+    from sb3_vgcrl.lean_sac import action_log_prob
 
     model = SAC("MlpPolicy", gym.make("Pendulum-v1"), use_sde=use_sde, device="cpu", seed=0, policy_kwargs=dict(net_arch=[32, 32]))
     actor = model.actor
     observations = th.randn(64, *model.observation_space.shape)
     results = []
-    for method in (actor.action_log_prob, lambda obs: _action_log_prob(actor, obs)[:2]):
+    for method in (actor.action_log_prob, lambda obs: action_log_prob(actor, obs)[:2]):
         th.manual_seed(7)
         if use_sde:
             actor.reset_noise()

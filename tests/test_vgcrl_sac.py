@@ -140,7 +140,7 @@ def test_families_train(posterior, prior, latent_dim, kwargs):
     model = VGCRLSAC("MultiInputPolicy", env, posterior=posterior, **dict(FAST, **kwargs))
     model.learn(700)
     assert model.disc_n_updates == model._n_updates > 0
-    assert np.isfinite(model.replay_buffer.last_reward_mean.item())
+    assert np.isfinite(model.disc_trainer.last_reward_mean.item())
 
 
 def test_trains_under_vecnormalize_with_raw_goal_features_for_q():
