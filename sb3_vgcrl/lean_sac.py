@@ -1,34 +1,11 @@
 """LeanSAC: SB3's SAC gradient step, the same losses and updates without the work SB3 throws away.
 
-SB3's ``SAC.train`` (2.x) per gradient step, and what this one does instead:
-
-- the actor loss backpropagates into the critics' weights, whose gradients the next critic step
-  zeroes unread: here the actor's backward differentiates the actor's parameters only
-  (``backward(inputs=...)``), so autograd skips the critics' weight gradients;
-- the features of a batch (CombinedExtractor: flatten and concatenate the dict keys) are computed by
-  every network that reads it, four times per step: here once per batch of observations and once
-  per batch of next observations, when the actor's, critic's and target's extractors are the same
-  parameterless SB3 extractor (then all give the same numbers), and the critic's once for both of
-  its losses when only its extractor is parameterless;
-- the target update walks the critics' modules and loops over their tensors with two ops each: here
-  two ``_foreach`` ops over tensor lists made once;
-- four ``.item()`` per gradient step (a device sync each on a GPU): here the scalars stay tensors and
-  are gathered once per ``train()`` call;
-- the actor's, critics' and entropy coefficient's Adam loop over their tensors in Python, several ops
-  each: here they are torch's fused Adam (one kernel per step; the same update to float rounding),
-  unless ``policy_kwargs["optimizer_kwargs"]`` chooses ``fused`` or ``foreach`` itself, and they step
-  through torch's functional Adam without ``Optimizer.step``'s per-call Python (:mod:`sb3_vgcrl.optimizers`);
-- the actor's squashed Gaussian builds torch and SB3 distribution objects and validates their
-  arguments twice per gradient step: here the same draw and formulas on tensors (``action_log_prob``;
-  SB3's validation raised on NaN parameters, VGCRLSAC's non-finite check names them after the call);
-- the entropy coefficient's loss is differentiated by autograd: here its gradient, a batch mean, is
-  written directly (the loss is still logged);
-- each ReLU after a linear layer writes a new activation tensor: here it works in place
-  (``_relus_in_place``; the linear layer's backward does not read its output).
-
-Given the same parameters, batch and random state, the losses and the parameters after each step
-equal ``SAC.train``'s (tests/test_lean_sac.py checks them to 1e-5; fused Adam rounds differently from
-the loop, by about 1e-8 per step).
+The step's pieces (:func:`action_log_prob`, the entropy, critic and actor steps, the Polyak update) are
+SB3's ``SAC.train`` written for the hot path: autograd differentiates only what each loss updates, a batch's
+features are computed once, Adam is torch's fused kernel, scalars stay tensors until the logs. Given the same
+parameters, batch and random state the losses and parameters after each step equal ``SAC.train``'s
+(tests/test_lean_sac.py, to 1e-5); a policy whose actor or critic is not SB3's trains with ``SAC.train``.
+What each piece saves, and how it was measured: docs/development.md, "The lean SAC step".
 """
 
 import math
@@ -216,7 +193,7 @@ class LeanSAC(SAC):
     @property
     def _policy_facts(self) -> "_PolicyFacts":
         """What the step needs to know of the actor, critic and target critic, found once per set of
-        modules (walking them at every step cost 0.03-0.05 ms); a load copies into the same tensors."""
+        modules (walking them at every step is work on the hot path); a load copies into the same tensors."""
         modules = (self.actor, self.critic, self.critic_target)
         cache = self.__dict__.get("_policy_facts_cache")
         if cache is None or cache[0] != modules:  # modules compare by identity
@@ -321,7 +298,7 @@ def gathered(logs: Dict[str, List[th.Tensor]]) -> Dict[str, List[float]]:
 def action_log_prob(actor: Any, observations: TensorObs) -> Tuple[th.Tensor, th.Tensor, Optional[th.Tensor]]:
     """SB3's ``Actor.action_log_prob`` for its squashed diagonal Gaussian: the same random draw and formulas
     (torch's ``Normal.rsample`` and ``log_prob``, SB3's tanh correction with its epsilon), without building
-    the distribution objects or validating their arguments (about 0.13 ms per call on this machine).
+    the distribution objects or validating their arguments.
     Other actors (gSDE, other distributions) go through SB3's method.
 
     :return: the squashed actions ``(batch, action_dim)``, their log-probabilities ``(batch,)``, and the

@@ -1,8 +1,8 @@
 """Adam on SAC's hot path: torch's fused kernel, and its step without ``Optimizer.step``'s per-call Python.
 
 ``Optimizer.step`` wraps every call in a profiler mark and hook loops and walks the parameters to
-build the kernel's lists; for the small networks of SAC and q that Python costs 0.02-0.1 ms per step
-on this machine, as much as the fused kernel itself. :func:`step` calls torch's functional Adam
+build the kernel's lists; for the small networks of SAC and q that Python costs as much as the fused
+kernel itself (docs/development.md). :func:`step` calls torch's functional Adam
 (``torch.optim.adam.adam``, the function ``Adam.step`` calls) with the optimizer's own state tensors
 and settings when nothing else is in play, and ``optimizer.step()`` otherwise.
 """

@@ -224,8 +224,8 @@ def test_rl_zoo_torch_names_in_policy_kwargs_go_through_a_fixed_table():
         check_ranges({"policy_kwargs": {"activation_fn": "nn.Nope"}})
 
 
-def test_no_module_is_over_700_lines():
-    long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py") if (n := len(p.read_text().splitlines())) > 700}
+def test_no_module_is_over_600_lines():
+    long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py") if (n := len(p.read_text().splitlines())) > 600}
     assert not long, long
 
 
