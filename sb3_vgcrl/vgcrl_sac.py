@@ -185,9 +185,8 @@ class VGCRLSAC(LeanSAC):
     :param disc_learning_rate: Adam learning rate of q: a number, or a schedule of the remaining progress
         (1 -> 0) as SB3's ``learning_rate`` takes (rl-zoo's ``lin_3e-4`` in the YAML), set before every ``train()``.
     :param disc_batch_size: ``None`` (default): q trains on the real ``(z, g')`` pairs of the
-        transitions each SAC gradient step samples (its batch is SAC's ``batch_size``), reusing
-        the forward pass of q that computes their rewards. An integer: q samples batches of
-        that many real pairs of its own (uniform over stored transitions), one forward more per step.
+        transitions each SAC gradient step samples (its batch is SAC's ``batch_size``). An integer: q
+        samples batches of that many real pairs of its own (uniform over stored transitions).
     :param disc_gradient_steps: steps of q per SAC gradient step (integer >= 0). With a shared
         batch the first rides on SAC's sample and any others sample their own ``batch_size`` pairs.
     :param replay_buffer_class: a :class:`~sb3_vgcrl.PosteriorHerReplayBuffer` (sub)class (default).
