@@ -2,18 +2,8 @@
 
 The wrapper (step rewards), the replay buffer (relabelling and recomputed rewards),
 the algorithm (training) and the metrics all call :class:`Discriminator`; none of
-them repeats a density. The families and mappings (Choi et al. 2021, section 3 and appendix A):
-
-=================  ==========================================================================
-family             q over the unbounded ``u`` (z = tanh(u) under the box prior)
-=================  ==========================================================================
-gaussian, fixed    ``N(mu(g), exp(fixed_log_std)^2 I)``
-gaussian, learned  ``N(mu(g), diag(sigma(g))^2)``, log sigma clipped
-gaussian, full     ``N(mu(g), L(g) L(g)^T)``, L lower-triangular, diag clipped
-gmm                K diagonal Gaussians (means, stds, mixture logits)
-categorical        ``OneHotCategorical(logits(g))`` (DIAYN)
-your own           a :class:`Posterior` subclass (``family=MyQ`` or ``"package.module:MyQ"``)
-=================  ==========================================================================
+them repeats a density. The families and mappings (Choi et al. 2021, section 3 and appendix A)
+are in :class:`Discriminator`'s docstring; :class:`Posterior` is the protocol of your own q.
 """
 
 import contextlib
@@ -284,7 +274,18 @@ class Posterior(nn.Module):
 
 
 class Discriminator(Posterior):
-    """The built-in families of q(z | g) over batches.
+    """The built-in families of q(z | g) over batches (Choi et al. 2021, section 3 and appendix A):
+
+    =================  ==========================================================================
+    family             q over the unbounded ``u`` (z = tanh(u) under the box prior)
+    =================  ==========================================================================
+    gaussian, fixed    ``N(mu(g), exp(fixed_log_std)^2 I)``
+    gaussian, learned  ``N(mu(g), diag(sigma(g))^2)``, log sigma clipped
+    gaussian, full     ``N(mu(g), L(g) L(g)^T)``, L lower-triangular, diag clipped
+    gmm                K diagonal Gaussians (means, stds, mixture logits)
+    categorical        ``OneHotCategorical(logits(g))`` (DIAYN)
+    your own           a :class:`Posterior` subclass (``family=MyQ`` or ``"package.module:MyQ"``)
+    =================  ==========================================================================
 
     :param goal_dim: size of the goal features g.
     :param prior: the prior p(z); fixes the latent size and discreteness.

@@ -3,17 +3,7 @@
 All rollouts run the deterministic policy in a ``DummyVecEnv`` of up to ``batch_envs``
 copies of the env, one latent each, so that the policy and q see whole batches; an env
 stops being read after its first episode. Results are deterministic given ``seed``.
-
-- **F** (nats): mean over episodes (z ~ p(z)) and steps of ``log q(z | s_t) - log p(z)``.
-- **LGR(z)**: per target state s*, z* = mode q(z | g(s*)); one episode on z*; the RMS over
-  latent dimensions of ``mode q(z | g(s_t)) - z*``, averaged over the last 10 % of steps,
-  then over targets.
-- **LGR_v(s)**: the same rollouts, RMS over the velocity entries of the observation
-  (torso x-y velocity; x only for HalfCheetah) of ``s_t - s*``.
-- **coverage**: distinct unit cells of the torso position (x-y; x for HalfCheetah)
-  visited over the F episodes; in a Gymnasium-Robotics maze, distinct maze cells of the x-y position.
-- **coverage_fine** (mazes only): distinct x-y bins of a quarter of a maze cell's side (16 per cell)
-  visited over the same episodes, which tells apart policies that reach the same cells.
+The definitions: :func:`evaluate_metrics`.
 """
 
 import dataclasses
@@ -298,6 +288,19 @@ def evaluate_metrics(policy: Any, discriminator: Posterior, prior: Prior, make_e
 
     :return: ``{"F", "LGR_z", "LGR_v", "coverage"}``, ``None`` where a metric does not apply, and
         ``coverage_fine`` in a maze.
+
+    The metrics (Choi et al. 2021, section 5 and appendix D.2; coverage is ours):
+
+    - **F** (nats): mean over episodes (z ~ p(z)) and steps of ``log q(z | s_t) - log p(z)``.
+    - **LGR(z)**: per target state s*, z* = mode q(z | g(s*)); one episode on z*; the RMS over
+      latent dimensions of ``mode q(z | g(s_t)) - z*``, averaged over the last 10 % of steps,
+      then over targets.
+    - **LGR_v(s)**: the same rollouts, RMS over the velocity entries of the observation
+      (torso x-y velocity; x only for HalfCheetah) of ``s_t - s*``.
+    - **coverage**: distinct unit cells of the torso position (x-y; x for HalfCheetah)
+      visited over the F episodes; in a Gymnasium-Robotics maze, distinct maze cells of the x-y position.
+    - **coverage_fine** (mazes only): distinct x-y bins of a quarter of a maze cell's side (16 per cell)
+      visited over the same episodes, which tells apart policies that reach the same cells.
     """
     rng = np.random.default_rng(seed)
     latents = np.stack([prior.sample_numpy(rng) for _ in range(n_episodes)])

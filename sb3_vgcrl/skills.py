@@ -1,7 +1,6 @@
 """Trained skills as the actions of a higher-level policy.
 
-    trained = load_run(pathlib.Path("logs/vgcrl_sac/PointMaze_Medium-v3_1"), "PointMaze_Medium-v3")
-    env = SkillEnv.from_run(trained, skill_steps=10)          # a plain Gymnasium env
+    env = SkillEnv.from_run(load_run("logs/vgcrl_sac/PointMaze_Medium-v3_1", "PointMaze_Medium-v3"), skill_steps=10)
     SAC("MlpPolicy", env).learn(50_000)                       # any SB3 algorithm, on the env's own reward
 
 :class:`SkillEnv`'s action is a latent z (a Box: the prior's box ``[-1, 1]^G``; for the categorical prior

@@ -224,6 +224,14 @@ def test_rl_zoo_torch_names_in_policy_kwargs_go_through_a_fixed_table():
         check_ranges({"policy_kwargs": {"activation_fn": "nn.Nope"}})
 
 
+def test_every_module_says_what_it_is_for_in_at_most_ten_lines():
+    long = {str(p.relative_to(PACKAGE)): len(doc.strip().splitlines()) for p in PACKAGE.rglob("*.py")
+            if (doc := ast.get_docstring(ast.parse(p.read_text()), clean=False)) and len(doc.strip().splitlines()) > 10}
+    missing = [str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py")
+               if p.read_text().strip() and not ast.get_docstring(ast.parse(p.read_text()))]
+    assert not long and not missing, (long, missing)
+
+
 def test_no_module_is_over_600_lines():
     long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py") if (n := len(p.read_text().splitlines())) > 600}
     assert not long, long

@@ -5,15 +5,7 @@ about the world's z axis: a state of a gait along +x, turned by an angle theta, 
 gait along ``(cos theta, sin theta)``. The expert target states of Ant and Humanoid use this (an expert
 trained on speeds along +x serves every direction of the paper's grid; :mod:`sb3_vgcrl.experts`).
 
-MuJoCo's free joint keeps its position and linear velocity in the world frame and its angular velocity
-in the body frame, so turning rotates ``qpos[0:2]``, the orientation ``qpos[3:7]`` and ``qvel[0:2]``;
-the vertical components, the angular velocity and every hinge joint stay as they are. The turned
-observation is the env's own: the turned state before a step is set in the simulator and stepped with
-the same action, so every observation term (contact forces, inertias, ...) is computed as the env
-computes it. For Ant (Newton solver) the turned step equals the recorded one turned to 1e-13; for
-Humanoid, whose PGS solver with pyramidal friction cones is not exactly rotation invariant, the x-y
-velocity after one step differs by up to 1e-2 m/s and joint speeds by up to 0.1 rad/s from the recorded
-step turned (the turned observation is still one the env produces, from a turned state).
+How MuJoCo's free joint is turned, and how exactly each env's step follows: :class:`TurnedStepper`.
 """
 
 from typing import Any, Dict, Optional, Tuple
@@ -66,6 +58,16 @@ def turn_state(qpos: np.ndarray, qvel: np.ndarray, angle: float) -> Tuple[np.nda
 class TurnedStepper:
     """Steps a private copy of ``env_id``'s env from turned states, for the observation and ``info`` of
     the turned counterpart of a recorded step.
+
+    MuJoCo's free joint keeps its position and linear velocity in the world frame and its angular velocity
+    in the body frame, so turning rotates ``qpos[0:2]``, the orientation ``qpos[3:7]`` and ``qvel[0:2]``;
+    the vertical components, the angular velocity and every hinge joint stay as they are. The turned
+    observation is the env's own: the turned state before a step is set in the simulator and stepped with
+    the same action, so every observation term (contact forces, inertias, ...) is computed as the env
+    computes it. For Ant (Newton solver) the turned step equals the recorded one turned to 1e-13; for
+    Humanoid, whose PGS solver with pyramidal friction cones is not exactly rotation invariant, the x-y
+    velocity after one step differs by up to 1e-2 m/s and joint speeds by up to 0.1 rad/s from the recorded
+    step turned (the turned observation is still one the env produces, from a turned state).
 
     :param env_id: a MuJoCo env whose robot has a free root (:func:`has_free_root`).
     """

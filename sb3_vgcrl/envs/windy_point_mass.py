@@ -1,19 +1,6 @@
 """Windy PointMass (appendix D.1): N independent point masses, the wind grows with the index.
 
-Dimension i is a point mass on the segment ``[-1.5, 1.5]`` (inelastic walls); the action
-is its commanded acceleration and a fresh wind force ``U(-R_i, R_i)`` pushes it at every
-step. Physics constants (decisions, all keyword arguments):
-
-- ``dt = 0.05`` s per step, unit mass;
-- control authority ``max_acceleration = 10``: a calm mass crosses the segment in about
-  12 steps (terminal speed ``max_acceleration / damping = 5``);
-- ``damping = 2`` per second (velocity shrinks by ``1 - damping * dt`` each step);
-- wind: per-step velocity kick ``dt * U(-R, R)``; for R = 99 its spread (std 2.9) dwarfs
-  the control's 0.5, so that dimension is nearly uncontrollable; R = 11 is a nuisance.
-
-Observation ``(2N,)``: positions then velocities. Action ``(N,)`` in ``[-1, 1]``. The env's
-own reward is 0: it exists for intrinsic rewards (goal features = the positions).
-Initial positions are ``U(-1, 1)``, velocities 0.
+The physics, the observation and the action: :class:`WindyPointMassEnv`.
 """
 
 from typing import Any, Dict, Optional, Sequence, Tuple
@@ -26,7 +13,22 @@ WALL = 1.5
 
 
 class WindyPointMassEnv(gym.Env):
-    """:param n_dims: N >= 1.
+    """Dimension i is a point mass on the segment ``[-1.5, 1.5]`` (inelastic walls); the action
+    is its commanded acceleration and a fresh wind force ``U(-R_i, R_i)`` pushes it at every
+    step. Physics constants (decisions, all keyword arguments):
+
+    - ``dt = 0.05`` s per step, unit mass;
+    - control authority ``max_acceleration = 10``: a calm mass crosses the segment in about
+      12 steps (terminal speed ``max_acceleration / damping = 5``);
+    - ``damping = 2`` per second (velocity shrinks by ``1 - damping * dt`` each step);
+    - wind: per-step velocity kick ``dt * U(-R, R)``; for R = 99 its spread (std 2.9) dwarfs
+      the control's 0.5, so that dimension is nearly uncontrollable; R = 11 is a nuisance.
+
+    Observation ``(2N,)``: positions then velocities. Action ``(N,)`` in ``[-1, 1]``. The env's
+    own reward is 0: it exists for intrinsic rewards (goal features = the positions).
+    Initial positions are ``U(-1, 1)``, velocities 0.
+
+    :param n_dims: N >= 1.
     :param wind: R_i >= 0 per dimension (length N); default ``11 i``."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}

@@ -3,43 +3,6 @@
     python -m sb3_vgcrl.sweep GRID.yml                       # local Ray: one trial per core
     python -m sb3_vgcrl.sweep GRID.yml --address auto        # an existing Ray cluster
     python -m sb3_vgcrl.sweep GRID.yml --list                # the trials, nothing run
-
-A grid file, in the hyperparameter file's YAML style (``sb3_vgcrl/data/grids/`` has ``table5.yml``, the
-paper's full grid, and ``halfcheetah_small.yml``, which fits 2 CPU cores)::
-
-    name: halfcheetah_small        # the grid's log folder: <-f>/<name>
-    envs: [HalfCheetah-v4]
-    latent_dims: [2]               # |G|
-    variants: [learned+pher, learned+pher+sn, fixed+pher]   # names of VARIANTS, or a mapping name -> hyperparameters
-    seeds: [0, 1]
-    env_variants: {Ant-v4: [learned+pher+sn]}   # optional: an env's own variants instead of ``variants``
-    n_timesteps: 100000
-    hyperparams: {learning_starts: 5000}   # over each env's entry, for every trial
-    env_hyperparams: {Ant-v4: {goal_indices: null, train_freq: 1}}   # optional: over one env's entry, under the variant's
-    eval_freq: 10000
-    eval_episodes: 10
-    save_freq: 10000               # checkpoints with their replay buffers: what a stopped grid continues from
-    cells: [{env: Ant-v4, latent_dim: 5, seed: 0}]   # optional: these env x |G| x seed cells, in this order,
-                                   # instead of the product of envs, latent_dims and seeds (each with every variant)
-
-Each trial is an ordinary ``train`` run in its own rl-zoo log folder, ``<-f>/<grid>/<trial>/vgcrl_sac/<Env>_1``,
-named by its settings (``HalfCheetah-v4_G2_learned+pher+sn_s0``), run as a subprocess (it dies with its
-Ray worker). Tune receives ``timesteps``, ``F``, ``F_sem`` (standard error of the mean of F over the
-evaluation episodes), ``LGR_z``, ``LGR_v``, ``coverage`` (and ``coverage_fine`` in mazes) at every evaluation, read from the run's
-``evaluations.npz``. Stopping the grid (Ctrl-C, a crash, a machine going away) and running the same command
-again continues every unfinished trial from its newest intact checkpoint and replay buffer
-(``train --resume``), counting steps on; finished trials only report their evaluations again.
-
-Decision: the grid's state lives in the trials' run folders, not in Tune's experiment state, so that
-the same command (not ``Tuner.restore``) continues it, on this machine or a cluster sharing the folder.
-
-``--publish DIR`` copies each trial, as it finishes, into ``DIR``: ``evaluations_<trial>.npz`` and a slim copy
-of its run folder (``DIR/<trial>/vgcrl_sac/<Env>_1``: the final model without replay buffer or checkpoints,
-``evaluations.npz``, monitor files, ``<Env>/`` with args and config), enough for ``table DIR``, ``plot`` and
-``enjoy``/``evaluate``, and its training logs (``DIR/<trial>/tensorboard``: every trial runs with ``-tb``,
-``tensorboard --logdir DIR`` shows them all). A trial published there counts as finished and is not run again, so a grid whose log
-folder is lost (a fresh machine) but whose ``DIR`` is committed continues with the trials that are not; a
-trial that another sweep publishes there while this one waits is not run either.
 """
 
 import argparse
@@ -76,6 +39,45 @@ from sb3_vgcrl.zoo import train
 from sb3_vgcrl.zoo.cli import exit_on_user_error
 from sb3_vgcrl.zoo.hyperparams import close_matches
 from sb3_vgcrl.zoo.runs import ALGO, model_data
+
+# Decision: the grid's state lives in the trials' run folders, not in Tune's experiment state, so that
+# the same command (not Tuner.restore) continues it, on this machine or a cluster sharing the folder.
+
+#: the rest of ``--help`` below the module docstring
+USAGE = """A grid file, in the hyperparameter file's YAML style (``sb3_vgcrl/data/grids/`` has ``table5.yml``, the
+paper's full grid, and ``halfcheetah_small.yml``, which fits 2 CPU cores)::
+
+    name: halfcheetah_small        # the grid's log folder: <-f>/<name>
+    envs: [HalfCheetah-v4]
+    latent_dims: [2]               # |G|
+    variants: [learned+pher, learned+pher+sn, fixed+pher]   # names of VARIANTS, or a mapping name -> hyperparameters
+    seeds: [0, 1]
+    env_variants: {Ant-v4: [learned+pher+sn]}   # optional: an env's own variants instead of ``variants``
+    n_timesteps: 100000
+    hyperparams: {learning_starts: 5000}   # over each env's entry, for every trial
+    env_hyperparams: {Ant-v4: {goal_indices: null, train_freq: 1}}   # optional: over one env's entry, under the variant's
+    eval_freq: 10000
+    eval_episodes: 10
+    save_freq: 10000               # checkpoints with their replay buffers: what a stopped grid continues from
+    cells: [{env: Ant-v4, latent_dim: 5, seed: 0}]   # optional: these env x |G| x seed cells, in this order,
+                                   # instead of the product of envs, latent_dims and seeds (each with every variant)
+
+Each trial is an ordinary ``train`` run in its own rl-zoo log folder, ``<-f>/<grid>/<trial>/vgcrl_sac/<Env>_1``,
+named by its settings (``HalfCheetah-v4_G2_learned+pher+sn_s0``), run as a subprocess (it dies with its
+Ray worker). Tune receives ``timesteps``, ``F``, ``F_sem`` (standard error of the mean of F over the
+evaluation episodes), ``LGR_z``, ``LGR_v``, ``coverage`` (and ``coverage_fine`` in mazes) at every evaluation, read from the run's
+``evaluations.npz``. Stopping the grid (Ctrl-C, a crash, a machine going away) and running the same command
+again continues every unfinished trial from its newest intact checkpoint and replay buffer
+(``train --resume``), counting steps on; finished trials only report their evaluations again.
+
+``--publish DIR`` copies each trial, as it finishes, into ``DIR``: ``evaluations_<trial>.npz`` and a slim copy
+of its run folder (``DIR/<trial>/vgcrl_sac/<Env>_1``: the final model without replay buffer or checkpoints,
+``evaluations.npz``, monitor files, ``<Env>/`` with args and config), enough for ``table DIR``, ``plot`` and
+``enjoy``/``evaluate``, and its training logs (``DIR/<trial>/tensorboard``: every trial runs with ``-tb``,
+``tensorboard --logdir DIR`` shows them all). A trial published there counts as finished and is not run again, so a grid whose log
+folder is lost (a fresh machine) but whose ``DIR`` is committed continues with the trials that are not; a
+trial that another sweep publishes there while this one waits is not run either.
+"""
 
 #: Table 5's variants of q: family and std, P-HER on (n_sampled_goal 4) or off (0), spectral norm c = 2 or off
 VARIANTS: Dict[str, Dict[str, Any]] = {
@@ -403,7 +405,7 @@ def add_ray_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.sweep", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.sweep", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("grid", help="grid YAML (see above), or a shipped grid's name (table5, halfcheetah_small, seeds_200k, ...)")
     parser.add_argument("-f", "--log-folder", default="logs", help="the grid's runs go to <log folder>/<grid name>")

@@ -2,21 +2,6 @@
 
     python -m sb3_vgcrl.table logs/halfcheetah_small -o benchmarks/results/table_halfcheetah_small
     python -m sb3_vgcrl.table "logs/*/vgcrl_sac/HalfCheetah-v4_*" --curves
-
-Each argument is a run folder, a folder holding runs (a sweep's grid folder, a log folder), or a quoted
-glob. A run's cell is read off its ``<Env>/config.yml``: the goal size |G| (``latent_dim``), the variant
-(q's family and std, P-HER on when ``n_sampled_goal > 0``, SN on when ``spectral_norm > 0``, named as in
-:data:`sb3_vgcrl.experiments.sweep.VARIANTS`), what q reads (:func:`goal_of`) and the env; its values are those of its last evaluation
-(``evaluations.npz``: F in nats per step, LGR_v(s), LGR(z)). A cell shows the mean +- std over its runs
-(seeds) and, in brackets, the paper's value (``sb3_vgcrl/data/table5.csv``, the appendix's Table 5), then
-the interquartile mean over the runs with its 95 % stratified-bootstrap interval (rliable; see
-:mod:`sb3_vgcrl.zoo.aggregate`; with one run, no interval).
-The last two columns are the target-state set's reference scores on the same targets (mean over the
-cell's runs): LGR_v(s) and LGR(z) of a zero-action policy and of the set's expert (LGR(z) through each
-run's own q), so that a cell reads against standing still and against the expert.
-Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``),
-with the paper's value as a horizontal line and the zero-action policy's LGR(z) as a dashed curve (it
-is scored through q, so it moves as q trains).
 """
 
 import argparse
@@ -40,6 +25,23 @@ from sb3_vgcrl.zoo.aggregate import iqm_interval, mean_std
 from sb3_vgcrl.zoo.cli import exit_on_user_error
 from sb3_vgcrl.zoo.plots import plot_metric_curves
 from sb3_vgcrl.zoo.runs import evaluation_folders
+
+#: the rest of ``--help`` below the module docstring
+USAGE = """Each argument is a run folder, a folder holding runs (a sweep's grid folder, a log folder), or a quoted
+glob. A run's cell is read off its ``<Env>/config.yml``: the goal size |G| (``latent_dim``), the variant
+(q's family and std, P-HER on when ``n_sampled_goal > 0``, SN on when ``spectral_norm > 0``, named as in
+:data:`sb3_vgcrl.experiments.sweep.VARIANTS`), what q reads (:func:`goal_of`) and the env; its values are those of its last evaluation
+(``evaluations.npz``: F in nats per step, LGR_v(s), LGR(z)). A cell shows the mean +- std over its runs
+(seeds) and, in brackets, the paper's value (``sb3_vgcrl/data/table5.csv``, the appendix's Table 5), then
+the interquartile mean over the runs with its 95 % stratified-bootstrap interval (rliable; see
+:mod:`sb3_vgcrl.zoo.aggregate`; with one run, no interval).
+The last two columns are the target-state set's reference scores on the same targets (mean over the
+cell's runs): LGR_v(s) and LGR(z) of a zero-action policy and of the set's expert (LGR(z) through each
+run's own q), so that a cell reads against standing still and against the expert.
+Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``),
+with the paper's value as a horizontal line and the zero-action policy's LGR(z) as a dashed curve (it
+is scored through q, so it moves as q trains).
+"""
 
 TABLE_METRICS = ("F", "LGR_v", "LGR_z")
 PAPER_FILE = "table5.csv"
@@ -185,7 +187,7 @@ REFERENCE_CURVES = {"LGR_z": {"zero-action": "LGR_z_zero"}}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.table", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.table", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="run folders, folders of runs, or quoted globs")
     parser.add_argument("-o", "--out", default=None, help="write OUT.md and OUT.csv (and OUT_<cell>.png with --curves)")

@@ -3,42 +3,6 @@
     python -m sb3_vgcrl.tune SPACE.yml -f logs/search                 # local Ray: one trial per core
     python -m sb3_vgcrl.tune SPACE.yml -f logs/search --address auto  # an existing Ray cluster
     python -m sb3_vgcrl.tune SPACE.yml -f logs/search --num-samples 50 --metric LGR_z --mode min
-
-A space file, in the grid file's YAML style (``sb3_vgcrl/data/searches/`` has examples)::
-
-    name: cheetah_q                # the search's folder: <-f>/<name>
-    env: HalfCheetah-v4
-    n_timesteps: 100000            # each trial's budget (ASHA's max_t)
-    eval_freq: 10000               # an evaluation (and a report to Tune) every so many env steps
-    eval_episodes: 10
-    seed: 0                        # every trial's train seed, and Optuna's sampler seed
-    conf_file: null                # the base entry's hyperparameter file (default: the package's)
-    hyperparams: {learning_starts: 5000}   # over the base entry, for every trial
-    space:                         # distributions over any hyperparameter; nested keys with dots
-      disc_learning_rate: {loguniform: [1.0e-5, 1.0e-3]}
-      spectral_norm: {choice: [0.0, 1.0, 2.0]}
-      posterior.log_std_min: {uniform: [-3.0, -0.5]}
-      n_sampled_goal: {randint: [0, 5]}    # integers low .. high - 1 (Tune's randint)
-    num_samples: 20
-    metric: F                      # any metric a trial reports: F, F_sem, LGR_z, LGR_v, coverage, ...
-    mode: max
-    asha: {grace_period: 20000, reduction_factor: 3}   # env steps before a trial can be stopped; halving rate
-
-Each trial is a ``train`` run like a sweep's (the trial runner is :func:`sb3_vgcrl.experiments.sweep.run_trial`), in
-``<-f>/<name>/<trial id>/vgcrl_sac/<Env>_1``, from its own hyperparameter file ``<trial id>/conf.yml``
-(the base entry with the trial's sample). It reports at every evaluation; ASHA (``time_attr`` =
-``timesteps``) stops a trial whose metric is below the rung's cut.
-
-When the search ends: ``best.yml``, the best trial's entry (by its last report of the metric) as a
-hyperparameter file that ``train --env <Env> -conf best.yml`` loads as it is, and ``trials.csv`` /
-``trials.md``, every trial's sample, steps, last metric and whether ASHA stopped it early.
-
-Decision: unlike ``sweep``, whose state is its run folders, a search's state is Tune's experiment (the
-Optuna sampler and ASHA's rungs live there): the same command restores it with ``Tuner.restore``,
-continues the unfinished trials with ``train --resume`` and samples the rest. A trial ASHA stops gets
-SIGTERM; its run keeps at least the checkpoint of its last evaluation (``--save-freq`` = ``eval_freq``).
-Flags and keys are checked before Ray starts; each distribution's ends (every choice) are checked
-as hyperparameters too.
 """
 
 import argparse
@@ -77,6 +41,44 @@ from sb3_vgcrl.experiments.sweep import (
 from sb3_vgcrl.zoo import train
 from sb3_vgcrl.zoo.cli import exit_on_user_error
 from sb3_vgcrl.zoo.hyperparams import close_matches, entry_for, parse_dict_literal, read_file
+
+# Decision: unlike sweep, whose state is its run folders, a search's state is Tune's experiment (the
+# Optuna sampler and ASHA's rungs live there): the same command restores it with Tuner.restore,
+# continues the unfinished trials with train --resume and samples the rest. A trial ASHA stops gets
+# SIGTERM; its run keeps at least the checkpoint of its last evaluation (--save-freq = eval_freq).
+# Flags and keys are checked before Ray starts; each distribution's ends (every choice) are checked
+# as hyperparameters too.
+
+#: the rest of ``--help`` below the module docstring
+USAGE = """A space file, in the grid file's YAML style (``sb3_vgcrl/data/searches/`` has examples)::
+
+    name: cheetah_q                # the search's folder: <-f>/<name>
+    env: HalfCheetah-v4
+    n_timesteps: 100000            # each trial's budget (ASHA's max_t)
+    eval_freq: 10000               # an evaluation (and a report to Tune) every so many env steps
+    eval_episodes: 10
+    seed: 0                        # every trial's train seed, and Optuna's sampler seed
+    conf_file: null                # the base entry's hyperparameter file (default: the package's)
+    hyperparams: {learning_starts: 5000}   # over the base entry, for every trial
+    space:                         # distributions over any hyperparameter; nested keys with dots
+      disc_learning_rate: {loguniform: [1.0e-5, 1.0e-3]}
+      spectral_norm: {choice: [0.0, 1.0, 2.0]}
+      posterior.log_std_min: {uniform: [-3.0, -0.5]}
+      n_sampled_goal: {randint: [0, 5]}    # integers low .. high - 1 (Tune's randint)
+    num_samples: 20
+    metric: F                      # any metric a trial reports: F, F_sem, LGR_z, LGR_v, coverage, ...
+    mode: max
+    asha: {grace_period: 20000, reduction_factor: 3}   # env steps before a trial can be stopped; halving rate
+
+Each trial is a ``train`` run like a sweep's (the trial runner is :func:`sb3_vgcrl.experiments.sweep.run_trial`), in
+``<-f>/<name>/<trial id>/vgcrl_sac/<Env>_1``, from its own hyperparameter file ``<trial id>/conf.yml``
+(the base entry with the trial's sample). It reports at every evaluation; ASHA (``time_attr`` =
+``timesteps``) stops a trial whose metric is below the rung's cut.
+
+When the search ends: ``best.yml``, the best trial's entry (by its last report of the metric) as a
+hyperparameter file that ``train --env <Env> -conf best.yml`` loads as it is, and ``trials.csv`` /
+``trials.md``, every trial's sample, steps, last metric and whether ASHA stopped it early.
+"""
 
 SPACE_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "name": str, "env": str, "n_timesteps": (int, float), "eval_freq": int, "eval_episodes": int, "seed": int,
@@ -265,7 +267,7 @@ def write_outputs(rows: List[Dict[str, Any]], spec: Dict[str, Any], log_root: pa
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.tune", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.tune", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("space", help="space YAML (see above), or a shipped search's name (halfcheetah_q)")
     parser.add_argument("-f", "--log-folder", default="logs", help="the search goes to <log folder>/<name>")

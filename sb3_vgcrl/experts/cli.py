@@ -1,18 +1,4 @@
 """Expert target states for latent goal reaching (the paper's appendix D.2).
-
-A single SAC expert conditioned on the target velocity (the target is appended to its
-observation) is trained across all targets, instead of 49 separate experts (the paper's
-route, too costly on 2 CPU cores). Its rollouts give 6 states per target velocity, saved
-to a versioned ``.npz`` with the target of each state, the observation layout, the budget
-and how well the expert tracked each target::
-
-    python -m sb3_vgcrl.experts train   --env HalfCheetah-v4 -n 50000 -o experts/HalfCheetah-v4.zip
-    python -m sb3_vgcrl.experts collect --env HalfCheetah-v4 --model experts/HalfCheetah-v4.zip \\
-        -o sb3_vgcrl/data/target_states_HalfCheetah-v4.npz
-    python -m sb3_vgcrl.experts probe --env Ant-v4 --checkpoints benchmarks/results/experts/checkpoints/Ant-v4 --rotate
-
-Nothing on the training path imports :mod:`sb3_vgcrl.experts`: runs read the sets through
-:mod:`sb3_vgcrl.target_states` (``load_target_states("HalfCheetah-v4")`` loads a set shipped in the package).
 """
 
 import argparse
@@ -42,6 +28,22 @@ from sb3_vgcrl.experts.training import (
 )
 from sb3_vgcrl.target_states import TargetStates, save_target_states
 
+#: the rest of ``--help`` below the module docstring
+USAGE = """A single SAC expert conditioned on the target velocity (the target is appended to its
+observation) is trained across all targets, instead of 49 separate experts (the paper's
+route, too costly on 2 CPU cores). Its rollouts give 6 states per target velocity, saved
+to a versioned ``.npz`` with the target of each state, the observation layout, the budget
+and how well the expert tracked each target::
+
+    python -m sb3_vgcrl.experts train   --env HalfCheetah-v4 -n 50000 -o experts/HalfCheetah-v4.zip
+    python -m sb3_vgcrl.experts collect --env HalfCheetah-v4 --model experts/HalfCheetah-v4.zip \
+        -o sb3_vgcrl/data/target_states_HalfCheetah-v4.npz
+    python -m sb3_vgcrl.experts probe --env Ant-v4 --checkpoints benchmarks/results/experts/checkpoints/Ant-v4 --rotate
+
+Nothing on the training path imports :mod:`sb3_vgcrl.experts`: runs read the sets through
+:mod:`sb3_vgcrl.target_states` (``load_target_states("HalfCheetah-v4")`` loads a set shipped in the package).
+"""
+
 
 def checkpoint_budget(model_path: pathlib.Path) -> Dict[str, Any]:
     """What ``experts train``'s sidecar would say of a checkpoint, read from the ``progress.json`` beside it when
@@ -61,7 +63,7 @@ def checkpoint_budget(model_path: pathlib.Path) -> Dict[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.experts", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.experts", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     train_p = sub.add_parser("train", help="train a velocity-conditioned expert with SB3 SAC")

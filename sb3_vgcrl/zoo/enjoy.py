@@ -3,15 +3,6 @@
     python -m sb3_vgcrl.enjoy --env WindyPointMass2D-v0 --z 0.5,-0.2
     python -m sb3_vgcrl.enjoy --env Ant-v4 --sweep 8 --video
     python -m sb3_vgcrl.enjoy --env HalfCheetah-v4 --skill 3 --load-best   (categorical prior)
-
-    python -m sb3_vgcrl.enjoy --env PointMaze_Medium-v3 --goal 1.0,-1.0  (reach the x-y (1, -1))
-
-Latents: ``--z`` (one latent, comma-separated), ``--skill K`` (one-hot class K),
-``--sweep N`` (box prior: N latents on a circle of radius 0.8 in the first two dimensions,
-evenly spaced on [-0.8, 0.8] when G = 1; categorical prior: every skill), ``--goal`` (goal features
-g*, comma-separated, in the units q reads them: a maze's x-y, velocity entries, ...: the skill
-z* = mode q(z | g*), and each episode's distance |g - g*| at its end), or, by default,
-``--n-episodes`` latents drawn from the prior.
 """
 
 import argparse
@@ -28,9 +19,20 @@ from sb3_vgcrl.checks import MAX_SEED, check_int_flags
 from sb3_vgcrl.priors import sweep_latents
 from sb3_vgcrl.zoo.cli import add_run_flags, check_run_flags, exit_on_user_error, load_run_from_flags
 
+#: the rest of ``--help`` below the module docstring
+USAGE = """    python -m sb3_vgcrl.enjoy --env PointMaze_Medium-v3 --goal 1.0,-1.0  (reach the x-y (1, -1))
+
+Latents: ``--z`` (one latent, comma-separated), ``--skill K`` (one-hot class K),
+``--sweep N`` (box prior: N latents on a circle of radius 0.8 in the first two dimensions,
+evenly spaced on [-0.8, 0.8] when G = 1; categorical prior: every skill), ``--goal`` (goal features
+g*, comma-separated, in the units q reads them: a maze's x-y, velocity entries, ...: the skill
+z* = mode q(z | g*), and each episode's distance |g - g*| at its end), or, by default,
+``--n-episodes`` latents drawn from the prior.
+"""
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.enjoy", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.enjoy", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_flags(parser)
     latents = parser.add_mutually_exclusive_group()

@@ -2,20 +2,6 @@
 
     python -m sb3_vgcrl.evaluate --env Ant-v4 --json ant.json
     python -m sb3_vgcrl.evaluate --env HalfCheetah-v4 --exp-id 2 --target-states path/to/set.npz
-
-Finds the run like ``sb3_vgcrl.zoo.enjoy`` (``--env``, ``-f``, ``--exp-id``, ``--load-best``,
-``--load-checkpoint``). F (and its standard error) comes from the same episodes as the run's own
-evaluations: SB3's ``evaluate_policy`` on the run's eval env, seeded as in training, for as many episodes
-(``--eval-seed``, ``--n-episodes`` change them), so a run's last evaluation and ``evaluate`` on its final
-model agree. Coverage and LGR come from rollouts seeded with ``--seed``. LGR uses ``--target-states`` (a shipped set's name or a ``.npz``);
-by default the set shipped for ``--env`` when there is one, else LGR is not computed. Below the
-row, the set's reference scores on the same targets: a zero-action policy's and the expert's (LGR(z)
-through this model's q), so that a number reads against standing still and against the expert.
-
-``--goals FILE`` instead reaches goals you give: one row of goal features g* per goal (``.npy``, or a
-text file of comma- or space-separated rows; the units q reads: a maze's x-y, velocity entries, ...),
-one deterministic episode each on z* = mode q(z | g*) (``model.latent_for``); it prints z*, the distance
-``|g - g*|`` at the end and its mean over the last 10 % of steps, per goal and on average.
 """
 
 import argparse
@@ -34,9 +20,25 @@ from sb3_vgcrl.target_states import target_states_for
 from sb3_vgcrl.zoo.cli import add_run_flags, check_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.zoo.run_metrics import model_metrics
 
+#: the rest of ``--help`` below the module docstring
+USAGE = """Finds the run like ``sb3_vgcrl.zoo.enjoy`` (``--env``, ``-f``, ``--exp-id``, ``--load-best``,
+``--load-checkpoint``). F (and its standard error) comes from the same episodes as the run's own
+evaluations: SB3's ``evaluate_policy`` on the run's eval env, seeded as in training, for as many episodes
+(``--eval-seed``, ``--n-episodes`` change them), so a run's last evaluation and ``evaluate`` on its final
+model agree. Coverage and LGR come from rollouts seeded with ``--seed``. LGR uses ``--target-states`` (a shipped set's name or a ``.npz``);
+by default the set shipped for ``--env`` when there is one, else LGR is not computed. Below the
+row, the set's reference scores on the same targets: a zero-action policy's and the expert's (LGR(z)
+through this model's q), so that a number reads against standing still and against the expert.
+
+``--goals FILE`` instead reaches goals you give: one row of goal features g* per goal (``.npy``, or a
+text file of comma- or space-separated rows; the units q reads: a maze's x-y, velocity entries, ...),
+one deterministic episode each on z* = mode q(z | g*) (``model.latent_for``); it prints z*, the distance
+``|g - g*|`` at the end and its mean over the last 10 % of steps, per goal and on average.
+"""
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.evaluate", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.evaluate", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_flags(parser)
     parser.add_argument("--target-states", default=None, help="target-state set: a name (e.g. Ant-v4) or a .npz path")

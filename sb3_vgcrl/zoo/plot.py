@@ -3,13 +3,6 @@
     python -m sb3_vgcrl.plot curves "logs/vgcrl_sac/Ant-v4_*" -o ant_F.png --metrics F LGR_z
     python -m sb3_vgcrl.plot curves "gcrl=logs/a/vgcrl_sac/Ant-v4_*" "vgcrl=logs/b/vgcrl_sac/Ant-v4_*" -o cmp.png
     python -m sb3_vgcrl.plot skills --env Ant-v4 -f logs --sweep 8 -o ant_skills.png
-
-``curves``: each argument is a group of runs (a folder or a quoted glob, optionally
-``label=``; a folder above run folders, such as a sweep's trial, stands for the runs below it);
-a group's runs are seeds: the plot shows their mean and +- one std, or with ``--aggregate iqm`` their
-interquartile mean and its 95 % stratified-bootstrap interval (rliable, :mod:`sb3_vgcrl.zoo.aggregate`).
-``skills``: torso x-y trajectories (point-mass positions, or the first two goal features,
-for other envs) of the deterministic policy, coloured by z, for a sweep of latents.
 """
 
 import argparse
@@ -28,9 +21,18 @@ from sb3_vgcrl.zoo.cli import add_run_flags, check_run_flags, exit_on_user_error
 from sb3_vgcrl.zoo.plots import plot_metric_curves, plot_skills
 from sb3_vgcrl.zoo.runs import evaluation_folders
 
+#: the rest of ``--help`` below the module docstring
+USAGE = """``curves``: each argument is a group of runs (a folder or a quoted glob, optionally
+``label=``; a folder above run folders, such as a sweep's trial, stands for the runs below it);
+a group's runs are seeds: the plot shows their mean and +- one std, or with ``--aggregate iqm`` their
+interquartile mean and its 95 % stratified-bootstrap interval (rliable, :mod:`sb3_vgcrl.zoo.aggregate`).
+``skills``: torso x-y trajectories (point-mass positions, or the first two goal features,
+for other envs) of the deterministic policy, coloured by z, for a sweep of latents.
+"""
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.plot", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.plot", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     curves = sub.add_parser("curves", help="learning curves of F, LGR_z, LGR_v, coverage (and coverage_fine in mazes) from evaluations.npz")

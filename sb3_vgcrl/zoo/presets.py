@@ -1,15 +1,13 @@
 """What ``python -m sb3_vgcrl.train --env ENV`` builds, from Python: a preset's hyperparameters, its env and its model.
 
     from sb3_vgcrl import make_env, preset_config, preset_model
-
     model = preset_model("Ant-v4", seed=0)                      # the model and env train --env Ant-v4 builds
     model.learn(preset_config("Ant-v4").n_timesteps)           # the preset's budget
     env = make_env("HalfCheetah-v4", n_envs=2, latent_dim=3)   # the env alone, one hyperparameter changed
 
-A preset is an env's entry in the shipped hyperparameter file (``zoo_hyperparams/vgcrl_sac.yml``, packaged as
-``sb3_vgcrl/data/vgcrl_sac.yml``; ``conf_file`` takes another). Keyword overrides are hyperparameter keys, applied as
-``train``'s ``-params key:value`` (each replaces the entry's value) except ``env_kwargs``, which is merged over the
-entry's as ``--env-kwargs`` is. Everything is checked as ``train`` checks it, before an env is built.
+A preset is an env's entry in the shipped hyperparameter file (``sb3_vgcrl/data/vgcrl_sac.yml``; ``conf_file`` takes
+another). Overrides are hyperparameter keys, each replacing the entry's value as ``-params`` does (``env_kwargs`` is
+merged, as ``--env-kwargs``), checked as ``train`` checks them before an env is built.
 """
 
 import sys

@@ -3,18 +3,14 @@
     python -m sb3_vgcrl.train --env Ant-v4 --track --wandb-project-name vgcrl -tags ant sn
     WANDB_MODE=offline python -m sb3_vgcrl.train --env Ant-v4 --track     # no account: a local run folder
 
-What a tracked run sends: the run's flags and its resolved hyperparameters as the W&B config; every
-record of SB3's logger (``train/*``, ``rollout/*``, ``time/*`` and the evaluations' ``eval/*``: F, F_sem,
-LGR(z), LGR_v(s), coverage, the reference scores) at its env step, as they are written to stdout and
-TensorBoard; and, when the run ends (done, stopped by a signal, crashed), its files: the final model,
-``evaluations.npz``, ``<Env>/config.yml``, ``args.yml``, ``command.txt`` and the learning curve.
-The W&B run lives in ``<run folder>/wandb``; its id is kept in ``<Env>/wandb_run_id.txt``, so that
-``--resume`` continues the same W&B run.
-
-Decision: metrics reach W&B through an SB3 ``KVWriter`` added to the model's logger, not through
-``sync_tensorboard`` as in rl_zoo3: the same numbers, without TensorBoard files to watch, and the
-``-tb`` flag stays the user's. ``wandb`` is the ``track`` extra (``pip install -e ".[track]"``).
+A tracked run sends its flags and resolved hyperparameters (the W&B config), every record of SB3's logger at
+its env step, and its files when it ends (model, ``evaluations.npz``, config, args, command, learning curve); the
+W&B run lives in ``<run folder>/wandb`` and ``--resume`` continues it. ``wandb`` is the ``track`` extra.
 """
+
+# Decision: metrics reach W&B through an SB3 KVWriter added to the model's logger, not through
+# sync_tensorboard as in rl_zoo3: the same numbers, without TensorBoard files to watch, and the
+# -tb flag stays the user's.
 
 import argparse
 import configparser

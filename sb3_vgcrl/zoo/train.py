@@ -3,37 +3,6 @@
     python -m sb3_vgcrl.train --env WindyPointMass2D-v0
     python -m sb3_vgcrl.train --env Ant-v4 -n 200000 --eval-freq 20000 -params spectral_norm:0.95
     python -m sb3_vgcrl.train --resume logs/vgcrl_sac/Ant-v4_3      (after a crash, a kill or a signal)
-
-Flags follow rl_zoo3's ``train.py``; runs are laid out as rl_zoo3 lays them::
-
-    logs/vgcrl_sac/<Env>_<N>/<Env>.zip            final model (also written on SIGINT, SIGTERM or a crash)
-                            best_model.zip        best by the intrinsic objective (--eval-freq)
-                            evaluations.npz       timesteps, results (intrinsic returns), ep_lengths, F
-                            0.monitor.csv ...     one per env: r = intrinsic return, env_return beside it
-                            rl_model_<T>_steps.zip  checkpoints (--save-freq), with their
-                            rl_model_replay_buffer_<T>_steps.pkl  (--save-replay-buffer; the newest
-                                                  --keep-replay-buffers of them) and VecNormalize
-                            replay_buffer.pkl     with --save-replay-buffer
-                            learning_curve.png    intrinsic return (and eval F) against env steps
-                            <Env>/config.yml, args.yml, command.txt, vecnormalize.pkl
-
-Stopping: SIGINT (Ctrl-C) or SIGTERM (schedulers, ``timeout``, Ray) finishes the current step,
-writes the model (and the buffer, if asked) atomically, prints where, and exits 130 or 143; a
-second signal does not interrupt that save. Every file is written to a temporary name and
-renamed, so SIGKILL leaves the last checkpoint intact; ``--resume`` removes the temporary files
-a killed process left. A non-finite reward, q loss or SAC loss stops training with exit 1, one
-line naming it, the run's other files untouched, and the failing state in ``<Env>_nonfinite.zip``.
-
-Continuing: ``-i MODEL.zip`` starts a new run from a model or checkpoint, with the replay buffer
-saved together with it (none: it collects ``learning_starts`` fresh transitions first) and the
-hyperparameters of its run; ``--resume RUN_FOLDER`` continues a run in its own folder, from its
-newest intact model, with the command it was started with, up to its original budget.
-
-Decision: this is our own command, not rl_zoo3's ExperimentManager. rl_zoo3 would judge
-evaluations and the best model by the env's reward, treat our keys as unknown and pull in
-optuna and more; the flags and the layout are kept so that its users feel at home.
-User errors (unknown env or key, wrong type, bad value) exit with code 2 and one line, before
-any folder is made.
 """
 
 import argparse
@@ -87,12 +56,45 @@ from sb3_vgcrl.zoo.runs import (
 )
 from sb3_vgcrl.zoo.tracking import TrackingCallback, add_tracking_flags, check_tracking, finish_tracking
 
+# Decision: this is our own command, not rl_zoo3's ExperimentManager. rl_zoo3 would judge
+# evaluations and the best model by the env's reward, treat our keys as unknown and pull in
+# optuna and more; the flags and the layout are kept so that its users feel at home.
+# User errors (unknown env or key, wrong type, bad value) exit with code 2 and one line, before
+# any folder is made.
+
+#: the rest of ``--help`` below the module docstring
+USAGE = """Flags follow rl_zoo3's ``train.py``; runs are laid out as rl_zoo3 lays them::
+
+    logs/vgcrl_sac/<Env>_<N>/<Env>.zip            final model (also written on SIGINT, SIGTERM or a crash)
+                            best_model.zip        best by the intrinsic objective (--eval-freq)
+                            evaluations.npz       timesteps, results (intrinsic returns), ep_lengths, F
+                            0.monitor.csv ...     one per env: r = intrinsic return, env_return beside it
+                            rl_model_<T>_steps.zip  checkpoints (--save-freq), with their
+                            rl_model_replay_buffer_<T>_steps.pkl  (--save-replay-buffer; the newest
+                                                  --keep-replay-buffers of them) and VecNormalize
+                            replay_buffer.pkl     with --save-replay-buffer
+                            learning_curve.png    intrinsic return (and eval F) against env steps
+                            <Env>/config.yml, args.yml, command.txt, vecnormalize.pkl
+
+Stopping: SIGINT (Ctrl-C) or SIGTERM (schedulers, ``timeout``, Ray) finishes the current step,
+writes the model (and the buffer, if asked) atomically, prints where, and exits 130 or 143; a
+second signal does not interrupt that save. Every file is written to a temporary name and
+renamed, so SIGKILL leaves the last checkpoint intact; ``--resume`` removes the temporary files
+a killed process left. A non-finite reward, q loss or SAC loss stops training with exit 1, one
+line naming it, the run's other files untouched, and the failing state in ``<Env>_nonfinite.zip``.
+
+Continuing: ``-i MODEL.zip`` starts a new run from a model or checkpoint, with the replay buffer
+saved together with it (none: it collects ``learning_starts`` fresh transitions first) and the
+hyperparameters of its run; ``--resume RUN_FOLDER`` continues a run in its own folder, from its
+newest intact model, with the command it was started with, up to its original budget.
+"""
+
 #: flags that may be given beside --resume (the rest comes from the run's args.yml)
 RESUME_FLAGS = ("resume", "device", "num_threads", "verbose", "progress")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.train", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.train", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default=None, help="environment id (needs an entry in the hyperparameter file)")
     parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="overwrite the number of timesteps")
