@@ -47,6 +47,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
     :param relabel: ``False`` switches P-HER off (no relabelling; rewards still recomputed).
     :param relabel_latent: ``"sample"`` draws ``z' ~ q(. | g_h)``; ``"mode"`` takes its mode
         (with identity mapping and fixed std this is exactly HER).
+    :param copy_info_dict: keep every transition's ``info`` (HER's meaning); rewards never read them, so the
+        default drops HER's array of dicts.
 
     Other parameters are :class:`~stable_baselines3.HerReplayBuffer`'s.
     """
@@ -65,6 +67,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         goal_selection_strategy: Union[GoalSelectionStrategy, str] = "future",
         relabel: bool = True,
         relabel_latent: str = "sample",
+        copy_info_dict: bool = False,
     ):
         if isinstance(goal_selection_strategy, str):
             check_choice("goal_selection_strategy", goal_selection_strategy.lower(), [s.name.lower() for s in GoalSelectionStrategy])
@@ -81,10 +84,11 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
             handle_timeout_termination=handle_timeout_termination,
             n_sampled_goal=n_sampled_goal,
             goal_selection_strategy=goal_selection_strategy,
-            copy_info_dict=False,
+            copy_info_dict=copy_info_dict,
         )
-        # Rewards never read the infos: drop HER's buffer_size x n_envs array of dicts.
-        self.infos = np.empty((0, self.n_envs), dtype=object)
+        if not copy_info_dict:
+            # Rewards never read the infos: drop HER's buffer_size x n_envs array of dicts.
+            self.infos = np.empty((0, self.n_envs), dtype=object)
         self.relabel = relabel
         self.relabel_latent = relabel_latent
         if not relabel:

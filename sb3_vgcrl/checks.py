@@ -86,7 +86,7 @@ def check_choice(name: str, value: Any, allowed: Iterable[str]) -> str:
 
 def busy_machine_warning(threads: int, load: Optional[float] = None, cores: Optional[int] = None) -> Optional[str]:
     """A warning when the machine's cores are already busy (1-minute load average >= cores - 0.5), since
-    torch threads that compete for cores slow every process on them (README, Threads); else None."""
+    torch threads that compete for cores slow every process on them (docs/install.md, Threads); else None."""
     cores = cores if cores is not None else (os.cpu_count() or 1)
     if load is None:
         try:
@@ -97,7 +97,7 @@ def busy_machine_warning(threads: int, load: Optional[float] = None, cores: Opti
         return None
     return (f"warning: the machine is already busy (load {load:.1f} on {cores} cores); this run's {threads} torch "
             f"thread{'s' if threads > 1 else ''} will compete for them and every process on them slows down "
-            f"(README, Threads: one thread per run, at most one run per core)")
+            f"(docs/install.md, Threads: one thread per run, at most one run per core)")
 
 
 def check_device(device: str) -> None:

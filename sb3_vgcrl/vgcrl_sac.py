@@ -463,6 +463,8 @@ class VGCRLSAC(LeanSAC):
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
               tb_log_name: str = "VGCRLSAC", reset_num_timesteps: bool = True, progress_bar: bool = False) -> "VGCRLSAC":
+        """SB3's ``learn``; a step count that is not an integer >= 0 is refused before anything runs."""
+        check_int("total_timesteps", total_timesteps, minimum=0)
         return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
 
     def save(self, path: Union[str, pathlib.Path, io.BufferedIOBase], exclude: Optional[Iterable[str]] = None,

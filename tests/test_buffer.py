@@ -143,3 +143,20 @@ def test_bad_buffer_options():
         filled_model(goal_selection_strategy="later")
     with pytest.raises(ValueError, match="relabel_latent.*'mean'"):
         filled_model(relabel_latent="mean")
+
+
+def test_every_her_replay_buffer_argument_is_taken_copy_info_dict_included():
+    """issue 46, item 6: PosteriorHerReplayBuffer takes HerReplayBuffer's arguments; with copy_info_dict the infos
+    are kept as HER keeps them, and training reads none of them."""
+    import inspect
+
+    ours, hers = inspect.signature(PosteriorHerReplayBuffer).parameters, inspect.signature(HerReplayBuffer).parameters
+    assert set(hers) <= set(ours), set(hers) - set(ours)
+    model = filled_model(steps=60, copy_info_dict=True)
+    buffer = model.replay_buffer
+    assert buffer.copy_info_dict and buffer.infos.shape == (buffer.buffer_size, 1)
+    assert isinstance(buffer.infos[0, 0], dict) and "env_reward" in buffer.infos[0, 0]
+    assert filled_model(steps=30).replay_buffer.infos.shape == (0, 1), "dropped by default"
+    model.learning_starts = 40
+    model.learn(20, reset_num_timesteps=False)
+    assert model._n_updates > 0

@@ -45,3 +45,21 @@ def test_overrides_are_hyperparameter_keys_and_bad_ones_name_themselves():
         preset_config("Ant-v4", lerning_rate=1e-3)
     with pytest.raises(UserError, match="env_id: unknown environment id 'Antt-v4'"):
         preset_model("Antt-v4")
+
+
+def test_the_preset_entries_check_counts_and_seeds_before_building_an_env():
+    """issue 46, item 2: as the command line checks -n-envs and --seed."""
+    for call, message in ((lambda: make_env("WindyPointMass2D-v0", n_envs=0), "n_envs: must be an integer >= 1, got 0"),
+                          (lambda: make_env("WindyPointMass2D-v0", seed=-3), "seed: must be an integer in 0..2147483647, got -3"),
+                          (lambda: preset_model("WindyPointMass2D-v0", seed=1.5), "seed: must be an integer in 0..2147483647, got 1.5"),
+                          (lambda: preset_model("WindyPointMass2D-v0", n_envs=True), "n_envs: must be an integer >= 1, got True")):
+        with pytest.raises(UserError) as error:
+            call()
+        assert str(error.value) == message
+
+
+def test_learn_refuses_a_negative_step_count():
+    model = preset_model("WindyPointMass2D-v0", seed=0, device="cpu")
+    with pytest.raises(ValueError, match=r"^total_timesteps: must be an integer >= 0, got -5$"):
+        model.learn(-5)
+    assert model.num_timesteps == 0

@@ -41,7 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
     latents.add_argument("--sweep", type=int, default=None, help="a sweep of N latents (see above)")
     latents.add_argument("--goal", default=None, help="goal features to reach, e.g. 1.0,-1.0 (see above)")
     parser.add_argument("--n-episodes", type=int, default=3, help="episodes per latent (prior samples by default)")
-    parser.add_argument("-n", "--n-timesteps", type=int, default=None, help="cap on steps per episode")
+    parser.add_argument("-n", "--n-timesteps", type=int, default=None,
+                        help="env steps in all (rl_zoo3's meaning): the episodes stop once this many have run")
+    parser.add_argument("--no-render", action="store_true",
+                        help="rl_zoo3's flag, taken as it is: this command never opens a window (--video writes an mp4)")
     parser.add_argument("--stochastic", action="store_true", help="sample actions (default: deterministic)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--video", nargs="?", const="auto", default=None,
@@ -118,15 +121,19 @@ def enjoy(argv: Optional[List[str]] = None) -> int:
     distance_head = f" {'|g - g*| at end':>16}" if goal is not None else ""
     print(f"{'episode':>7}  {'latent':<28} {'intrinsic return':>16} {'F (nats/step)':>14} {'env return':>11} "
           f"{'steps':>6}{distance_head}")
+    total = 0
     for episode, latent in enumerate(latents):
+        if args.n_timesteps is not None and total >= args.n_timesteps:
+            break
         obs, _ = env.reset(seed=args.seed + episode, options={"latent": latent})
         intrinsic, steps, done = 0.0, 0, False
         info: Dict[str, Any] = {}
-        while not done and (args.n_timesteps is None or steps < args.n_timesteps):
+        while not done and (args.n_timesteps is None or total < args.n_timesteps):
             policy_obs = normalizer.normalize_obs(obs) if normalizer is not None else obs
             action, _ = model.predict(policy_obs, deterministic=not args.stochastic)
             obs, reward, terminated, truncated, info = env.step(action)
             intrinsic, steps, done = intrinsic + float(reward), steps + 1, terminated or truncated
+            total += 1
             if args.video:
                 frames.append(env.render())
         latent_text = np.array2string(latent, precision=2, separator=",", max_line_width=200)

@@ -16,7 +16,7 @@ from typing import Any, Dict, Optional, Tuple, Union
 import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from sb3_vgcrl.checks import UserError
+from sb3_vgcrl.checks import MAX_SEED, UserError, check_int
 from sb3_vgcrl.discriminator import PosteriorConfig
 from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
@@ -102,7 +102,17 @@ def env_of(env_id: str, config: RunConfig, n_envs: Optional[int] = None,
            seed: Optional[int] = None) -> Union[VecEnv, VecNormalize]:
     """The training env ``train`` builds for ``config``: ``n_envs`` (default: the config's) LatentGoalWrapper
     envs in SB3's Monitor, in a DummyVecEnv seeded ``seed, seed + 1, ...``, in VecNormalize when the config says
-    ``normalize``."""
+    ``normalize``.
+
+    :raises UserError: ``n_envs`` not an integer >= 1, or ``seed`` not ``None`` nor an integer in 0..2**31 - 1.
+    """
+    try:
+        if n_envs is not None:
+            check_int("n_envs", n_envs, minimum=1)
+        if seed is not None:
+            check_int("seed", seed, minimum=0, maximum=MAX_SEED)
+    except ValueError as error:
+        raise UserError(str(error)) from None
     env = make_vec_envs(env_id, config, config.n_envs if n_envs is None else n_envs, seed, None, "dummy")
     return normalized(env, training=True, options=config.normalize) if config.normalize else env
 

@@ -127,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--num-threads", type=int, default=1,
                         help="PyTorch CPU threads (-1: torch's default, one per core), rl_zoo3's flag; default 1 (decision): "
                              "SAC's small networks gain little from more, and two runs with torch's default on 2 cores "
-                             "took 4.4x as long as one (README, Threads)")
+                             "took 4.4x as long as one (docs/install.md, Threads)")
     parser.add_argument("--vec-env", default="dummy", choices=["dummy", "subproc"], help="VecEnv type")
     parser.add_argument("-P", "--progress", action="store_true", help="show a progress bar (tqdm, rich)")
     parser.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML in the same format")
