@@ -62,7 +62,7 @@ def main() -> int:
     args = parser.parse_args()
     rows: List[Dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as logs:
-        subprocess.run([sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-n", "1", "-f", logs, "--seed",
+        subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "1", "-f", logs, "--seed",
                         str(args.seed), "--eval-freq", "-1", "--verbose", "0"], check=True)
         untrained = load_run(logs, ENV, device="cpu")
         rows.append({"policy": "random actions", **count(untrained, RandomPolicy(untrained.make_env().action_space,

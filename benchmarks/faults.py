@@ -44,7 +44,7 @@ MOMENTS = ("setup", "early", "training", "saving")
 
 
 def train_command(log_folder: pathlib.Path, args: argparse.Namespace) -> List[str]:
-    return [sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-n", str(args.budget), "-f", str(log_folder),
+    return [sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", str(args.budget), "-f", str(log_folder),
             "--seed", "1", "--eval-freq", str(args.save_freq * 2), "--eval-episodes", "2", "--save-freq",
             str(args.save_freq), "--save-replay-buffer", "--verbose", "0",
             "-params", "learning_starts:200", "batch_size:64", "buffer_size:200000"]
@@ -114,7 +114,7 @@ def check_killed(folder: pathlib.Path) -> List[str]:
 
 
 def check_resume(folder: pathlib.Path, budget: int) -> List[str]:
-    result = subprocess.run([sys.executable, "-m", "sb3_vgcrl.zoo.train", "--resume", str(folder), "--verbose", "0"],
+    result = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--resume", str(folder), "--verbose", "0"],
                             capture_output=True, text=True, timeout=900)
     problems = []
     if result.returncode != 0:

@@ -64,7 +64,7 @@ def train_maze(maze: str, steps: int, logs: pathlib.Path, seed: int) -> float:
                    str(max(steps // 10, 1000)), "--save-freq", str(max(steps // 10, 1000)), "--save-replay-buffer",
                    "--verbose", "0"]
     start = time.time()
-    subprocess.run([sys.executable, "-m", "sb3_vgcrl.zoo.train", *command], check=True)
+    subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", *command], check=True)
     return time.time() - start
 
 
@@ -105,7 +105,7 @@ def main() -> int:
         results.append(result)
         args.out.mkdir(parents=True, exist_ok=True)
         tag = maze if run is None else run.parent.parent.name  # a sweep's trial name
-        subprocess.run([sys.executable, "-m", "sb3_vgcrl.zoo.plot", "skills", "--env", maze, "-f",
+        subprocess.run([sys.executable, "-m", "sb3_vgcrl.plot", "skills", "--env", maze, "-f",
                         str(args.logs if run is None else run.parent.parent), "--sweep", "8",
                         "-o", str(args.out / f"skills_{tag}.png")], check=True)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ SETTINGS = {"default": [], "torch-default": ["--num-threads", "-1"]}
 
 def start(args: argparse.Namespace, folder: pathlib.Path, extra: List[str]) -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}  # each setting chooses its threads
-    return subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", args.env, "-n", str(args.steps), "-f",
+    return subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.train", "--env", args.env, "-n", str(args.steps), "-f",
                              str(folder), "--eval-freq", "-1", "--verbose", "0", *extra],
                             env={**env, "PYTHONWARNINGS": "ignore"}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 

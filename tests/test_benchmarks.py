@@ -39,7 +39,7 @@ def test_throughput_update_parts_and_flops_run_on_a_tiny_budget(tmp_path):
 @pytest.mark.slow
 def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_checkpoint(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
-    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path),
+    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path),
                               "--eval-freq", "150", "--eval-episodes", "2", "--save-freq", "150", "--verbose", "0",
                               "--env-kwargs", "max_episode_steps:50", "-params", "learning_starts:100", "batch_size:16",
                               "policy_kwargs:dict(net_arch=[32, 32])"], env=env, timeout=300, capture_output=True, text=True)
@@ -84,7 +84,7 @@ def test_reevaluate_lgr_reproduces_a_runs_evaluations_and_leaves_nan_without_a_c
 @pytest.mark.slow
 def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
-    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", "Ant-v4", "-n", "40", "-f", str(tmp_path),
+    trained = subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", "Ant-v4", "-n", "40", "-f", str(tmp_path),
                               "--eval-freq", "-1", "--save-freq", "20", "--verbose", "0"], env=env, timeout=300,
                              capture_output=True, text=True)
     assert trained.returncode == 0, trained.stderr[-2000:]

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.slow
 def trained(tmp_path_factory):
     """One tiny run with evaluation, checkpoints and the replay buffer."""
     logs = tmp_path_factory.mktemp("logs")
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "400", "-f", str(logs), "--seed", "3", "--eval-freq", "200",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(logs), "--seed", "3", "--eval-freq", "200",
         "--eval-episodes", "2", "--save-freq", "200", "--save-replay-buffer", "--verbose", "0", "--num-threads", "1", *TINY)
     return logs
 
@@ -33,7 +33,7 @@ def test_train_writes_the_rl_zoo_layout(trained):
     assert config["n_timesteps"] == 400 and config["learning_starts"] == 150 and config["latent_dim"] == 2
     assert config["policy_kwargs"] == {"net_arch": [32, 32]}
     assert "disc_batch_size" in config and config["disc_batch_size"] is None
-    assert "sb3_vgcrl.zoo.train" in (folder / ENV / "command.txt").read_text()
+    assert "python -m sb3_vgcrl.train" in (folder / ENV / "command.txt").read_text(), "the command users type"
     assert yaml.safe_load((folder / ENV / "args.yml").read_text())["num_threads"] == 1
     evaluations = np.load(folder / "evaluations.npz")
     np.testing.assert_array_equal(evaluations["timesteps"], [200, 400])
@@ -54,7 +54,7 @@ def test_train_writes_the_rl_zoo_layout(trained):
 def test_continue_training_with_i(trained):
     saved = trained / "vgcrl_sac" / f"{ENV}_1" / f"{ENV}.zip"
     before = VGCRLSAC.load(saved)
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "100", "-f", str(trained), "-i", str(saved), "--eval-freq", "-1",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "100", "-f", str(trained), "-i", str(saved), "--eval-freq", "-1",
         "--verbose", "0")
     after = VGCRLSAC.load(trained / "vgcrl_sac" / f"{ENV}_2" / f"{ENV}.zip")
     assert after.num_timesteps == 500, "timesteps continue from the saved count"
@@ -85,7 +85,7 @@ def test_continue_training_with_i(trained):
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, args, message):
-    result = run("sb3_vgcrl.zoo.train", *args, "-f", str(tmp_path), check=False, timeout=120)
+    result = run("sb3_vgcrl.train", *args, "-f", str(tmp_path), check=False, timeout=120)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr
     assert "Traceback" not in result.stderr
@@ -95,7 +95,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, message):
 def test_unknown_key_in_a_conf_file(tmp_path):
     conf = tmp_path / "my.yml"
     conf.write_text(yaml.safe_dump({ENV: {"n_timesteps": 100, "latnet_dim": 2}}))
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-conf", str(conf), "-f", str(tmp_path), check=False)
+    result = run("sb3_vgcrl.train", "--env", ENV, "-conf", str(conf), "-f", str(tmp_path), check=False)
     assert result.returncode == 2
     assert f"{conf} [{ENV}]: unknown hyperparameter 'latnet_dim' (did you mean latent_dim?)" in result.stderr
 
@@ -103,13 +103,13 @@ def test_unknown_key_in_a_conf_file(tmp_path):
 def test_i_on_a_file_that_is_not_a_vgcrl_model(tmp_path):
     fake = tmp_path / "model.zip"
     fake.write_bytes(b"not a zip")
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-i", str(fake), "-f", str(tmp_path), check=False)
+    result = run("sb3_vgcrl.train", "--env", ENV, "-i", str(fake), "-f", str(tmp_path), check=False)
     assert result.returncode == 2
     assert "is not a VGCRL-SAC model" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_enjoy_for_a_latent_and_a_video(trained):
-    result = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--z", "0.5,-0.2",
+    result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--z", "0.5,-0.2",
                  "--n-episodes", "2", "--video")
     lines = [line for line in result.stdout.splitlines() if line.strip().startswith(("0", "1"))]
     assert len(lines) == 2 and "[ 0.5,-0.2]" in lines[0]
@@ -120,7 +120,7 @@ def test_enjoy_for_a_latent_and_a_video(trained):
 
 def test_evaluate_writes_json(trained, tmp_path):
     out = tmp_path / "metrics.json"
-    result = run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--n-episodes", "3",
+    result = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--n-episodes", "3",
                  "--json", str(out))
     assert "F / LGR_v(s) /   LGR(z)" in result.stdout
     metrics = json.loads(out.read_text())
@@ -148,7 +148,7 @@ def test_evaluate_reproduces_the_runs_last_evaluation(trained, tmp_path):
     """The same model, the same episodes: the same F. The evaluation at step 400 sees the model before
     SB3's gradient step of that step, which is what the checkpoint of step 400 holds."""
     out = tmp_path / "m.json"
-    run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--load-checkpoint", "400",
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--load-checkpoint", "400",
         "--json", str(out))
     metrics = json.loads(out.read_text())
     evaluations = np.load(trained / "vgcrl_sac" / f"{ENV}_1" / "evaluations.npz")
@@ -163,20 +163,20 @@ def test_evaluate_bad_target_states(trained, cheetah_states):
         (["--target-states", "Nope-v0"], "no set named 'Nope-v0'"),
         (["--target-states", str(cheetah_states)], "env: no velocity layout for 'WindyPointMass2D-v0'"),
     ]:
-        result = run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(trained), *args, check=False)
+        result = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), *args, check=False)
         assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
 
 
 def test_evaluate_lgr_on_halfcheetah(tmp_path, cheetah_states):
     states = cheetah_states
-    run("sb3_vgcrl.zoo.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path), "--eval-freq", "300",
+    run("sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "300", "-f", str(tmp_path), "--eval-freq", "300",
         "--eval-episodes", "2", "--verbose", "0", "--env-kwargs", "max_episode_steps:50", *TINY)
     # During training, the evaluation used the shipped HalfCheetah set by default.
     evaluations = np.load(tmp_path / "vgcrl_sac" / "HalfCheetah-v4_1" / "evaluations.npz")
     assert {"F", "LGR_z", "LGR_v", "coverage"} <= set(evaluations.files)
     assert np.isfinite(evaluations["LGR_z"]).all() and evaluations["coverage"][0] >= 1
     out = tmp_path / "m.json"
-    printed = run("sb3_vgcrl.zoo.evaluate", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--target-states", str(states),
+    printed = run("sb3_vgcrl.evaluate", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--target-states", str(states),
                   "--n-targets", "3", "--n-episodes", "2", "--episode-steps", "20", "--json", str(out))
     metrics = json.loads(out.read_text())
     assert all(np.isfinite(metrics[k]) and metrics[k] >= 0 for k in ("LGR_z", "LGR_v"))
@@ -187,7 +187,7 @@ def test_evaluate_lgr_on_halfcheetah(tmp_path, cheetah_states):
     assert "zero-action policy" in printed.stdout and "expert" in printed.stdout
     # An mp4 of a MuJoCo env, rendered offscreen.
     video = tmp_path / "cheetah.mp4"
-    run("sb3_vgcrl.zoo.enjoy", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--sweep", "2", "-n", "5",
+    run("sb3_vgcrl.enjoy", "--env", "HalfCheetah-v4", "-f", str(tmp_path), "--sweep", "2", "-n", "5",
         "--video", str(video))
     assert video.stat().st_size > 1000
 
@@ -196,23 +196,23 @@ def test_plot_curves_and_skills(trained, tmp_path):
     runs = trained / "vgcrl_sac"
     curves = tmp_path / "curves.png"
     # c: a folder above the run folders (as a sweep's trial folder) stands for the runs below it
-    run("sb3_vgcrl.zoo.plot", "curves", f"a={runs}/{ENV}_1", f"b={runs}/{ENV}_*", f"c={trained}", "-o", str(curves))
+    run("sb3_vgcrl.plot", "curves", f"a={runs}/{ENV}_1", f"b={runs}/{ENV}_*", f"c={trained}", "-o", str(curves))
     assert curves.stat().st_size > 5000
     iqm = tmp_path / "iqm.png"
-    run("sb3_vgcrl.zoo.plot", "curves", f"b={runs}/{ENV}_*", "-o", str(iqm), "--aggregate", "iqm", "--metrics", "F", "LGR_z")
+    run("sb3_vgcrl.plot", "curves", f"b={runs}/{ENV}_*", "-o", str(iqm), "--aggregate", "iqm", "--metrics", "F", "LGR_z")
     assert iqm.stat().st_size > 5000
     skills = tmp_path / "skills.png"
-    run("sb3_vgcrl.zoo.plot", "skills", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--sweep", "4",
+    run("sb3_vgcrl.plot", "skills", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--sweep", "4",
         "--episode-steps", "30", "-o", str(skills))
     assert skills.stat().st_size > 5000
-    bad = run("sb3_vgcrl.zoo.plot", "curves", str(tmp_path / "none_*"), "-o", str(curves), check=False)
+    bad = run("sb3_vgcrl.plot", "curves", str(tmp_path / "none_*"), "-o", str(curves), check=False)
     assert bad.returncode == 2 and "no run folder with an evaluations.npz matches" in bad.stderr
 
 
 @pytest.mark.parametrize("command, args, message", [
-    ("sb3_vgcrl.zoo.enjoy", ["--z", "5,-7", "-n", "3"], "--z: 5,-7 is outside the prior's support, the box [-1, 1]^2"),
-    ("sb3_vgcrl.zoo.enjoy", ["--n-episodes", "-1"], "--n-episodes: must be"),
-    ("sb3_vgcrl.zoo.evaluate", ["--json", "{folder}"], "is a folder; give the path of a file to write"),
+    ("sb3_vgcrl.enjoy", ["--z", "5,-7", "-n", "3"], "--z: 5,-7 is outside the prior's support, the box [-1, 1]^2"),
+    ("sb3_vgcrl.enjoy", ["--n-episodes", "-1"], "--n-episodes: must be"),
+    ("sb3_vgcrl.evaluate", ["--json", "{folder}"], "is a folder; give the path of a file to write"),
 ])
 def test_bad_inputs_to_a_trained_run_get_one_line_and_exit_2(trained, tmp_path, command, args, message):
     args = [a.replace("{folder}", str(tmp_path)) for a in args]
@@ -225,12 +225,12 @@ def test_bad_inputs_to_a_trained_run_get_one_line_and_exit_2(trained, tmp_path, 
 
 def test_rl_zoo_flags_load_last_checkpoint_gym_packages_and_P(trained, tmp_path):
     out = tmp_path / "m.json"
-    run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--load-last-checkpoint", "--gym-packages", "json",
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(trained), "--exp-id", "1", "--load-last-checkpoint", "--gym-packages", "json",
         "--n-episodes", "2", "--json", str(out))
     assert json.loads(out.read_text())["settings"]["model"].endswith("rl_model_400_steps.zip")
-    bad = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(trained), "--gym-packages", "no_such_module_xyz", check=False)
+    bad = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(trained), "--gym-packages", "no_such_module_xyz", check=False)
     assert bad.returncode == 2 and "--gym-packages: cannot import 'no_such_module_xyz'" in bad.stderr
-    both = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(trained), "--load-best", "--load-last-checkpoint", check=False)
+    both = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(trained), "--load-best", "--load-last-checkpoint", check=False)
     assert both.returncode == 2 and "give one of --load-best, --load-checkpoint, --load-last-checkpoint" in both.stderr
     from sb3_vgcrl.zoo.train import build_parser
 

@@ -18,27 +18,27 @@ pytestmark = pytest.mark.slow
 
 
 def test_tensorboard_log(tmp_path):
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "200", "-f", str(tmp_path / "logs"), "-tb", str(tmp_path / "tb"),
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "200", "-f", str(tmp_path / "logs"), "-tb", str(tmp_path / "tb"),
         "--eval-freq", "-1", "--verbose", "0", *TINY)
     assert list((tmp_path / "tb" / ENV).glob("VGCRLSAC_1/events.out.tfevents.*"))
 
 
 def test_enjoy_for_a_skill(tmp_path):
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
         *TINY, "prior:categorical", "latent_dim:4", "posterior:{family: categorical, mapping: mlp}")
-    result = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(tmp_path), "--skill", "3", "--n-episodes", "1",
+    result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--skill", "3", "--n-episodes", "1",
                  "--exp-id", "1")
     assert "[0.,0.,0.,1.]" in result.stdout
-    bad = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(tmp_path), "--skill", "7", check=False)
+    bad = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--skill", "7", check=False)
     assert bad.returncode == 2 and "--skill: must be in [0, 3], got 7" in bad.stderr
 
 
 def test_normalize_writes_statistics_that_evaluate_uses_for_the_final_model_and_each_checkpoint(tmp_path):
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--eval-freq", "-1", "--save-freq", "200",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--eval-freq", "-1", "--save-freq", "200",
         "--verbose", "0", *TINY, "normalize:true")
     assert (tmp_path / "vgcrl_sac" / f"{ENV}_1" / ENV / "vecnormalize.pkl").is_file()
     out = tmp_path / "m.json"
-    run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(tmp_path), "--n-episodes", "2", "--json", str(out))
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--n-episodes", "2", "--json", str(out))
     assert np.isfinite(json.loads(out.read_text())["F"])
     # What plot skills rolls out: the policy fed the run's normalised observations.
     trained = load_run(str(tmp_path), ENV)
@@ -60,12 +60,12 @@ def test_normalize_writes_statistics_that_evaluate_uses_for_the_final_model_and_
     with pytest.raises(RunNotFound, match="rl_model_vecnormalize_200_steps.pkl: the VecNormalize statistics saved "
                                           "with rl_model_200_steps.zip"):
         checkpoint.observation_normalizer()
-    bad = run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(tmp_path), "--load-checkpoint", "200", check=False)
+    bad = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--load-checkpoint", "200", check=False)
     assert bad.returncode == 2 and "rl_model_vecnormalize_200_steps.pkl" in bad.stderr
 
 
 def train_tiny(folder, *extra, n="400", seed="5"):
-    return run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", n, "-f", str(folder), "--seed", seed, "--eval-freq", "200",
+    return run("sb3_vgcrl.train", "--env", ENV, "-n", n, "-f", str(folder), "--seed", seed, "--eval-freq", "200",
                "--eval-episodes", "2", "--verbose", "0", *TINY, *extra)
 
 
@@ -134,7 +134,7 @@ def test_rl_zoo_schedules_train_freq_lists_and_numbers_as_strings(tmp_path):
     ],
 )
 def test_bad_values_exit_2_before_a_run_folder_is_left(tmp_path, params, message):
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "300", "-f", str(tmp_path), "-params", *params,
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "300", "-f", str(tmp_path), "-params", *params,
                  check=False, timeout=120)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
@@ -145,7 +145,7 @@ def test_continue_with_i_without_a_saved_buffer(tmp_path):
     train_tiny(tmp_path, n="300")
     saved = tmp_path / "vgcrl_sac" / f"{ENV}_1" / f"{ENV}.zip"
     assert not (saved.parent / "replay_buffer.pkl").exists()
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "200", "-f", str(tmp_path), "-i", str(saved),
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "200", "-f", str(tmp_path), "-i", str(saved),
                  "--eval-freq", "-1")
     assert "empty replay buffer; collecting 150 transitions" in result.stdout
     after = VGCRLSAC.load(tmp_path / "vgcrl_sac" / f"{ENV}_2" / f"{ENV}.zip")
@@ -155,21 +155,21 @@ def test_continue_with_i_without_a_saved_buffer(tmp_path):
 def test_enjoy_sums_an_episode_cut_short_and_train_names_only_written_files(tmp_path):
     result = train_tiny(tmp_path, "--verbose", "1", n="200")  # --eval-freq 200: one evaluation
     assert "best_model.zip (by the intrinsic objective)" in result.stdout
-    short = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "160", "-f", str(tmp_path), "--eval-freq", "1000", *TINY)
+    short = run("sb3_vgcrl.train", "--env", ENV, "-n", "160", "-f", str(tmp_path), "--eval-freq", "1000", *TINY)
     assert "best model:     none (no evaluation ran" in short.stdout
     assert not (tmp_path / "vgcrl_sac" / f"{ENV}_2" / "best_model.zip").exists()
     (logs,) = [line for line in short.stdout.splitlines() if line.strip().startswith("logs:")]
     assert logs.endswith(f"(monitor files, {ENV}/config.yml)"), "no evaluation ran: no evaluations.npz named"
     assert "evaluations.npz" in [line for line in result.stdout.splitlines() if line.strip().startswith("logs:")][0]
     assert not list(tmp_path.rglob(".lock")), "a finished run leaves no lock file"
-    result = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(tmp_path), "--exp-id", "1", "--z", "0.5,-0.2",
+    result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--exp-id", "1", "--z", "0.5,-0.2",
                  "--n-episodes", "1", "-n", "30")
     (line,) = [line for line in result.stdout.splitlines() if line.strip().startswith("0")]
     assert line.split()[-1] == "30" and float(line.split()[-4]) != 0.0
 
 
 def test_an_env_that_cannot_be_built_here_is_refused_before_any_folder(tmp_path):
-    result = run("sb3_vgcrl.zoo.train", "--env", "FetchReach-v4", "-n", "10", "-f", str(tmp_path), check=False)
+    result = run("sb3_vgcrl.train", "--env", "FetchReach-v4", "-n", "10", "-f", str(tmp_path), check=False)
     assert result.returncode == 2, result.stderr[-2000:]
     assert "--env FetchReach-v4: the env cannot be built and reset here (AssertionError in gymnasium_robotics" in result.stderr
     assert "Traceback" not in result.stderr and "mujoco >= 4" in result.stderr
@@ -180,7 +180,7 @@ def test_one_torch_thread_by_default_said_in_the_start_line(tmp_path):
     from sb3_vgcrl.zoo.train import build_parser, busy_machine_warning
 
     assert build_parser().parse_args(["--env", ENV]).num_threads == 1
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "120", "-f", str(tmp_path), "--eval-freq", "-1", *TINY)
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "120", "-f", str(tmp_path), "--eval-freq", "-1", *TINY)
     assert f"Training VGCRL-SAC on {ENV} for 120 steps, seed" in result.stdout and ", 1 torch thread; logs in" in result.stdout
     assert busy_machine_warning(1, load=0.9, cores=2) is None
     warning = busy_machine_warning(2, load=2.1, cores=2)
@@ -188,7 +188,7 @@ def test_one_torch_thread_by_default_said_in_the_start_line(tmp_path):
 
 
 def test_eval_env_kwargs_shape_the_evaluations_and_evaluate_reproduces_them(tmp_path):
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "300", "-f", str(tmp_path), "--eval-freq", "300", "--eval-episodes", "2",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "300", "-f", str(tmp_path), "--eval-freq", "300", "--eval-episodes", "2",
         "--eval-env-kwargs", "max_episode_steps:30", "--truncate-last-trajectory", "false", "--save-freq", "300",
         "--verbose", "0", *TINY)
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
@@ -196,9 +196,9 @@ def test_eval_env_kwargs_shape_the_evaluations_and_evaluate_reproduces_them(tmp_
     assert (evaluations["ep_lengths"] == 30).all(), "the eval env's own episode length"
     assert yaml.safe_load((folder / ENV / "args.yml").read_text())["truncate_last_trajectory"] is False
     out = tmp_path / "m.json"
-    run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(tmp_path), "--load-checkpoint", "300", "--json", str(out))
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--load-checkpoint", "300", "--json", str(out))
     assert json.loads(out.read_text())["F"] == pytest.approx(float(evaluations["F"][-1]), rel=1e-6)
-    bad = run("sb3_vgcrl.zoo.train", "--env", ENV, "--truncate-last-trajectory", "maybe", "-f", str(tmp_path), check=False)
+    bad = run("sb3_vgcrl.train", "--env", ENV, "--truncate-last-trajectory", "maybe", "-f", str(tmp_path), check=False)
     assert bad.returncode == 2 and "expected true or false, got 'maybe'" in bad.stderr
 
 
@@ -206,7 +206,7 @@ def test_rl_zoo_yaml_normalize_dict_env_wrapper_and_callback(tmp_path):
     params = ["normalize:dict(norm_obs=True, norm_reward=False)",
               "env_wrapper:{gymnasium.wrappers.TimeLimit: {max_episode_steps: 40}}",
               "callback:{stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes: {max_episodes: 4}}"]
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "1000", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "1000", "-f", str(tmp_path), "--eval-freq", "-1", "--verbose", "0",
         *TINY, *params)
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     lengths = [int(line.split(",")[1]) for line in (folder / "0.monitor.csv").read_text().splitlines()[2:]]
@@ -215,7 +215,7 @@ def test_rl_zoo_yaml_normalize_dict_env_wrapper_and_callback(tmp_path):
     assert (folder / ENV / "vecnormalize.pkl").is_file()
     config = yaml.safe_load((folder / ENV / "config.yml").read_text())
     assert config["normalize"] == {"norm_obs": True, "norm_reward": False} and "env_wrapper" in config
-    bad = run("sb3_vgcrl.zoo.train", "--env", ENV, "-f", str(tmp_path / "bad"), *TINY, "callback:no_such.Module", check=False)
+    bad = run("sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "bad"), *TINY, "callback:no_such.Module", check=False)
     assert bad.returncode == 2 and "callback: cannot load 'no_such.Module'" in bad.stderr and not (tmp_path / "bad").exists()
-    shape = run("sb3_vgcrl.zoo.train", "--env", ENV, "-f", str(tmp_path / "bad"), *TINY, "normalize:dict(norm_x=True)", check=False)
+    shape = run("sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "bad"), *TINY, "normalize:dict(norm_x=True)", check=False)
     assert shape.returncode == 2 and "normalize: unknown VecNormalize option(s) ['norm_x']" in shape.stderr

@@ -87,9 +87,9 @@ def test_maze_coverage_counts_cells_and_quarter_cell_bins():
 
 @pytest.mark.slow
 def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
-    run("sb3_vgcrl.zoo.train", "--env", "PointMaze_UMaze-v3", "-n", "700", "-f", str(tmp_path), "--seed", "1",
+    run("sb3_vgcrl.train", "--env", "PointMaze_UMaze-v3", "-n", "700", "-f", str(tmp_path), "--seed", "1",
         "--eval-freq", "700", *tiny(300))
-    result = run("sb3_vgcrl.zoo.evaluate", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--n-episodes", "3",
+    result = run("sb3_vgcrl.evaluate", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--n-episodes", "3",
                  "--episode-steps", "50")
     header, row = (line.split() for line in result.stdout.strip().splitlines()[-2:])
     assert header[header.index("coverage") + 1] == "coverage_fine"
@@ -98,11 +98,11 @@ def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
     evaluations = np.load(tmp_path / "vgcrl_sac" / "PointMaze_UMaze-v3_1" / "evaluations.npz")
     assert 1 <= evaluations["coverage"][-1] <= 7 and evaluations["coverage"][-1] <= evaluations["coverage_fine"][-1]
     out = tmp_path / "skills.png"
-    run("sb3_vgcrl.zoo.plot", "skills", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--sweep", "4",
+    run("sb3_vgcrl.plot", "skills", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--sweep", "4",
         "--episode-steps", "30", "-o", str(out))
     assert out.stat().st_size > 5000
     # reaching a given x-y with the trained skills: docs/skills.md's example, on this run and a tiny budget
-    reached = run("sb3_vgcrl.zoo.enjoy", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--goal", "1.0,-1.0",
+    reached = run("sb3_vgcrl.enjoy", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--goal", "1.0,-1.0",
                   "--n-episodes", "1", "-n", "40")
     assert "goal g* = [ 1.,-1.]: z* = mode q(z | g*)" in reached.stdout and 0 <= float(reached.stdout.split()[-1]) < 10
     page = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "skills.md").read_text()
@@ -118,7 +118,7 @@ def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
 @pytest.mark.slow
 def test_an_ant_maze_and_a_v5_locomotion_env_train_through_the_cli(tmp_path):
     for env_id in ("AntMaze_UMaze-v5", "HalfCheetah-v5"):
-        run("sb3_vgcrl.zoo.train", "--env", env_id, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1",
+        run("sb3_vgcrl.train", "--env", env_id, "-n", "250", "-f", str(tmp_path), "--eval-freq", "-1",
             "--env-kwargs", "max_episode_steps:100", *tiny(200), timeout=600)
         model = VGCRLSAC.load(tmp_path / "vgcrl_sac" / f"{env_id}_1" / f"{env_id}.zip")
         assert model.num_timesteps == 250 and model._n_updates > 0
@@ -127,7 +127,7 @@ def test_an_ant_maze_and_a_v5_locomotion_env_train_through_the_cli(tmp_path):
 
 @pytest.mark.slow
 def test_an_env_without_an_entry_trains_from_the_default_entry(tmp_path):
-    result = run("sb3_vgcrl.zoo.train", "--env", "Pendulum-v1", "-n", "450", "-f", str(tmp_path), "--eval-freq", "-1",
+    result = run("sb3_vgcrl.train", "--env", "Pendulum-v1", "-n", "450", "-f", str(tmp_path), "--eval-freq", "-1",
                  *tiny(400))
     assert "--env Pendulum-v1: no entry in the package's vgcrl_sac.yml; using its 'default' entry" in result.stderr
     config = yaml.safe_load((tmp_path / "vgcrl_sac" / "Pendulum-v1_1" / "Pendulum-v1" / "config.yml").read_text())

@@ -66,17 +66,17 @@ def test_your_own_q_from_yaml_trains_and_evaluates_through_the_cli(tmp_path):
              "policy_kwargs": "dict(net_arch=[32, 32])", "prior": "normal", "latent_dim": 2,
              "posterior": {"family": "tests.custom_q:LinearGaussianQ", "init_log_std": -1.0}}
     conf.write_text(yaml.safe_dump({ENV: entry}))
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-conf", str(conf), "-f", str(tmp_path), "--eval-freq", "200",
+    run("sb3_vgcrl.train", "--env", ENV, "-conf", str(conf), "-f", str(tmp_path), "--eval-freq", "200",
         "--eval-episodes", "2", "--verbose", "0")
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     assert np.isfinite(np.load(folder / "evaluations.npz")["F"]).all()
     out = tmp_path / "m.json"
-    run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(tmp_path), "--n-episodes", "2", "--json", str(out))
+    run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(tmp_path), "--n-episodes", "2", "--json", str(out))
     assert math.isfinite(json.loads(out.read_text())["F"])
 
     bad = conf.with_name("bad.yml")
     bad.write_text(yaml.safe_dump({ENV: {**entry, "posterior": {"family": "tests.custom_q:NoSuchQ"}}}))
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-conf", str(bad), "-f", str(tmp_path / "b"), check=False)
+    result = run("sb3_vgcrl.train", "--env", ENV, "-conf", str(bad), "-f", str(tmp_path / "b"), check=False)
     assert result.returncode == 2 and "posterior.family: cannot load 'tests.custom_q:NoSuchQ'" in result.stderr
     assert not (tmp_path / "b").exists()
 

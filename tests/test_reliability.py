@@ -29,7 +29,7 @@ SMALL = [*TINY, "--eval-freq", "500", "--eval-episodes", "2", "--verbose", "0"]
 
 
 def start_training(log_folder, *extra, n="1000000"):
-    return subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-n", n, "-f", str(log_folder),
+    return subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", n, "-f", str(log_folder),
                              "--seed", "1", *SMALL, *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONWARNINGS": "ignore"})
@@ -115,7 +115,7 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     assert [s for s in buffer_steps if s <= step] == [step], "--keep-replay-buffers 1"
     assert len(buffer_steps) <= 2 and all(s in (step, step + 200) for s in buffer_steps), buffer_steps
 
-    result = run("sb3_vgcrl.zoo.train", "--resume", str(folder), "--verbose", "1")
+    result = run("sb3_vgcrl.train", "--resume", str(folder), "--verbose", "1")
     assert f"Removed {stale.name}, left by a process that was killed" in result.stderr
     assert not stale.exists() and live.exists()
     assert f"Loaded the replay buffer from {folder / f'rl_model_replay_buffer_{step}_steps.pkl'}" in result.stdout
@@ -131,7 +131,7 @@ def test_sigkill_leaves_the_last_checkpoint_and_resume_continues_to_the_budget(t
     evaluations = np.load(folder / "evaluations.npz")
     np.testing.assert_array_equal(evaluations["timesteps"], [500, 1000, 1500, 2000, 2500])
     assert not list(folder.glob(".evaluations*")), "SB3's own write goes to a scratch file that is removed"
-    again = run("sb3_vgcrl.zoo.train", "--resume", str(folder))
+    again = run("sb3_vgcrl.train", "--resume", str(folder))
     assert "already trained for 2500 of 2500 steps; nothing to do" in again.stdout
 
 
@@ -141,7 +141,7 @@ def test_resume_refuses_a_run_folder_in_use(tmp_path):
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     try:
         wait_for_episodes(folder, 1)
-        result = run("sb3_vgcrl.zoo.train", "--resume", str(folder), check=False, timeout=120)
+        result = run("sb3_vgcrl.train", "--resume", str(folder), check=False, timeout=120)
         assert result.returncode == 2 and f"--resume: {folder} is in use by another train process" in result.stderr
     finally:
         process.kill()
@@ -150,11 +150,11 @@ def test_resume_refuses_a_run_folder_in_use(tmp_path):
 
 @pytest.mark.slow
 def test_resume_refuses_other_flags_and_other_folders(tmp_path):
-    result = run("sb3_vgcrl.zoo.train", "--resume", str(tmp_path), check=False)
-    assert result.returncode == 2 and "is not a run folder written by sb3_vgcrl.zoo.train" in result.stderr
+    result = run("sb3_vgcrl.train", "--resume", str(tmp_path), check=False)
+    assert result.returncode == 2 and "is not a run folder written by sb3_vgcrl.train" in result.stderr
     (tmp_path / ENV).mkdir()
     (tmp_path / ENV / "args.yml").write_text(yaml.safe_dump({"env": ENV}))
-    result = run("sb3_vgcrl.zoo.train", "--resume", str(tmp_path), "-n", "5", "--seed", "2", check=False)
+    result = run("sb3_vgcrl.train", "--resume", str(tmp_path), "-n", "5", "--seed", "2", check=False)
     assert result.returncode == 2
     assert "--resume: runs the command the run was started with; drop --n-timesteps, --seed" in result.stderr
     assert "(only --device, --num-threads, --verbose and --progress may change)" in result.stderr
@@ -174,11 +174,11 @@ def test_resume_takes_the_flags_that_may_change_from_its_command_line(tmp_path, 
 
 @pytest.mark.slow
 def test_i_on_a_checkpoint_takes_its_own_buffer_and_never_another(tmp_path):
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "600", "-f", str(tmp_path), "--seed", "1", *SMALL, "--save-freq",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "600", "-f", str(tmp_path), "--seed", "1", *SMALL, "--save-freq",
         "300", "--save-replay-buffer", "--keep-replay-buffers", "0")
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     checkpoint = folder / "rl_model_300_steps.zip"
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "100", "-f", str(tmp_path), "-i", str(checkpoint),
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "100", "-f", str(tmp_path), "-i", str(checkpoint),
                  "--eval-freq", "-1")
     assert f"Loaded the replay buffer from {folder / 'rl_model_replay_buffer_300_steps.pkl'}" in result.stdout
     continued = load_config(tmp_path / "vgcrl_sac" / f"{ENV}_2")
@@ -187,12 +187,12 @@ def test_i_on_a_checkpoint_takes_its_own_buffer_and_never_another(tmp_path):
 
     # A buffer of another step under the checkpoint's name is not used.
     os.replace(folder / "rl_model_replay_buffer_600_steps.pkl", folder / "rl_model_replay_buffer_300_steps.pkl")
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "200", "-f", str(tmp_path), "-i", str(checkpoint),
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "200", "-f", str(tmp_path), "-i", str(checkpoint),
                  "--eval-freq", "-1")
     assert "saved at step 600, the model at step 300" in result.stderr
     assert "empty replay buffer; collecting 150 transitions" in result.stdout
 
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-i", str(checkpoint), "-f", str(tmp_path), "-params", "gamma:0.9",
+    result = run("sb3_vgcrl.train", "--env", ENV, "-i", str(checkpoint), "-f", str(tmp_path), "-params", "gamma:0.9",
                  check=False)
     assert result.returncode == 2 and "-params: not applied with -i" in result.stderr
     assert not (tmp_path / "vgcrl_sac" / f"{ENV}_4").exists()
@@ -228,7 +228,7 @@ def foreign_zips(tmp_path_factory):
 )
 @pytest.mark.slow
 def test_bad_flags_exit_2_before_any_folder(tmp_path, args, message):
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-f", str(tmp_path / "logs"), *args, check=False, timeout=120)
+    result = run("sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "logs"), *args, check=False, timeout=120)
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "logs").exists()
@@ -238,19 +238,19 @@ def test_bad_flags_exit_2_before_any_folder(tmp_path, args, message):
 def test_a_log_folder_that_is_a_file_or_not_writable(tmp_path):
     a_file = tmp_path / "file"
     a_file.write_text("")
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-f", str(a_file / "logs"), check=False, timeout=120)
+    result = run("sb3_vgcrl.train", "--env", ENV, "-f", str(a_file / "logs"), check=False, timeout=120)
     assert result.returncode == 2 and f"-f: {a_file} is a file, not a folder" in result.stderr
     if os.geteuid() != 0:  # root writes anywhere
         locked = tmp_path / "locked"
         locked.mkdir(mode=0o500)
-        result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-f", str(locked), check=False, timeout=120)
+        result = run("sb3_vgcrl.train", "--env", ENV, "-f", str(locked), check=False, timeout=120)
         assert result.returncode == 2 and "permission denied" in result.stderr
 
 
 @pytest.mark.parametrize("name, message", [("plain_sac.zip", "a Stable-Baselines3 model without q"),
                                            ("cut.zip", "not a complete zip (damaged or cut short")])
 def test_a_foreign_or_damaged_zip_gets_one_line(tmp_path, foreign_zips, name, message):
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-i", str(foreign_zips / name), "-f", str(tmp_path), check=False,
+    result = run("sb3_vgcrl.train", "--env", ENV, "-i", str(foreign_zips / name), "-f", str(tmp_path), check=False,
                  timeout=120)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert f"-i: {foreign_zips / name} is not a VGCRL-SAC model: {message}" in result.stderr
@@ -259,13 +259,13 @@ def test_a_foreign_or_damaged_zip_gets_one_line(tmp_path, foreign_zips, name, me
 
 @pytest.mark.slow
 def test_a_budget_at_or_below_learning_starts_is_warned_about(tmp_path):
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "150", "-f", str(tmp_path), *SMALL, "--eval-freq", "-1")
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "150", "-f", str(tmp_path), *SMALL, "--eval-freq", "-1")
     assert "warning: n_timesteps 150 <= learning_starts 150: the run collects transitions only" in result.stderr
 
 
 @pytest.mark.slow
 def test_a_non_finite_reward_stops_with_one_line_and_keeps_the_good_files(tmp_path):
-    result = run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "2000", "-f", str(tmp_path), *SMALL, "--save-freq", "100",
+    result = run("sb3_vgcrl.train", "--env", ENV, "-n", "2000", "-f", str(tmp_path), *SMALL, "--save-freq", "100",
                  "-params", "learning_starts:100",
                  "posterior:dict(family='gaussian', std='fixed', fixed_log_std=-50.0, mapping='identity')",
                  check=False)
@@ -310,7 +310,7 @@ def test_stale_temp_files_of_dead_processes_only_are_removed(tmp_path):
 @pytest.mark.slow
 def test_a_checkpoint_zip_exists_only_once_complete(tmp_path):
     """The model's zip is written last: every checkpoint zip in a folder is a whole zip with its buffer."""
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), *SMALL, "--save-freq", "200",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), *SMALL, "--save-freq", "200",
         "--save-replay-buffer", "--keep-replay-buffers", "0")
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     for step in (200, 400):
@@ -326,7 +326,7 @@ def test_an_evaluation_missing_at_the_checkpoint_step_runs_first_on_resume(tmp_p
     [300, 900, 1200, 1500]): the resumed run evaluates that step first, on the checkpoint's model, so it holds
     every evaluation of an uninterrupted run, with the same F."""
     args = [*TINY, "--eval-freq", "300", "--eval-episodes", "2", "--verbose", "0", "--save-freq", "300", "--seed", "1"]
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "900", "-f", str(tmp_path), *args)
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "900", "-f", str(tmp_path), *args)
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     reference = dict(np.load(folder / "evaluations.npz"))
     np.testing.assert_array_equal(reference["timesteps"], [300, 600, 900])
@@ -335,7 +335,7 @@ def test_an_evaluation_missing_at_the_checkpoint_step_runs_first_on_resume(tmp_p
     (folder / "rl_model_900_steps.zip").unlink()
     keep = reference["timesteps"] < 600
     np.savez(folder / "evaluations.npz", **{key: value[keep] for key, value in reference.items()})
-    run("sb3_vgcrl.zoo.train", "--resume", str(folder))
+    run("sb3_vgcrl.train", "--resume", str(folder))
     evaluations = np.load(folder / "evaluations.npz")
     np.testing.assert_array_equal(evaluations["timesteps"], [300, 600, 900])
     assert evaluations["F"][1] == pytest.approx(float(reference["F"][1]), rel=1e-6), "the checkpoint's model, the same episodes"

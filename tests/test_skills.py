@@ -17,7 +17,7 @@ from tests.helpers import ENV, TINY, run
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     logs = tmp_path_factory.mktemp("skills")
-    run("sb3_vgcrl.zoo.train", "--env", ENV, "-n", "400", "-f", str(logs), "--seed", "1", "--eval-freq", "-1",
+    run("sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(logs), "--seed", "1", "--eval-freq", "-1",
         "--verbose", "0", *TINY)
     return logs, load_run(str(logs), ENV)
 
@@ -40,18 +40,18 @@ def test_latent_for_is_the_mode_of_q_single_and_batched(trained):
 @pytest.mark.slow
 def test_enjoy_goal_and_evaluate_goals_report_the_distance_reached(trained, tmp_path):
     logs, run_ = trained
-    shown = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(logs), "--goal", "0.5,-0.5", "--n-episodes", "1", "-n", "30")
+    shown = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(logs), "--goal", "0.5,-0.5", "--n-episodes", "1", "-n", "30")
     z_star = run_.model.latent_for(np.array([0.5, -0.5], dtype=np.float32))
     assert "goal g* = [ 0.5,-0.5]: z* = mode q(z | g*) = " in shown.stdout and "|g - g*| at end" in shown.stdout
     distance = float(shown.stdout.strip().splitlines()[-1].split()[-1])
     assert 0 <= distance < 100
-    bad = run("sb3_vgcrl.zoo.enjoy", "--env", ENV, "-f", str(logs), "--goal", "1,2,3", check=False)
+    bad = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(logs), "--goal", "1,2,3", check=False)
     assert bad.returncode == 2 and "--goal: the run's goal features have 2 finite values, got '1,2,3'" in bad.stderr
 
     goals = tmp_path / "goals.csv"
     goals.write_text("0.5,-0.5\n-1.0,1.0\n")
     out = tmp_path / "reached.json"
-    printed = run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(logs), "--goals", str(goals), "--episode-steps", "30",
+    printed = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(logs), "--goals", str(goals), "--episode-steps", "30",
                   "--json", str(out))
     result = json.loads(out.read_text())
     assert [row["goal"] for row in result["goals"]] == [[0.5, -0.5], [-1.0, 1.0]]
@@ -59,7 +59,7 @@ def test_enjoy_goal_and_evaluate_goals_report_the_distance_reached(trained, tmp_
     assert all(row["steps"] == 30 and 0 <= row["final_distance"] < 100 for row in result["goals"])
     assert "mean over 2 goals" in printed.stdout
     (tmp_path / "bad.csv").write_text("1,2,3\n")
-    bad = run("sb3_vgcrl.zoo.evaluate", "--env", ENV, "-f", str(logs), "--goals", str(tmp_path / "bad.csv"), check=False)
+    bad = run("sb3_vgcrl.evaluate", "--env", ENV, "-f", str(logs), "--goals", str(tmp_path / "bad.csv"), check=False)
     assert bad.returncode == 2 and "must hold rows of 2 finite goal features, got shape (1, 3)" in bad.stderr
 
 

@@ -43,9 +43,8 @@ def imports_of(path: pathlib.Path):
 
 
 #: the only modules imported inside functions, on use: each adds 0.5-1 s to the start of every command
-#: (``test_a_command_starts_without_the_slow_imports``); and sb3_vgcrl.zoo.presets in VGCRLSAC.from_preset, whose
-#: module imports the algorithm (its keys are read off VGCRLSAC's signature)
-DEFERRED = {"sb3_vgcrl.zoo.plots", "scipy.stats", "wandb", "sb3_vgcrl.zoo.presets"}
+#: (``test_a_command_starts_without_the_slow_imports``)
+DEFERRED = {"sb3_vgcrl.zoo.plots", "scipy.stats", "wandb"}
 
 
 def module_name(path: pathlib.Path) -> str:

@@ -35,7 +35,7 @@ def write_grid(folder, **changes):
 
 
 def sweep_command(grid, logs, *flags):
-    return [sys.executable, "-m", "sb3_vgcrl.experiments.sweep", str(grid), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5",
+    return [sys.executable, "-m", "sb3_vgcrl.sweep", str(grid), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5",
             *flags]
 
 
@@ -96,7 +96,7 @@ def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(t
     assert "2 trial(s) published in" in result.stdout and "Grid tiny: 2/2 trials finished" in result.stdout
     assert "trials on Ray" not in result.stdout and not run_folders(logs)
 
-    table = run("sb3_vgcrl.experiments.table", str(published), "-o", str(tmp_path / "t5"))
+    table = run("sb3_vgcrl.table", str(published), "-o", str(tmp_path / "t5"))
     lines = [line for line in table.stdout.splitlines() if line.startswith("| 2 | learned+pher")]
     assert len(lines) == 2 and all(f"| {ENV} | observation[0, 1] | 1 | {BUDGET} |" in line for line in lines)
     assert (tmp_path / "t5.md").is_file() and (tmp_path / "t5.csv").read_text().startswith("G,variant,env,q_reads,n_runs")
@@ -112,7 +112,7 @@ def test_grid_files_are_checked_before_ray_starts(tmp_path):
         load_grid(write_grid(tmp_path, variants=["learned+shn"]))
     with pytest.raises(UserError, match="'n_timesteps' must be int or float"):
         load_grid(write_grid(tmp_path, n_timesteps="many"))
-    result = run("sb3_vgcrl.experiments.sweep", str(write_grid(tmp_path, hyperparams={"gamma": 2})), "-f", str(tmp_path / "l"),
+    result = run("sb3_vgcrl.sweep", str(write_grid(tmp_path, hyperparams={"gamma": 2})), "-f", str(tmp_path / "l"),
                  check=False)
     assert result.returncode == 2 and "trial WindyPointMass2D-v0_learned+pher_s0: gamma: must be" in result.stderr
     assert not (tmp_path / "l").exists()
@@ -205,8 +205,9 @@ def test_every_shipped_grid_passes_trains_checks():
         check_trials(trials_of(load_grid(pathlib.Path(str(folder.joinpath(name))))))
 
 
-@pytest.mark.parametrize("results", ["ant_pilot", "seeds_200k", "ant"])
-def test_published_trials_are_what_their_grid_runs_today(results):
+@pytest.mark.parametrize("results, grid", [("ant_pilot", "ant_pilot"), ("seeds_200k", "seeds_200k"), ("ant", "ant"),
+                                           ("table5", "table5_beyond")])
+def test_published_trials_are_what_their_grid_runs_today(results, grid):
     """A grid's variants are written against the presets; when a preset changes, every published trial must
     still be the trial its grid file names (spelled-out settings, env_hyperparams), or rerunning it would
     silently run something else."""
@@ -214,7 +215,7 @@ def test_published_trials_are_what_their_grid_runs_today(results):
     from sb3_vgcrl.zoo.hyperparams import RunConfig
 
     root = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / results
-    trials = {t["name"]: t for t in trials_of(load_grid(shipped_file(results, "grids")))}
+    trials = {t["name"]: t for t in trials_of(load_grid(shipped_file(grid, "grids")))}
     published = sorted(root.glob("*/vgcrl_sac/*/*/config.yml"))
     assert published
     for path in published:

@@ -40,7 +40,7 @@ def wandb_records(path):
 def test_track_sends_config_metrics_and_files_in_offline_mode(tmp_path):
     env = {**os.environ, "PYTHONWARNINGS": "ignore", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
     result = subprocess.run(
-        [sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--seed", "2",
+        [sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "400", "-f", str(tmp_path), "--seed", "2",
          "--eval-freq", "200", "--eval-episodes", "2", "--verbose", "0", "--track", "--wandb-project-name", "vgcrl-test",
          "-tags", "tiny", "ci", *TINY], capture_output=True, text=True, timeout=300, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -89,7 +89,7 @@ def test_track_without_a_wandb_login_is_one_line_and_exit_2_before_any_folder(tm
     home.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("WANDB_") and k != "NETRC"}
     env.update(HOME=str(home), PYTHONWARNINGS="ignore")
-    command = [sys.executable, "-m", "sb3_vgcrl.zoo.train", "--env", ENV, "-f", str(tmp_path / "logs"), "--track", "-n", "300"]
+    command = [sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-f", str(tmp_path / "logs"), "--track", "-n", "300"]
     result = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
     assert result.returncode == 2, result.stderr[-2000:]
     lines = result.stderr.strip().splitlines()

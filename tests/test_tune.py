@@ -35,7 +35,7 @@ def write_space(folder, **changes):
 @pytest.mark.slow
 def test_a_search_stopped_then_continued_stops_trials_early_and_its_best_entry_trains(tmp_path):
     space, logs = write_space(tmp_path), tmp_path / "logs"
-    command = [sys.executable, "-m", "sb3_vgcrl.experiments.tune", str(space), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5"]
+    command = [sys.executable, "-m", "sb3_vgcrl.tune", str(space), "-f", str(logs), "--num-cpus", "2", "--poll", "0.5"]
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     driver = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
                               start_new_session=True)
@@ -69,7 +69,7 @@ def test_a_search_stopped_then_continued_stops_trials_early_and_its_best_entry_t
     finished = [r for r in rows if r["stopped_early"] == "False"]
     best_row = max(finished, key=lambda r: float(r["F"]))
     assert f"trial {best_row['trial']}" in best.read_text().splitlines()[0]
-    trained = run("sb3_vgcrl.zoo.train", "--env", ENV, "-conf", str(best), "-n", "200", "-f", str(tmp_path / "best"),
+    trained = run("sb3_vgcrl.train", "--env", ENV, "-conf", str(best), "-n", "200", "-f", str(tmp_path / "best"),
                   "--eval-freq", "-1", "--verbose", "0")
     assert trained.returncode == 0
     config = yaml.safe_load((tmp_path / "best" / "vgcrl_sac" / f"{ENV}_1" / ENV / "config.yml").read_text())
@@ -93,10 +93,10 @@ def test_space_files_are_checked_before_ray_starts(tmp_path):
         load_space(write_space(tmp_path, n_timesteps=400, asha={"grace_period": 5000}))
     with pytest.raises(UserError, match=r"eval_freq \(ASHA's grace period by default\) 500 is over n_timesteps 400"):
         load_space(write_space(tmp_path, n_timesteps=400, eval_freq=500, asha={}))
-    short = run("sb3_vgcrl.experiments.tune", str(write_space(tmp_path, n_timesteps=400, asha={"grace_period": 5000})),
+    short = run("sb3_vgcrl.tune", str(write_space(tmp_path, n_timesteps=400, asha={"grace_period": 5000})),
                 "-f", str(tmp_path / "l"), check=False)
     assert short.returncode == 2 and len(short.stderr.strip().splitlines()) == 1 and "grace_period" in short.stderr
-    result = run("sb3_vgcrl.experiments.tune", str(write_space(tmp_path, space={"gamma": {"uniform": [0.9, 1.5]}})),
+    result = run("sb3_vgcrl.tune", str(write_space(tmp_path, space={"gamma": {"uniform": [0.9, 1.5]}})),
                  "-f", str(tmp_path / "l"), check=False)
     assert result.returncode == 2 and "space: gamma = 1.5: gamma: must be" in result.stderr, result.stderr
     assert not (tmp_path / "l").exists(), "refused before Ray started or any folder was made"

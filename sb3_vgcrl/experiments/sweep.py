@@ -369,7 +369,7 @@ def run_trial(config: Dict[str, Any]) -> None:
     with open(log, "a") as output:
         output.write(f"\n$ python -m sb3_vgcrl.train {' '.join(argv)}\n")
         output.flush()
-        process = subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.zoo.train", *argv], stdout=output, stderr=output,
+        process = subprocess.Popen([sys.executable, "-m", "sb3_vgcrl.train", *argv], stdout=output, stderr=output,
                                    env=env, preexec_fn=_die_with_parent,
                                    start_new_session=True)  # out of the worker's process group: Ray's kill of it
                                                             # must not cut the run's final save short
@@ -433,7 +433,7 @@ def sweep(argv: Optional[List[str]] = None) -> int:
     log_root = (pathlib.Path(args.log_folder) / grid["name"]).resolve()
     if args.list:
         for trial in trials:
-            print(f"{trial['name']:48} {shlex.join(['python', '-m', 'sb3_vgcrl.zoo.train', *trial['argv']])}")
+            print(f"{trial['name']:48} {shlex.join(['python', '-m', 'sb3_vgcrl.train', *trial['argv']])}")
         print(f"{len(trials)} trials; logs in {log_root}")
         return 0
     if _RAY_MISSING is not None:

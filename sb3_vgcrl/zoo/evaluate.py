@@ -21,7 +21,7 @@ from sb3_vgcrl.zoo.cli import add_run_flags, check_run_flags, exit_on_user_error
 from sb3_vgcrl.zoo.run_metrics import model_metrics
 
 #: the rest of ``--help`` below the module docstring
-USAGE = """Finds the run like ``sb3_vgcrl.zoo.enjoy`` (``--env``, ``-f``, ``--exp-id``, ``--load-best``,
+USAGE = """Finds the run like ``sb3_vgcrl.enjoy`` (``--env``, ``-f``, ``--exp-id``, ``--load-best``,
 ``--load-checkpoint``). F (and its standard error) comes from the same episodes as the run's own
 evaluations: SB3's ``evaluate_policy`` on the run's eval env, seeded as in training, for as many episodes
 (``--eval-seed``, ``--n-episodes`` change them), so a run's last evaluation and ``evaluate`` on its final

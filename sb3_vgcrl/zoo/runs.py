@@ -264,13 +264,13 @@ def load_run_config(folder: pathlib.Path, env_id: str) -> RunConfig:
     """The hyperparameters a run was trained with (``<run>/<Env>/config.yml``)."""
     path = folder / env_id / "config.yml"
     if not path.is_file():
-        raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.zoo.train")
+        raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.train")
     return RunConfig.from_hyperparams(yaml.safe_load(path.read_text()), where=str(path))
 
 
 @dataclasses.dataclass
 class TrainedRun:
-    """A run written by ``sb3_vgcrl.zoo.train`` and its loaded model (enjoy, evaluate, plot)."""
+    """A run written by ``train`` and its loaded model (enjoy, evaluate, plot)."""
 
     env_id: str
     folder: pathlib.Path

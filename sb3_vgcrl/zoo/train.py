@@ -221,7 +221,7 @@ def resumed_args(args: argparse.Namespace, argv: List[str]) -> argparse.Namespac
     folder = pathlib.Path(args.resume)
     recorded_files = sorted(folder.glob("*/args.yml")) if folder.is_dir() else []
     if len(recorded_files) != 1:
-        raise UserError(f"--resume: {folder} is not a run folder written by sb3_vgcrl.zoo.train (no <Env>/args.yml)")
+        raise UserError(f"--resume: {folder} is not a run folder written by sb3_vgcrl.train (no <Env>/args.yml)")
     defaults = vars(build_parser().parse_args([]))
     given = [key for key, value in vars(args).items() if key not in RESUME_FLAGS and value != defaults[key]]
     if given:
