@@ -159,8 +159,10 @@ def load_grid(path: pathlib.Path) -> Dict[str, Any]:
 
     :raises UserError: naming the file, the key, the value and what is allowed.
     """
-    grid = read_checked_yaml(path, "grid", GRID_KEYS, ("n_timesteps",) if "cells" in _peek(path) else
-                             ("envs", "seeds", "n_timesteps"))
+    grid = read_checked_yaml(path, "grid", GRID_KEYS, ())
+    for key in ("n_timesteps",) if "cells" in grid else ("envs", "seeds", "n_timesteps"):
+        if key not in grid:
+            raise UserError(f"{path}: missing required key {key!r}")
     grid.setdefault("name", path.stem)
     if "cells" in grid:
         for key in ("envs", "latent_dims", "seeds"):
@@ -199,14 +201,6 @@ def load_grid(path: pathlib.Path) -> Dict[str, Any]:
     for seed in grid["seeds"]:
         check_int(f"{path}: seeds", seed, minimum=0)
     return grid
-
-
-def _peek(path: pathlib.Path) -> Dict[str, Any]:
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError):
-        return {}  # read_checked_yaml says what is wrong
-    return data if isinstance(data, dict) else {}
 
 
 def _cells_of(grid: Dict[str, Any]) -> List[Tuple[str, Optional[int], Tuple[str, Dict[str, Any]], int]]:
