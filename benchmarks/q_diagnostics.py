@@ -42,7 +42,7 @@ def _rounded(values: Optional[np.ndarray]) -> Optional[List[float]]:
 
 def diagnose(folder: pathlib.Path, n_latents: int, steps: int, seed: int) -> Dict[str, Any]:
     trained = load_run_folder(folder)
-    q, prior = trained.model.discriminator, trained.model.prior
+    q, prior = trained.model.posterior, trained.model.prior
     latents = spread_latents(prior, n_latents, seed)
     reached = rollout(trained.policy(), trained.make_env, latents, seed=seed, max_steps=steps,
                       position_keys=layouts.position_keys(trained.env_id))

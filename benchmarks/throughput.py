@@ -2,7 +2,7 @@
 
 Plain SAC uses SB3's own HerReplayBuffer on the same LatentGoalWrapper with a fixed
 reward (``compute_reward`` returns 0), so the ratio isolates what VGCRL adds on SAC's hot
-path: the step reward, P-HER with recomputed rewards, and the discriminator's updates.
+path: the step reward, P-HER with recomputed rewards, and the posterior's updates.
 A third model, SB3 SAC with its plain DictReplayBuffer (no relabelling) on the same env, is the
 floor of what SB3 costs.
 Both are timed after the same warm-up (random actions until ``learning_starts``) and
@@ -64,7 +64,7 @@ def build(kind: str, args: argparse.Namespace, seed: int):
         return SAC("MultiInputPolicy", FixedRewardWrapper(gym.make(args.env, **make), **wrapper), **common)
     env = LatentGoalWrapper(gym.make(args.env, **make), step_reward=args.step_reward, **wrapper)
     return VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std), spectral_norm=args.spectral_norm,
-                    disc_gradient_steps=1, disc_batch_size=args.disc_batch_size, replay_buffer_kwargs=her, **common)
+                    posterior_gradient_steps=1, posterior_batch_size=args.posterior_batch_size, replay_buffer_kwargs=her, **common)
 
 
 def timed(obj, name: str, label: str, totals: dict) -> None:
@@ -96,7 +96,7 @@ def measure(args: argparse.Namespace, seed: int):
         timed(model, "train", "sac.train (incl. sample)", parts)
         timed(model.env, "step_wait", "env.step (incl. step reward)", parts)
         if isinstance(model, VGCRLSAC):
-            timed(model.disc_trainer, "step", "q's update (backward, Adam)", parts)
+            timed(model.posterior_trainer, "step", "q's update (backward, Adam)", parts)
         elapsed[kind] = 0.0
     for _ in range(args.steps // args.chunk):
         for kind, model in models.items():
@@ -117,7 +117,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                         help="observation indices of g; G = their number (HalfCheetah: torso z, x velocity)")
     parser.add_argument("--std", default="learned", choices=["fixed", "learned", "full"], help="q's std (gaussian)")
     parser.add_argument("--spectral-norm", type=float, default=0.0, help="q's Lipschitz scale c (0 = off, VGCRLSAC's default)")
-    parser.add_argument("--disc-batch-size", type=int, default=None,
+    parser.add_argument("--posterior-batch-size", type=int, default=None,
                         help="q's own batch per update (default: q trains on SAC's batch)")
     parser.add_argument("--step-reward", default="episode", choices=["episode", "step", "off"],
                         help="what VGCRL's env reports as reward (LatentGoalWrapper's step_reward)")

@@ -49,11 +49,11 @@ def run_variant(env_id: str, n_dims: int, posterior: dict, steps: int, seed: int
     episodes = rollout(model, make_env(env_id, n_dims), latents, seed=seed + 1000)
     goals = np.concatenate(episodes.goals)
     with th.no_grad():
-        std = model.discriminator.stddev(th.as_tensor(goals)).mean(0).numpy()
+        std = model.posterior.stddev(th.as_tensor(goals)).mean(0).numpy()
     tail = [g[-max(1, len(g) // 10):] for g in episodes.goals]
     error = np.mean([np.abs(t - z).mean(0) for t, z in zip(tail, latents)], axis=0)
     return {
-        "F": intrinsic_objective(episodes, model.discriminator, model.prior),
+        "F": intrinsic_objective(episodes, model.posterior, model.prior),
         "q_std_per_dim": std.tolist(),
         "goal_error_per_dim": error.tolist(),
         "train_seconds": round(train_seconds, 1),

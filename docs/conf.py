@@ -43,7 +43,7 @@ def _write_keys_page() -> None:
              "Every key an entry of the hyperparameter YAML (or `-params key:value`) may set, generated from the code.",
              "Types are the YAML types accepted; values are checked (ranges, choices, shapes) before any folder or",
              "env is made, and an error names the key, the value and what is allowed. The keys of `posterior` are",
-             "the fields of `sb3_vgcrl.discriminator.PosteriorConfig` (API reference).", "",
+             "the fields of `sb3_vgcrl.posterior.PosteriorConfig` (API reference).", "",
              "| key | goes to | YAML types | default |", "| --- | --- | --- | --- |"]
     for key, (types, consumer) in sorted(KEYS.items()):
         default = "(the train command's)"

@@ -12,8 +12,8 @@ from typing import Any
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback
-from sb3_vgcrl.discriminator import Posterior
 from sb3_vgcrl.envs import register_envs
+from sb3_vgcrl.posterior import Posterior
 from sb3_vgcrl.priors import Prior, StandardNormalPrior, UniformBoxPrior, UniformCategoricalPrior
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
@@ -40,17 +40,17 @@ __all__ = [
 #: the preset entry points: names of the zoo layer, imported when first read
 _PRESETS = {"make_env", "preset_config", "preset_model"}
 
-#: names this package exported before 0.2 and their modules: they still import, with a DeprecationWarning
+#: names this package exported before 2026-12-22 -> (module, name there): they still import, with a DeprecationWarning
 _MOVED = {
-    "Discriminator": "sb3_vgcrl.discriminator",
-    "DiscriminatorTrainer": "sb3_vgcrl.vgcrl_sac",
-    "LeanSAC": "sb3_vgcrl.lean_sac",
-    "LipschitzLinear": "sb3_vgcrl.discriminator",
-    "PosteriorConfig": "sb3_vgcrl.discriminator",
-    "SkillEnv": "sb3_vgcrl.skills",
-    "WindyPointMassEnv": "sb3_vgcrl.envs",
-    "intrinsic_reward": "sb3_vgcrl.discriminator",
-    "make_prior": "sb3_vgcrl.priors",
+    "Discriminator": ("sb3_vgcrl.posterior", "FamilyPosterior"),
+    "DiscriminatorTrainer": ("sb3_vgcrl.vgcrl_sac", "PosteriorTrainer"),
+    "LeanSAC": ("sb3_vgcrl.lean_sac", "LeanSAC"),
+    "LipschitzLinear": ("sb3_vgcrl.spectral_norm", "SpectralNormLinear"),
+    "PosteriorConfig": ("sb3_vgcrl.posterior", "PosteriorConfig"),
+    "SkillEnv": ("sb3_vgcrl.skills", "SkillEnv"),
+    "WindyPointMassEnv": ("sb3_vgcrl.envs", "WindyPointMassEnv"),
+    "intrinsic_reward": ("sb3_vgcrl.posterior", "intrinsic_reward"),
+    "make_prior": ("sb3_vgcrl.priors", "make_prior"),
 }
 
 
@@ -58,7 +58,7 @@ def __getattr__(name: str) -> Any:
     if name in _PRESETS:
         return getattr(importlib.import_module("sb3_vgcrl.zoo.presets"), name)
     if name in _MOVED:
-        warnings.warn(f"sb3_vgcrl.{name} is deprecated: import it from {_MOVED[name]}", DeprecationWarning,
-                      stacklevel=2)
-        return getattr(importlib.import_module(_MOVED[name]), name)
+        module, new = _MOVED[name]
+        warnings.warn(f"sb3_vgcrl.{name} is deprecated: use {module}.{new}", DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(module), new)
     raise AttributeError(f"module 'sb3_vgcrl' has no attribute {name!r}")

@@ -12,7 +12,7 @@ from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_vgcrl.checks import check_choice, check_int
-from sb3_vgcrl.discriminator import Posterior, intrinsic_reward
+from sb3_vgcrl.posterior import Posterior, intrinsic_reward
 from sb3_vgcrl.priors import Prior
 
 RELABEL_LATENTS = ("sample", "mode")
@@ -41,7 +41,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
     The hindsight state is chosen as in SB3's HER (``future``, ``final``, ``episode``)
     and ``n_sampled_goal`` sets the relabelled share (4 -> 80 %). The reward of EVERY
     sampled transition, real or relabelled, is recomputed in torch with the attached
-    discriminator: ``log q(z | g') - log p(z)``; the stored step reward is never used.
+    posterior: ``log q(z | g') - log p(z)``; the stored step reward is never used.
     The env is not needed for rewards, so ``env`` may be ``None``.
 
     :param relabel: ``False`` switches P-HER off (no relabelling; rewards still recomputed).
@@ -93,15 +93,15 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         self.relabel_latent = relabel_latent
         if not relabel:
             self.her_ratio = 0.0
-        self.discriminator: Optional[Posterior] = None
+        self.posterior: Optional[Posterior] = None
         self.prior: Optional[Prior] = None
         #: the model's ``num_timesteps`` when this buffer was last saved (pairs a buffer with its checkpoint)
         self.saved_at_timestep: Optional[int] = None
 
     def __getstate__(self) -> Dict[str, Any]:
         state = super().__getstate__()
-        # The discriminator is saved with the model; the algorithm re-attaches it on load.
-        state["discriminator"] = None
+        # The posterior is saved with the model; the algorithm re-attaches it on load.
+        state["posterior"] = None
         if not self.full:
             # Only the filled rows: a checkpoint early in a long run is not the buffer's whole capacity.
             state["_stored_rows"] = self.pos
@@ -113,6 +113,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         return state
 
     def __setstate__(self, state: Dict[str, Any]) -> None:
+        state.setdefault("posterior", state.pop("discriminator", None))  # a buffer saved before q's rename
         stored_rows = state.pop("_stored_rows", None)
         super().__setstate__(state)
         if stored_rows is None:
@@ -138,9 +139,9 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         fresh one (fancy indexing or computed), so a second copy is work thrown away on the hot path."""
         return super().to_torch(array, copy=copy)
 
-    def attach(self, discriminator: Posterior, prior: Prior) -> None:
-        """Use ``discriminator`` and ``prior`` for relabelling and rewards."""
-        self.discriminator = discriminator
+    def attach(self, posterior: Posterior, prior: Prior) -> None:
+        """Use ``posterior`` and ``prior`` for relabelling and rewards."""
+        self.posterior = posterior
         self.prior = prior
 
     def _sample_valid_indices(self, batch_size: int) -> Tuple[np.ndarray, np.ndarray]:
@@ -176,10 +177,10 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
 
     def relabel_latents(self, hindsight_params: Dict[str, th.Tensor]) -> th.Tensor:
         """z' from q's params for hindsight goal features: a sample or the mode, ``(n, G)``."""
-        assert self.discriminator is not None, "attach() a discriminator before sampling"
+        assert self.posterior is not None, "attach() a posterior before sampling"
         if self.relabel_latent == "mode":
-            return self.discriminator.mode_from(hindsight_params)
-        return self.discriminator.sample_from(hindsight_params)
+            return self.posterior.mode_from(hindsight_params)
+        return self.posterior.sample_from(hindsight_params)
 
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> PosteriorReplayBufferSamples:  # type: ignore[override]
         """A batch whose first ``int(her_ratio * batch_size)`` rows are relabelled, scored with q as it is now.
@@ -189,7 +190,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         :return: SB3's fields (``rewards`` ``(batch, 1)`` are ``log q(z | g') - log p(z)``), and each row's real
             z and g' for q's step (:class:`PosteriorReplayBufferSamples`).
         """
-        assert self.discriminator is not None and self.prior is not None, "attach() a discriminator before sampling"
+        assert self.posterior is not None and self.prior is not None, "attach() a posterior before sampling"
         batch_idx, env_idx = self._sample_valid_indices(batch_size)
         obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
         # z is constant within an episode: next_obs takes obs's (possibly relabelled) z below.
@@ -212,7 +213,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         :param virtual_batch_idx: buffer indices of the ``n`` rows to relabel (and ``virtual_env_idx``).
         :return: the batch's latents (relabelled first) and their rewards ``(batch,)``.
         """
-        q, n_virtual = self.discriminator, len(virtual_batch_idx)
+        q, n_virtual = self.posterior, len(virtual_batch_idx)
         assert q is not None and self.prior is not None
         # q's two forwards share its spectrally normalised weights (computed once)
         with q.weights_reused(), th.no_grad():

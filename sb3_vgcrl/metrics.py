@@ -14,8 +14,8 @@ import torch as th
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_vgcrl.discriminator import Posterior, intrinsic_reward
 from sb3_vgcrl.envs import layouts
+from sb3_vgcrl.posterior import Posterior, intrinsic_reward
 from sb3_vgcrl.priors import Prior
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
@@ -171,17 +171,17 @@ def maze_of_vec_env(vec_env: Any) -> Optional[Any]:
     return layouts.maze_of(envs.envs[0]) if isinstance(envs, DummyVecEnv) else None
 
 
-def _torch(x: np.ndarray, discriminator: Posterior) -> th.Tensor:
-    return th.as_tensor(x, dtype=th.float32, device=discriminator.device)
+def _torch(x: np.ndarray, posterior: Posterior) -> th.Tensor:
+    return th.as_tensor(x, dtype=th.float32, device=posterior.device)
 
 
-def intrinsic_objective(rollouts: Rollouts, discriminator: Posterior, prior: Prior) -> float:
+def intrinsic_objective(rollouts: Rollouts, posterior: Posterior, prior: Prior) -> float:
     """F in nats: the mean of ``log q(z | g_t) - log p(z)`` over all steps of all episodes."""
     total, count = 0.0, 0
     with th.no_grad():
         for z, goals in zip(rollouts.latents, rollouts.goals):
-            latents = _torch(np.repeat(z[None], len(goals), axis=0), discriminator)
-            values = intrinsic_reward(discriminator, prior, latents, _torch(goals, discriminator))
+            latents = _torch(np.repeat(z[None], len(goals), axis=0), posterior)
+            values = intrinsic_reward(posterior, prior, latents, _torch(goals, posterior))
             total, count = total + float(values.sum()), count + len(goals)
     return total / max(count, 1)
 
@@ -196,18 +196,18 @@ def _rms(difference: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.square(difference), axis=-1))
 
 
-def target_latents(discriminator: Posterior, target_goals: np.ndarray) -> np.ndarray:
+def target_latents(posterior: Posterior, target_goals: np.ndarray) -> np.ndarray:
     """z* = mode q(z | g(s*)) for each target, ``(n, G)``."""
     with th.no_grad():
-        return discriminator.mode(_torch(target_goals, discriminator)).cpu().numpy()
+        return posterior.mode(_torch(target_goals, posterior)).cpu().numpy()
 
 
-def latent_goal_reaching(rollouts: Rollouts, discriminator: Posterior, last_fraction: float = LAST_FRACTION) -> float:
+def latent_goal_reaching(rollouts: Rollouts, posterior: Posterior, last_fraction: float = LAST_FRACTION) -> float:
     """LGR(z) for rollouts run on z* = ``rollouts.latents`` (``last_fraction=1`` for episodes already cut to their last steps)."""
     errors = []
     with th.no_grad():
         for z_star, goals in zip(rollouts.latents, rollouts.goals):
-            modes = discriminator.mode(_torch(last_steps(goals, last_fraction), discriminator)).cpu().numpy()
+            modes = posterior.mode(_torch(last_steps(goals, last_fraction), posterior)).cpu().numpy()
             errors.append(_rms(modes - z_star).mean())
     return float(np.mean(errors))
 
@@ -241,7 +241,7 @@ def reach_goals(model: Any, make_env: Callable[[], LatentGoalWrapper], goals: np
                 last_fraction: float = LAST_FRACTION) -> GoalReaching:
     """One deterministic episode per goal on ``model.latent_for(goal)`` (``policy``: the model, or its
     observation-normalised wrapper)."""
-    goals = np.asarray(goals, dtype=np.float32).reshape(-1, model.discriminator.goal_dim)
+    goals = np.asarray(goals, dtype=np.float32).reshape(-1, model.posterior.goal_dim)
     latents = model.latent_for(goals)
     result = rollout(model if policy is None else policy, make_env, latents, seed=seed, max_steps=max_steps)
     distances = [np.linalg.norm(g - goal, axis=-1) for g, goal in zip(result.goals, goals)]
@@ -277,7 +277,7 @@ def _distinct_bins(rollouts: Rollouts, bins_of: Callable[[np.ndarray], np.ndarra
     return int(len(np.unique(np.concatenate([bins_of(p) for p in positions]), axis=0)))
 
 
-def evaluate_metrics(policy: Any, discriminator: Posterior, prior: Prior, make_env: Callable[[], LatentGoalWrapper],
+def evaluate_metrics(policy: Any, posterior: Posterior, prior: Prior, make_env: Callable[[], LatentGoalWrapper],
                      n_episodes: int = 10, target_goals: Optional[np.ndarray] = None,
                      target_observations: Optional[np.ndarray] = None, velocity_indices: Optional[Sequence[int]] = None,
                      max_steps: Optional[int] = None, seed: int = 0, batch_envs: int = 32,
@@ -305,27 +305,27 @@ def evaluate_metrics(policy: Any, discriminator: Posterior, prior: Prior, make_e
     rng = np.random.default_rng(seed)
     latents = np.stack([prior.sample_numpy(rng) for _ in range(n_episodes)])
     episodes = rollout(policy, make_env, latents, seed, max_steps, batch_envs, position_keys)
-    result: Dict[str, Optional[float]] = {"F": intrinsic_objective(episodes, discriminator, prior), "LGR_z": None,
+    result: Dict[str, Optional[float]] = {"F": intrinsic_objective(episodes, posterior, prior), "LGR_z": None,
                                           "LGR_v": None, **episode_metrics(episodes)}
     if target_goals is not None:
-        result["LGR_z"], result["LGR_v"] = goal_reaching(policy, discriminator, make_env, target_goals,
+        result["LGR_z"], result["LGR_v"] = goal_reaching(policy, posterior, make_env, target_goals,
                                                          target_observations, velocity_indices, max_steps, seed,
                                                          batch_envs)
     return result
 
 
-def goal_reaching(policy: Any, discriminator: Posterior, make_env: Callable[[], LatentGoalWrapper],
+def goal_reaching(policy: Any, posterior: Posterior, make_env: Callable[[], LatentGoalWrapper],
                   target_goals: np.ndarray, target_observations: Optional[np.ndarray] = None,
                   velocity_indices: Optional[Sequence[int]] = None, max_steps: Optional[int] = None, seed: int = 0,
                   batch_envs: int = 32) -> Tuple[float, Optional[float]]:
     """LGR(z) and LGR_v(s) (None without ``target_observations`` and ``velocity_indices``) of one episode per
     target, on z* = mode q(z | g(s*)), seeded ``seed + 100_000`` (apart from the evaluation's own episodes)."""
-    z_star = target_latents(discriminator, target_goals)
+    z_star = target_latents(posterior, target_goals)
     reaching = rollout(policy, make_env, z_star, seed + 100_000, max_steps, batch_envs)
     lgr_v = None
     if target_observations is not None and velocity_indices is not None:
         lgr_v = velocity_goal_reaching(reaching, target_observations, velocity_indices)
-    return latent_goal_reaching(reaching, discriminator), lgr_v
+    return latent_goal_reaching(reaching, posterior), lgr_v
 
 
 def episode_metrics(episodes: Rollouts) -> Dict[str, Optional[float]]:

@@ -74,12 +74,12 @@ class TargetStates:
             parts.append(positions[:, [keys.index(k) for k in goal_info_keys]])
         return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
-    def reference_scores(self, chosen: Optional[np.ndarray] = None, discriminator: Any = None,
+    def reference_scores(self, chosen: Optional[np.ndarray] = None, posterior: Any = None,
                          goal_indices: Optional[Sequence[int]] = None,
                          goal_info_keys: Optional[Sequence[str]] = None) -> Dict[str, Optional[float]]:
         """LGR_v(s) and LGR(z) of the zero-action policy and of the expert on the target states ``chosen``
         (indices, all by default), with the definitions of :mod:`sb3_vgcrl.metrics` applied to the stored
-        last steps of their episodes. LGR(z) needs the model's q (``discriminator``: z* = mode q(z | g(s*))
+        last steps of their episodes. LGR(z) needs the model's q (``posterior``: z* = mode q(z | g(s*))
         against mode q(z | g(s_t))); without it, or for a set without reference rollouts, those are None.
         """
         scores: Dict[str, Optional[float]] = dict.fromkeys(REFERENCE_KEYS)
@@ -95,16 +95,16 @@ class TargetStates:
             segments["expert"].append((self.reference["reference_expert_observations"][start:ends[k]],
                                        self.reference["reference_expert_positions"][start:ends[k]]))
             segments["zero"].append((self.reference["reference_zero_observations"], self.reference["reference_zero_positions"]))
-        z_star = None if discriminator is None else \
-            metrics.target_latents(discriminator, self.goal_features(goal_indices, goal_info_keys)[chosen])
+        z_star = None if posterior is None else \
+            metrics.target_latents(posterior, self.goal_features(goal_indices, goal_info_keys)[chosen])
         for name, parts in segments.items():
             goals = [self.goal_features(goal_indices, goal_info_keys, o, p) for o, p in parts]
             episodes = metrics.Rollouts(np.zeros((len(parts), 0)) if z_star is None else z_star, goals,
                                         [o for o, _ in parts], [p for _, p in parts])
             scores[f"LGR_v_{name}"] = metrics.velocity_goal_reaching(episodes, self.observations[chosen],
                                                                      self.velocity_obs_indices, last_fraction=1.0)
-            if discriminator is not None:
-                scores[f"LGR_z_{name}"] = metrics.latent_goal_reaching(episodes, discriminator, last_fraction=1.0)
+            if posterior is not None:
+                scores[f"LGR_z_{name}"] = metrics.latent_goal_reaching(episodes, posterior, last_fraction=1.0)
         return scores
 
 

@@ -1,7 +1,7 @@
 """VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q.
 
 ``VGCRLSAC.train`` holds one gradient step, in order: the P-HER sample (relabelled and scored with q, data
-only), q's step (:class:`DiscriminatorTrainer`, the callback that owns q's loss, optimizer and logs), then
+only), q's step (:class:`PosteriorTrainer`, the callback that owns q's loss, optimizer and logs), then
 SB3's SAC step (entropy coefficient, critics, actor, target critics; lean, tested equal to ``SAC.train``).
 Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) and an episode has finished (P-HER
 samples finished episodes only).
@@ -18,6 +18,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import update_learning_rate
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_normalize
@@ -26,8 +27,8 @@ from sb3_vgcrl import lean_sac, optimizers
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer, PosteriorReplayBufferSamples
 from sb3_vgcrl.checks import check_int, check_number
-from sb3_vgcrl.discriminator import Discriminator, Posterior, PosteriorConfig, check_spectral_norm, intrinsic_reward, make_posterior
 from sb3_vgcrl.lean_sac import LeanSAC
+from sb3_vgcrl.posterior import FamilyPosterior, Posterior, PosteriorConfig, check_spectral_norm, intrinsic_reward, make_posterior
 from sb3_vgcrl.priors import Prior
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -45,8 +46,8 @@ class NonFiniteError(RuntimeError):
 _FINITE_CHECKS = (
     ("intrinsic reward", "train/F_batch",
      "q gives (almost) zero density to goals the agent reaches: raise the posterior's fixed_log_std or "
-     "log_std_min, or lower disc_learning_rate"),
-    ("q loss", "train/disc_loss", "lower disc_learning_rate, or bound q with spectral_norm (e.g. 2.0)"),
+     "log_std_min, or lower posterior_learning_rate"),
+    ("q loss", "train/posterior_loss", "lower posterior_learning_rate, or bound q with spectral_norm (e.g. 2.0)"),
     ("critic loss", "train/critic_loss", "lower learning_rate; rewards this large in magnitude also do it (see train/F_batch)"),
     ("actor loss", "train/actor_loss", "lower learning_rate, or set ent_coef to a fixed value"),
     ("entropy coefficient", "train/ent_coef", "set ent_coef to a fixed value, or lower learning_rate"),
@@ -66,27 +67,56 @@ def check_sac_options(n_steps: int = 1, optimize_memory_usage: bool = False) -> 
                          f"got {optimize_memory_usage!r}")
 
 
-#: newest transitions whose goals ``train/q_std`` averages q's std over
-Q_STD_GOALS = 256
+#: names before q's rename of 2026-12-22 (hyperparameters, attributes, zip entries) -> today's: q is "posterior" everywhere
+RENAMED = {
+    "disc_learning_rate": "posterior_learning_rate",
+    "disc_batch_size": "posterior_batch_size",
+    "disc_gradient_steps": "posterior_gradient_steps",
+    "disc_n_updates": "posterior_n_updates",
+    "discriminator": "posterior",
+    "disc_optimizer": "posterior_optimizer",
+    "disc_trainer": "posterior_trainer",
+}
+#: the hyperparameters among them (keys of YAML entries, ``-params`` and keyword arguments)
+RENAMED_HYPERPARAMETERS = {old: new for old, new in RENAMED.items() if old.endswith(("_rate", "_size", "_steps"))}
 
 
-class DiscriminatorTrainer(BaseCallback):
+def renamed_hyperparameters(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
+    """``hyperparams`` with each old key (:data:`RENAMED_HYPERPARAMETERS`) renamed, one warning per old key.
+
+    :raises ValueError: an old key and its new name both given.
+    """
+    renamed = dict(hyperparams)
+    for old, new in RENAMED_HYPERPARAMETERS.items():
+        if old in renamed:
+            if new in renamed:
+                raise ValueError(f"{where}: {old!r} is the old name of {new!r}; give {new!r} only")
+            warnings.warn(f"{where}: {old!r} is renamed {new!r}; write {new!r}", FutureWarning, stacklevel=3)
+            renamed[new] = renamed.pop(old)
+    return renamed
+
+
+#: newest transitions whose goals ``train/posterior_std`` averages q's std over
+POSTERIOR_STD_GOALS = 256
+
+
+class PosteriorTrainer(BaseCallback):
     """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's loss, steps and logs.
 
     :class:`VGCRLSAC` builds it and installs it first in the callback list of every ``learn()``; nothing else
-    steps q's optimizer (``model.disc_optimizer``). ``VGCRLSAC.train`` calls :meth:`begin_step` before it samples
-    each SAC batch and :meth:`train_on` with that batch: q takes ``disc_gradient_steps`` steps there. With
-    ``disc_batch_size=None`` the first trains on the batch's real pairs; the others (all of them with an integer
-    ``disc_batch_size``) on batches of real pairs sampled for q alone.
+    steps q's optimizer (``model.posterior_optimizer``). ``VGCRLSAC.train`` calls :meth:`begin_step` before it samples
+    each SAC batch and :meth:`train_on` with that batch: q takes ``posterior_gradient_steps`` steps there. With
+    ``posterior_batch_size=None`` the first trains on the batch's real pairs; the others (all of them with an integer
+    ``posterior_batch_size``) on batches of real pairs sampled for q alone.
 
     Logs, recorded at every episode end (before SB3 dumps its rollout logs) from the latest
-    step: ``train/disc_loss`` (nats), ``train/F_batch`` (batch estimate of F, nats),
+    step: ``train/posterior_loss`` (nats), ``train/F_batch`` (batch estimate of F, nats),
     ``train/intrinsic_reward`` (mean reward of the last SAC batch, nats),
-    ``train/disc_n_updates`` and, for a Gaussian q, ``train/q_std`` (q's std in u space, the mean over
-    dimensions and the goals of the newest :data:`Q_STD_GOALS` transitions: a collapse or a std at its
+    ``train/posterior_n_updates`` and, for a Gaussian q, ``train/posterior_std`` (q's std in u space, the mean over
+    dimensions and the goals of the newest :data:`POSTERIOR_STD_GOALS` transitions: a collapse or a std at its
     clip shows here).
 
-    Its settings are the model's (``disc_gradient_steps``, ``disc_batch_size``), read at
+    Its settings are the model's (``posterior_gradient_steps``, ``posterior_batch_size``), read at
     each step, so a loaded model trains q as it was saved.
     """
 
@@ -103,7 +133,7 @@ class DiscriminatorTrainer(BaseCallback):
         """Before SAC's batch is sampled: when q's first step trains on that batch, spectral norm's power
         iteration runs now, so that the batch's rewards and q's loss on it read the same weights."""
         if self.model.shares_sac_batch:
-            self.model.discriminator.advance_spectral_norm()
+            self.model.posterior.advance_spectral_norm()
 
     def train_on(self, batch: Optional[PosteriorReplayBufferSamples]) -> None:
         """q's steps for one SAC gradient step.
@@ -111,11 +141,11 @@ class DiscriminatorTrainer(BaseCallback):
         :param batch: the SAC batch just sampled (its real ``latents`` and ``next_goals``), or ``None``: every step
             samples pairs of its own (SB3's ``SAC.train`` sampled the batch).
         """
-        model, own_steps = self.model, self.model.disc_gradient_steps
+        model, own_steps = self.model, self.model.posterior_gradient_steps
         if batch is not None:
             self.last_reward_mean = batch.rewards.mean()
             if model.shares_sac_batch:
-                q = model.discriminator
+                q = model.posterior
                 self.step(q.log_prob_from(q.params(batch.next_goals), batch.latents), batch.latents)
                 own_steps -= 1
         for _ in range(own_steps):
@@ -129,18 +159,18 @@ class DiscriminatorTrainer(BaseCallback):
         """
         model = self.model
         loss = -log_q.mean()
-        if model.disc_optimizer is not None:
-            optimizers.zero_grad(model.disc_optimizer)
+        if model.posterior_optimizer is not None:
+            optimizers.zero_grad(model.posterior_optimizer)
             loss.backward()
-            optimizers.step(model.disc_optimizer)
-        model.disc_n_updates += 1
-        f_batch = intrinsic_reward(model.discriminator, model.prior, latents, log_q=log_q).mean()
+            optimizers.step(model.posterior_optimizer)
+        model.posterior_n_updates += 1
+        f_batch = intrinsic_reward(model.posterior, model.prior, latents, log_q=log_q).mean()
         self.last_step = (loss.detach(), f_batch)
 
     def step_on_own_batch(self) -> None:
-        """One step on real pairs sampled for q alone (``disc_batch_size``, or SAC's ``batch_size``)."""
-        model, q = self.model, self.model.discriminator
-        latents, next_goals = model.replay_buffer.sample_latent_pairs(model.disc_batch_size or model.batch_size)
+        """One step on real pairs sampled for q alone (``posterior_batch_size``, or SAC's ``batch_size``)."""
+        model, q = self.model, self.model.posterior
+        latents, next_goals = model.replay_buffer.sample_latent_pairs(model.posterior_batch_size or model.batch_size)
         log_q = q.log_prob_from(q.training_params(next_goals), latents)
         self.step(log_q, latents)
 
@@ -153,41 +183,41 @@ class DiscriminatorTrainer(BaseCallback):
         """Record q's latest step and the latest batch's mean reward in the logger."""
         if self.last_step is not None:
             loss, f_batch = self.last_step
-            self.logger.record("train/disc_loss", loss.item())
+            self.logger.record("train/posterior_loss", loss.item())
             self.logger.record("train/F_batch", f_batch.item())
-            self.logger.record("train/disc_n_updates", self.model.disc_n_updates, exclude="tensorboard")
+            self.logger.record("train/posterior_n_updates", self.model.posterior_n_updates, exclude="tensorboard")
         last_reward = self.last_reward_mean
         if last_reward is not None:
             self.logger.record("train/intrinsic_reward", last_reward.item())
-        q = self.model.discriminator
-        if isinstance(q, Discriminator) and q.has_stddev:
-            goals = self.model.replay_buffer.recent_goals(Q_STD_GOALS)
+        q = self.model.posterior
+        if isinstance(q, FamilyPosterior) and q.has_stddev:
+            goals = self.model.replay_buffer.recent_goals(POSTERIOR_STD_GOALS)
             if len(goals):
                 with th.no_grad():
-                    self.logger.record("train/q_std", q.stddev(goals).mean().item())
+                    self.logger.record("train/posterior_std", q.stddev(goals).mean().item())
 
 
 class VGCRLSAC(LeanSAC):
     """Variational GCRL (Choi et al., 2021) with SAC.
 
     The env must be a :class:`~sb3_vgcrl.LatentGoalWrapper` (it holds the prior p(z)).
-    The model builds q(z | g) (``model.discriminator``) and its optimizer, attaches them to
+    The model builds q(z | g) (``model.posterior``) and its optimizer, attaches them to
     the env and the replay buffer, and trains q through a
-    :class:`DiscriminatorTrainer` callback that ``learn()`` installs.
+    :class:`PosteriorTrainer` callback that ``learn()`` installs.
     ``seed`` seeds q's initial weights too. The eval env of every ``EvalCallback`` given to
     ``learn`` gets q attached; for other envs (e.g. ``evaluate_policy``) call :meth:`attach`.
 
     :param policy: as SAC (``"MultiInputPolicy"`` for the wrapper's dict observations).
     :param env: a LatentGoalWrapper env, or a VecEnv of them.
-    :param posterior: q's parameterisation: a :class:`~sb3_vgcrl.discriminator.PosteriorConfig`, a dict of
+    :param posterior: q's parameterisation: a :class:`~sb3_vgcrl.posterior.PosteriorConfig`, a dict of
         its fields (e.g. ``dict(family="gaussian", std="learned", mapping="mlp")``) or a family name.
     :param spectral_norm: Lipschitz scale c of every layer of q (0 = no spectral normalisation).
-    :param disc_learning_rate: Adam learning rate of q: a number, or a schedule of the remaining progress
+    :param posterior_learning_rate: Adam learning rate of q: a number, or a schedule of the remaining progress
         (1 -> 0) as SB3's ``learning_rate`` takes (rl-zoo's ``lin_3e-4`` in the YAML), set before every ``train()``.
-    :param disc_batch_size: ``None`` (default): q trains on the real ``(z, g')`` pairs of the
+    :param posterior_batch_size: ``None`` (default): q trains on the real ``(z, g')`` pairs of the
         transitions each SAC gradient step samples (its batch is SAC's ``batch_size``). An integer: q
         samples batches of that many real pairs of its own (uniform over stored transitions).
-    :param disc_gradient_steps: steps of q per SAC gradient step (integer >= 0). With a shared
+    :param posterior_gradient_steps: steps of q per SAC gradient step (integer >= 0). With a shared
         batch the first rides on SAC's sample and any others sample their own ``batch_size`` pairs.
     :param replay_buffer_class: a :class:`~sb3_vgcrl.PosteriorHerReplayBuffer` (sub)class (default).
     :param replay_buffer_kwargs: P-HER options: ``n_sampled_goal`` (4), ``goal_selection_strategy``
@@ -195,8 +225,8 @@ class VGCRLSAC(LeanSAC):
     :param kwargs: every other argument is SAC's.
     """
 
-    discriminator: Posterior
-    disc_optimizer: Optional[th.optim.Optimizer]
+    posterior: Posterior
+    posterior_optimizer: Optional[th.optim.Optimizer]
     replay_buffer: Optional[PosteriorHerReplayBuffer]
 
     def __init__(
@@ -205,25 +235,31 @@ class VGCRLSAC(LeanSAC):
         env: Union[GymEnv, str, None],
         posterior: Union[None, str, Dict[str, Any], PosteriorConfig] = None,
         spectral_norm: float = 0.0,
-        disc_learning_rate: Union[float, Schedule] = 3e-4,
-        disc_batch_size: Optional[int] = None,
-        disc_gradient_steps: int = 1,
+        posterior_learning_rate: Union[float, Schedule] = 3e-4,
+        posterior_batch_size: Optional[int] = None,
+        posterior_gradient_steps: int = 1,
         replay_buffer_class: Optional[Type[PosteriorHerReplayBuffer]] = None,
         replay_buffer_kwargs: Optional[Dict[str, Any]] = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ):
         # Checks that need no env come first, so bad input fails before anything is built.
-        self.posterior = PosteriorConfig.from_any(posterior)
+        if any(old in kwargs for old in RENAMED_HYPERPARAMETERS):
+            renamed = renamed_hyperparameters(kwargs, "VGCRLSAC")
+            kwargs = {key: value for key, value in renamed.items() if key not in RENAMED_HYPERPARAMETERS.values()}
+            posterior_learning_rate = renamed.get("posterior_learning_rate", posterior_learning_rate)
+            posterior_batch_size = renamed.get("posterior_batch_size", posterior_batch_size)
+            posterior_gradient_steps = renamed.get("posterior_gradient_steps", posterior_gradient_steps)
+        self.posterior_config = PosteriorConfig.from_any(posterior)
         self.spectral_norm = check_spectral_norm(spectral_norm)
-        if callable(disc_learning_rate):
-            check_number("disc_learning_rate (its value at the start)", float(disc_learning_rate(1.0)), minimum=0.0,
+        if callable(posterior_learning_rate):
+            check_number("posterior_learning_rate (its value at the start)", float(posterior_learning_rate(1.0)), minimum=0.0,
                          strict_minimum=True)
-            self.disc_learning_rate: Union[float, Schedule] = disc_learning_rate
+            self.posterior_learning_rate: Union[float, Schedule] = posterior_learning_rate
         else:
-            self.disc_learning_rate = check_number("disc_learning_rate", disc_learning_rate, minimum=0.0, strict_minimum=True)
-        self.disc_batch_size = None if disc_batch_size is None else check_int("disc_batch_size", disc_batch_size, minimum=1)
-        self.disc_gradient_steps = check_int("disc_gradient_steps", disc_gradient_steps, minimum=0)
+            self.posterior_learning_rate = check_number("posterior_learning_rate", posterior_learning_rate, minimum=0.0, strict_minimum=True)
+        self.posterior_batch_size = None if posterior_batch_size is None else check_int("posterior_batch_size", posterior_batch_size, minimum=1)
+        self.posterior_gradient_steps = check_int("posterior_gradient_steps", posterior_gradient_steps, minimum=0)
         check_sac_options(kwargs.get("n_steps", 1), kwargs.get("optimize_memory_usage", False))
         replay_buffer_class = PosteriorHerReplayBuffer if replay_buffer_class is None else replay_buffer_class
         if not (isinstance(replay_buffer_class, type) and issubclass(replay_buffer_class, PosteriorHerReplayBuffer)):
@@ -231,9 +267,9 @@ class VGCRLSAC(LeanSAC):
                 f"replay_buffer_class: VGCRLSAC recomputes rewards in the buffer and needs a "
                 f"PosteriorHerReplayBuffer (sub)class, got {replay_buffer_class!r}"
             )
-        self.disc_n_updates = 0
+        self.posterior_n_updates = 0
         self.prior: Optional[Prior] = None
-        self.disc_trainer = DiscriminatorTrainer()
+        self.posterior_trainer = PosteriorTrainer()
         # Env step after which training may start (a run continued without its buffer).
         self._train_after_step = 0
         self._buffer_has_episode = False
@@ -252,6 +288,7 @@ class VGCRLSAC(LeanSAC):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        self._rename_loaded_attributes()
         obs_space = self.observation_space
         if not isinstance(obs_space, spaces.Dict) or set(obs_space.spaces) != set(GOAL_KEYS):
             raise ValueError(
@@ -260,22 +297,39 @@ class VGCRLSAC(LeanSAC):
         assert self.prior is not None, "the prior comes from the env (or from the saved model)"
         goal_dim = int(obs_space["achieved_goal"].shape[0])  # type: ignore[index]
         # q's checks (dims, families) must fail before the buffer is allocated.
-        self.posterior.validate(self.prior, goal_dim)
+        self.posterior_config.validate(self.prior, goal_dim)
         if self.replay_buffer is None:
             self.replay_buffer = self._new_replay_buffer()
         super()._setup_model()
         # Built after SAC's setup, which seeds torch: q's weights follow ``seed`` and the
         # policy's are those plain SAC builds with the same seed.
-        self.discriminator = make_posterior(goal_dim, self.prior, self.posterior, self.spectral_norm).to(self.device)
+        self.posterior = make_posterior(goal_dim, self.prior, self.posterior_config, self.spectral_norm).to(self.device)
         # Eval mode outside its own updates: spectral norm's power iteration runs only when q trains.
-        self.discriminator.eval()
-        parameters = list(self.discriminator.parameters())
+        self.posterior.eval()
+        parameters = list(self.posterior.parameters())
         # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
         fused = self.device.type in ("cpu", "cuda")
-        self.disc_optimizer = th.optim.Adam(parameters, lr=self.current_disc_learning_rate(), fused=fused or None) \
+        self.posterior_optimizer = th.optim.Adam(parameters, lr=self.current_posterior_learning_rate(), fused=fused or None) \
             if parameters else None
-        self.replay_buffer.attach(self.discriminator, self.prior)
+        self.replay_buffer.attach(self.posterior, self.prior)
         self.attach(self.env)
+
+    def _rename_loaded_attributes(self) -> None:
+        """A zip saved before q's rename (2026-12-22) loads its attributes under their old names (``load`` sets ``__dict__``
+        before ``_setup_model``): its ``posterior`` entry is q's config, and ``disc_*`` are ``posterior_*``."""
+        if isinstance(self.__dict__.get("posterior"), PosteriorConfig):
+            self.posterior_config = self.__dict__.pop("posterior")
+        for old, new in RENAMED.items():
+            if old in self.__dict__:
+                self.__dict__[new] = self.__dict__.pop(old)
+
+    def __getattr__(self, name: str) -> Any:
+        # only for names normal lookup does not find: the attribute names before q's rename
+        new = RENAMED.get(name)
+        if new is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        warnings.warn(f"VGCRLSAC.{name} is renamed VGCRLSAC.{new}", DeprecationWarning, stacklevel=2)
+        return getattr(self, new)
 
     def latent_for(self, goal: Any) -> np.ndarray:
         """The skill that reaches a goal: ``z* = mode q(z | g*)`` (what LGR(z) and LGR_v(s) run).
@@ -286,11 +340,11 @@ class VGCRLSAC(LeanSAC):
         :raises ValueError: a goal whose last dimension is not ``goal_dim``, or not finite.
         """
         g = np.asarray(goal, dtype=np.float32)
-        if g.ndim not in (1, 2) or g.shape[-1] != self.discriminator.goal_dim or not np.isfinite(g).all():
-            raise ValueError(f"goal: expected finite goal features of shape ({self.discriminator.goal_dim},) or "
-                             f"(n, {self.discriminator.goal_dim}), got shape {g.shape}")
+        if g.ndim not in (1, 2) or g.shape[-1] != self.posterior.goal_dim or not np.isfinite(g).all():
+            raise ValueError(f"goal: expected finite goal features of shape ({self.posterior.goal_dim},) or "
+                             f"(n, {self.posterior.goal_dim}), got shape {g.shape}")
         with th.no_grad():
-            z = self.discriminator.mode(th.as_tensor(g.reshape(-1, g.shape[-1]), device=self.device))
+            z = self.posterior.mode(th.as_tensor(g.reshape(-1, g.shape[-1]), device=self.device))
         z_numpy = z.cpu().numpy().astype(np.float32)
         return z_numpy[0] if g.ndim == 1 else z_numpy
 
@@ -320,7 +374,7 @@ class VGCRLSAC(LeanSAC):
                 "reports, and LatentGoalWrapper(step_reward='episode') reports one per episode; give the "
                 "wrapper step_reward='step' (or norm_reward=False) so that the recomputed rewards are scaled right."
             )
-        env.env_method("attach_discriminator", self.discriminator)
+        env.env_method("attach_posterior", self.posterior)
 
     def _new_replay_buffer(self) -> PosteriorHerReplayBuffer:
         # Our buffer needs no env, so (unlike SB3's HER) the model loads without one.
@@ -339,7 +393,7 @@ class VGCRLSAC(LeanSAC):
         """Replace the replay buffer by an empty one (a loaded buffer that does not belong to this model):
         a continued ``learn()`` then collects ``learning_starts`` transitions before training."""
         self.replay_buffer = self._new_replay_buffer()
-        self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[arg-type]
+        self.replay_buffer.attach(self.posterior, self.prior)  # type: ignore[arg-type]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """SB3's ``set_env`` (the new env must have the same spaces), then this model's q attached to it.
@@ -353,28 +407,28 @@ class VGCRLSAC(LeanSAC):
     @property
     def shares_sac_batch(self) -> bool:
         """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
-        return self.disc_batch_size is None and self.disc_gradient_steps > 0
+        return self.posterior_batch_size is None and self.posterior_gradient_steps > 0
 
-    def current_disc_learning_rate(self) -> float:
-        """q's learning rate now: ``disc_learning_rate``, or its schedule at the current remaining progress."""
-        rate = self.disc_learning_rate
+    def current_posterior_learning_rate(self) -> float:
+        """q's learning rate now: ``posterior_learning_rate``, or its schedule at the current remaining progress."""
+        rate = self.posterior_learning_rate
         return float(rate(self._current_progress_remaining)) if callable(rate) else float(rate)
 
-    def _set_disc_learning_rate(self) -> None:
-        if self.disc_optimizer is not None:
-            update_learning_rate(self.disc_optimizer, self.current_disc_learning_rate())
+    def _set_posterior_learning_rate(self) -> None:
+        if self.posterior_optimizer is not None:
+            update_learning_rate(self.posterior_optimizer, self.current_posterior_learning_rate())
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """``gradient_steps`` steps of SB3's ``SAC.train`` (the lean step of :mod:`sb3_vgcrl.lean_sac`), each on a
         P-HER batch scored with q, after q's step on that batch."""
         if not self._ready_to_train():
             return
-        q_trainer = self.disc_trainer
+        q_trainer = self.posterior_trainer
         if getattr(q_trainer, "model", None) is not self:
             q_trainer.init_callback(self)  # train() called outside learn()
-        if callable(self.disc_learning_rate):
-            self._set_disc_learning_rate()
-            self.logger.record("train/disc_learning_rate", self.current_disc_learning_rate())
+        if callable(self.posterior_learning_rate):
+            self._set_posterior_learning_rate()
+            self.logger.record("train/posterior_learning_rate", self.current_posterior_learning_rate())
         if self._uses_sb3_train():  # a customised actor or critic: SB3's own step, q's on batches of its own
             SAC.train(self, gradient_steps, batch_size)
             for _ in range(gradient_steps):
@@ -406,11 +460,11 @@ class VGCRLSAC(LeanSAC):
     def _check_finite(self) -> None:
         """:raises NonFiniteError: the last q step's reward mean or loss, or SAC's losses, are NaN or infinite."""
         ours: Dict[str, Any] = {}
-        if self.disc_trainer.last_step is not None:
-            ours["train/disc_loss"], ours["train/F_batch"] = self.disc_trainer.last_step
+        if self.posterior_trainer.last_step is not None:
+            ours["train/posterior_loss"], ours["train/F_batch"] = self.posterior_trainer.last_step
         fallback: Dict[str, Any] = {}
-        if self.disc_trainer.last_reward_mean is not None:
-            fallback["train/F_batch"] = self.disc_trainer.last_reward_mean
+        if self.posterior_trainer.last_reward_mean is not None:
+            fallback["train/F_batch"] = self.posterior_trainer.last_reward_mean
         logged = self.logger.name_to_value
         for what, key, hint in _FINITE_CHECKS:
             value = ours.get(key, logged.get(key, fallback.get(key)))
@@ -456,7 +510,7 @@ class VGCRLSAC(LeanSAC):
         user_callback = super()._init_callback(callback, progress_bar)
         for eval_env in _eval_envs_of(user_callback):
             self.attach(eval_env)
-        callbacks = CallbackList([self.disc_trainer])
+        callbacks = CallbackList([self.posterior_trainer])
         callbacks.init_callback(self)
         callbacks.callbacks.append(user_callback)  # already initialised by SB3 above
         return callbacks
@@ -487,27 +541,31 @@ class VGCRLSAC(LeanSAC):
 
     def load_replay_buffer(self, path: Union[str, pathlib.Path, io.BufferedIOBase], truncate_last_traj: bool = True) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
-        self.replay_buffer.attach(self.discriminator, self.prior)  # type: ignore[union-attr,arg-type]
+        self.replay_buffer.attach(self.posterior, self.prior)  # type: ignore[union-attr,arg-type]
         self._buffer_has_episode = False
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Union[th.device, str] = "auto") -> None:
-        """SB3's ``set_parameters``; q's optimizer then steps at ``disc_learning_rate`` (the saved optimizer
-        state would restore the saved rate, and ``load(..., custom_objects={"disc_learning_rate": ...})``
+        """SB3's ``set_parameters``; q's optimizer then steps at ``posterior_learning_rate`` (the saved optimizer
+        state would restore the saved rate, and ``load(..., custom_objects={"posterior_learning_rate": ...})``
         means an override, as ``learning_rate`` is for the policy)."""
+        if not isinstance(load_path_or_dict, dict):
+            _, load_path_or_dict, _ = load_from_zip_file(load_path_or_dict, device=device)
+        # a zip saved before q's rename names q's state dicts as they were
+        load_path_or_dict = {RENAMED.get(name, name): value for name, value in load_path_or_dict.items()}
         super().set_parameters(load_path_or_dict, exact_match, device)
-        self._set_disc_learning_rate()
+        self._set_posterior_learning_rate()
 
     def _excluded_save_params(self) -> List[str]:
         return super()._excluded_save_params() + [
-            "discriminator", "disc_optimizer", "disc_trainer", "_train_after_step",
+            "posterior", "posterior_optimizer", "posterior_trainer", "_train_after_step",
             "_buffer_has_episode", "_warned_no_episode",
         ]
 
     def _get_torch_save_params(self) -> Tuple[List[str], List[str]]:
         state_dicts, variables = super()._get_torch_save_params()
-        state_dicts = state_dicts + ["discriminator"]
-        if self.disc_optimizer is not None:
-            state_dicts.append("disc_optimizer")
+        state_dicts = state_dicts + ["posterior"]
+        if self.posterior_optimizer is not None:
+            state_dicts.append("posterior_optimizer")
         return state_dicts, variables
 
 

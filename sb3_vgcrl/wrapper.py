@@ -7,8 +7,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_vgcrl.discriminator import Posterior, intrinsic_reward
 from sb3_vgcrl.envs.layouts import RESET_INFO_FALLBACKS
+from sb3_vgcrl.posterior import Posterior, intrinsic_reward
 from sb3_vgcrl.priors import Prior, make_prior
 
 STEP_REWARDS = ("episode", "step", "off")
@@ -31,7 +31,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     The env's own reward is kept in ``info["env_reward"]`` and its running episode sum in
     ``info["env_return"]`` (give ``Monitor`` ``info_keywords=("env_return",)`` to log it).
 
-    Until a discriminator is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it for its own env and the eval
+    Until a posterior is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it for its own env and the eval
     env of every EvalCallback; ``model.attach(env)`` for any other), a reward that is due (every step with
     ``step_reward="step"``, an episode's end with ``"episode"``) raises a ``RuntimeError`` that says so,
     and :meth:`compute_reward` raises. The reward ``step`` returns is for the monitor and the logs only:
@@ -148,7 +148,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"step_reward: unknown value {step_reward!r}; allowed: {', '.join(STEP_REWARDS)}")
         self.step_reward = step_reward
         self._episode_goals: List[np.ndarray] = []
-        self.discriminator: Optional[Posterior] = None
+        self.posterior: Optional[Posterior] = None
         self.latent = np.zeros(self.prior.dim, dtype=np.float32)
         self._env_return = 0.0
 
@@ -156,9 +156,9 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def goal_dim(self) -> int:
         return int(self._dict_space["achieved_goal"].shape[0])  # type: ignore[index]
 
-    def attach_discriminator(self, discriminator: Optional[Posterior]) -> None:
-        """Use ``discriminator`` for rewards from now on (``None`` detaches)."""
-        self.discriminator = discriminator
+    def attach_posterior(self, posterior: Optional[Posterior]) -> None:
+        """Use ``posterior`` for rewards from now on (``None`` detaches)."""
+        self.posterior = posterior
 
     def goal_features(self, obs: Any, info: Dict[str, Any], at_reset: bool = False) -> np.ndarray:
         """g = phi(s), shape ``(dim_g,)``, float32.
@@ -223,7 +223,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reward = 0.0
         if self.step_reward == "off":
             pass
-        elif self.discriminator is None:
+        elif self.posterior is None:
             if self.step_reward == "step" or terminated or truncated:  # the reward is due: never a silent 0
                 raise RuntimeError(
                     "LatentGoalWrapper: no q is attached to this env, so it has no intrinsic reward to report. "
@@ -258,16 +258,16 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             with every row of the other (NumPy broadcasting over the batch).
         :return: float32, shape ``()`` when both are single, else ``(batch,)``.
         """
-        if self.discriminator is None:
-            raise RuntimeError("compute_reward: no discriminator attached; VGCRLSAC attaches one when it is built")
+        if self.posterior is None:
+            raise RuntimeError("compute_reward: no posterior attached; VGCRLSAC attaches one when it is built")
         g, z = np.asarray(achieved_goal, dtype=np.float32), np.asarray(desired_goal, dtype=np.float32)
         try:
             batch = np.broadcast_shapes(g.shape[:-1], z.shape[:-1])
         except ValueError:
             raise ValueError(f"compute_reward: batch shapes of achieved_goal {g.shape} and desired_goal {z.shape} "
                              f"do not broadcast") from None
-        device = self.discriminator.device
+        device = self.posterior.device
         g_t = th.as_tensor(np.broadcast_to(g, batch + g.shape[-1:]).reshape(-1, g.shape[-1]).copy(), device=device)
         z_t = th.as_tensor(np.broadcast_to(z, batch + z.shape[-1:]).reshape(-1, z.shape[-1]).copy(), device=device)
-        reward = intrinsic_reward(self.discriminator, self.prior, z_t, g_t).cpu().numpy().astype(np.float32)
+        reward = intrinsic_reward(self.posterior, self.prior, z_t, g_t).cpu().numpy().astype(np.float32)
         return reward[0] if batch == () else reward.reshape(batch)

@@ -6,15 +6,15 @@ from torch import nn
 from torch.distributions import Independent, Normal
 
 from sb3_vgcrl import Posterior
-from sb3_vgcrl.discriminator import LipschitzLinear
+from sb3_vgcrl.spectral_norm import SpectralNormLinear
 
 
 class LinearGaussianQ(Posterior):
     """``N(W g + b, diag(exp(log_std))^2)`` over z (no tanh: for the normal prior, or unsquashed GCRL)."""
 
-    def __init__(self, goal_dim, prior, lipschitz=0.0, init_log_std=0.0):
-        super().__init__(goal_dim, prior, lipschitz)
-        self.mean = LipschitzLinear(goal_dim, prior.dim, lipschitz) if lipschitz > 0 else nn.Linear(goal_dim, prior.dim)
+    def __init__(self, goal_dim, prior, spectral_norm=0.0, init_log_std=0.0):
+        super().__init__(goal_dim, prior, spectral_norm)
+        self.mean = SpectralNormLinear(goal_dim, prior.dim, spectral_norm) if spectral_norm > 0 else nn.Linear(goal_dim, prior.dim)
         self.log_std = nn.Parameter(th.full((prior.dim,), float(init_log_std)))
 
     def _distribution(self, g):

@@ -34,8 +34,8 @@ TINY_SAC = dict(
 
 # The cheap env of the command-line tests (sb3_vgcrl registers it).
 ENV = "WindyPointMass2D-v0"
-# disc_batch_size:None (the default, spelled as rl-zoo users write it): q trains on SAC's batch.
-TINY = ["-params", "learning_starts:150", "batch_size:32", "disc_batch_size:None", "policy_kwargs:dict(net_arch=[32, 32])"]
+# posterior_batch_size:None (the default, spelled as rl-zoo users write it): q trains on SAC's batch.
+TINY = ["-params", "learning_starts:150", "batch_size:32", "posterior_batch_size:None", "policy_kwargs:dict(net_arch=[32, 32])"]
 
 
 def run(*args, timeout=300, check=True):

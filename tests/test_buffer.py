@@ -36,11 +36,11 @@ def locate(buffer, observations):
 
 def expected_rewards(model, batch):
     z = batch.observations["desired_goal"]
-    return model.discriminator.log_prob(z, batch.next_observations["achieved_goal"]) - model.prior.log_prob(z)
+    return model.posterior.log_prob(z, batch.next_observations["achieved_goal"]) - model.prior.log_prob(z)
 
 
 @pytest.mark.parametrize("relabel", [True, False])
-def test_rewards_are_recomputed_with_the_current_discriminator(relabel):
+def test_rewards_are_recomputed_with_the_current_posterior(relabel):
     model = filled_model(relabel=relabel)
     buffer = model.replay_buffer
     np.random.seed(1)
@@ -50,7 +50,7 @@ def test_rewards_are_recomputed_with_the_current_discriminator(relabel):
     th.testing.assert_close(batch.rewards.squeeze(1), expected_rewards(model, batch).detach(), atol=1e-5, rtol=1e-5)
 
     with th.no_grad():
-        for parameter in model.discriminator.parameters():
+        for parameter in model.posterior.parameters():
             parameter.add_(0.1 * th.randn_like(parameter))
     np.random.seed(1)
     th.manual_seed(1)
@@ -97,7 +97,7 @@ def test_sampled_latents_of_posterior_samples_lie_in_the_box():
     assert (batch.observations["desired_goal"].abs() <= 1).all()
 
 
-def test_real_pairs_for_the_discriminator_are_never_relabelled():
+def test_real_pairs_for_the_posterior_are_never_relabelled():
     model = filled_model(n_envs=2)
     buffer = model.replay_buffer
     latents, next_goals = buffer.sample_latent_pairs(100)
@@ -116,7 +116,7 @@ def test_the_batch_is_data_with_its_real_pairs_for_qs_step(spectral_norm):
                          posterior=dict(family="gaussian", std="learned", mapping="mlp"),
                          **dict(TINY_SAC, learning_starts=10**6))
         model.learn(400)
-    buffer, q = model.replay_buffer, model.discriminator
+    buffer, q = model.replay_buffer, model.posterior
     before = {k: v.clone() for k, v in q.state_dict().items()}
     batch = buffer.sample(100)
     assert all(th.equal(v, q.state_dict()[k]) for k, v in before.items()), "sampling changes nothing of q"

@@ -32,7 +32,7 @@ def test_train_writes_the_rl_zoo_layout(trained):
     config = yaml.safe_load((folder / ENV / "config.yml").read_text())
     assert config["n_timesteps"] == 400 and config["learning_starts"] == 150 and config["latent_dim"] == 2
     assert config["policy_kwargs"] == {"net_arch": [32, 32]}
-    assert "disc_batch_size" in config and config["disc_batch_size"] is None
+    assert "posterior_batch_size" in config and config["posterior_batch_size"] is None
     assert "python -m sb3_vgcrl.train" in (folder / ENV / "command.txt").read_text(), "the command users type"
     assert yaml.safe_load((folder / ENV / "args.yml").read_text())["num_threads"] == 1
     evaluations = np.load(folder / "evaluations.npz")
@@ -44,7 +44,7 @@ def test_train_writes_the_rl_zoo_layout(trained):
     assert (folder / "learning_curve.png").stat().st_size > 1000
 
     model = VGCRLSAC.load(folder / f"{ENV}.zip")
-    assert model.num_timesteps == 400 and model.disc_batch_size is None and model.shares_sac_batch
+    assert model.num_timesteps == 400 and model.posterior_batch_size is None and model.shares_sac_batch
     obs = {"observation": np.zeros(4, np.float32), "achieved_goal": np.zeros(2, np.float32),
            "desired_goal": np.full(2, 0.5, np.float32)}
     action, _ = model.predict(obs, deterministic=True)
@@ -58,15 +58,15 @@ def test_continue_training_with_i(trained):
         "--verbose", "0")
     after = VGCRLSAC.load(trained / "vgcrl_sac" / f"{ENV}_2" / f"{ENV}.zip")
     assert after.num_timesteps == 500, "timesteps continue from the saved count"
-    assert after.disc_n_updates == before.disc_n_updates + 100
+    assert after.posterior_n_updates == before.posterior_n_updates + 100
     fresh = VGCRLSAC("MultiInputPolicy", pendulum(latent_dim=2, goal_indices=[0, 1]))
     # An Adam step moves a weight by at most about lr (1 - beta1) / sqrt(1 - beta2) = 3.16 lr.
-    bound = 100 * 3.2 * before.disc_learning_rate
-    for key, value in before.discriminator.state_dict().items():
-        moved = (after.discriminator.state_dict()[key] - value).abs().max().item()
+    bound = 100 * 3.2 * before.posterior_learning_rate
+    for key, value in before.posterior.state_dict().items():
+        moved = (after.posterior.state_dict()[key] - value).abs().max().item()
         assert moved < bound, f"{key} must start from the saved weights"
-    assert any((fresh.discriminator.state_dict()[k] - v).abs().max() > 2 * bound
-               for k, v in before.discriminator.state_dict().items())
+    assert any((fresh.posterior.state_dict()[k] - v).abs().max() > 2 * bound
+               for k, v in before.posterior.state_dict().items())
 
 
 @pytest.mark.parametrize(

@@ -74,7 +74,7 @@ def test_two_processes_with_the_same_seed_give_the_same_run(tmp_path):
         train_tiny(tmp_path / name)
     a, b = (tmp_path / name / "vgcrl_sac" / f"{ENV}_1" for name in ("a", "b"))
     model_a, model_b = VGCRLSAC.load(a / f"{ENV}.zip"), VGCRLSAC.load(b / f"{ENV}.zip")
-    for module in ("policy", "discriminator"):
+    for module in ("policy", "posterior"):
         state_a, state_b = getattr(model_a, module).state_dict(), getattr(model_b, module).state_dict()
         for key, value in state_a.items():
             assert th_equal(value, state_b[key]), f"{module}.{key}"
@@ -109,13 +109,13 @@ def test_evaluation_metrics_are_logged_at_their_own_step(tmp_path):
 
 
 def test_rl_zoo_schedules_train_freq_lists_and_numbers_as_strings(tmp_path):
-    train_tiny(tmp_path, "learning_rate:lin_3e-4", "train_freq:[1, episode]", "disc_learning_rate:1e-4",
+    train_tiny(tmp_path, "learning_rate:lin_3e-4", "train_freq:[1, episode]", "posterior_learning_rate:1e-4",
                "learning_starts:2e2", n="300")
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     model = VGCRLSAC.load(folder / f"{ENV}.zip")
     assert model.lr_schedule(0.5) == pytest.approx(1.5e-4) and model.lr_schedule(1.0) == pytest.approx(3e-4)
     assert model.train_freq.frequency == 1 and model.train_freq.unit.value == "episode"
-    assert model.disc_learning_rate == pytest.approx(1e-4) and model.learning_starts == 200
+    assert model.posterior_learning_rate == pytest.approx(1e-4) and model.learning_starts == 200
     config = yaml.safe_load((folder / ENV / "config.yml").read_text())
     assert config["learning_rate"] == "lin_3e-4", "config.yml records what the user wrote"
 

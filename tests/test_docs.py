@@ -116,7 +116,7 @@ def test_the_callbacks_page_example_runs(tmp_path, monkeypatch):
     namespace: dict = {}
     exec(compile(code, "docs/callbacks.md", "exec"), namespace)
     model = namespace["model"]
-    assert model.num_timesteps == 900 and model.disc_n_updates > 0
+    assert model.num_timesteps == 900 and model.posterior_n_updates > 0
     assert (tmp_path / "logs" / "best_model.zip").is_file() and (tmp_path / "point_vgcrl.zip").is_file()
     assert {p.name for p in (tmp_path / "logs" / "checkpoints").glob("*.zip")} >= {"rl_model_300_steps.zip", "rl_model_600_steps.zip"}
     assert math.isfinite(namespace["mean_return"])

@@ -11,9 +11,9 @@ import yaml
 from gymnasium.utils.env_checker import check_env
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
-from sb3_vgcrl.discriminator import intrinsic_reward
 from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import Rollouts, coverage, fine_coverage
+from sb3_vgcrl.posterior import intrinsic_reward
 from sb3_vgcrl.skills import SkillEnv
 from tests.helpers import run
 
@@ -51,7 +51,7 @@ def test_a_goal_envs_rewards_are_vectorised_and_are_q_s():
     latents = np.random.default_rng(1).uniform(-1, 1, (5, 2)).astype(np.float32)
     rewards = env.compute_reward(goals, latents, None)
     with th.no_grad():
-        expected = intrinsic_reward(model.discriminator, model.prior, th.as_tensor(latents), th.as_tensor(goals))
+        expected = intrinsic_reward(model.posterior, model.prior, th.as_tensor(latents), th.as_tensor(goals))
     np.testing.assert_allclose(rewards, expected.numpy(), rtol=1e-6)
     assert rewards[2] == pytest.approx(float(env.compute_reward(goals[2], latents[2], None)), rel=1e-6)
     np.testing.assert_array_equal(env.compute_terminated(goals, latents, None), np.zeros(5, dtype=bool))

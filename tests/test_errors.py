@@ -4,7 +4,7 @@ import gymnasium as gym
 import pytest
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+from sb3_vgcrl.posterior import FamilyPosterior, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.zoo.cli import COMMAND_MODULES
 from tests.helpers import TINY_SAC, pendulum
@@ -38,22 +38,22 @@ def test_identity_mapping_with_mismatched_dims():
 
 
 @pytest.mark.parametrize("value", [-1.0, float("nan"), "2"])
-def test_bad_lipschitz_scale(value):
+def test_bad_spectral_norm_scale(value):
     with pytest.raises(ValueError, match=r"spectral_norm: .* got"):
         build(spectral_norm=value)
     with pytest.raises(ValueError, match=r"spectral_norm: .* got"):
-        Discriminator(3, make_prior("uniform", 3), PosteriorConfig(), lipschitz=value)
+        FamilyPosterior(3, make_prior("uniform", 3), PosteriorConfig(), spectral_norm=value)
 
 
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        (dict(disc_batch_size=0), r"disc_batch_size: must be an integer >= 1, got 0"),
-        (dict(disc_gradient_steps=1.5), r"disc_gradient_steps: must be an integer >= 0, got 1.5"),
-        (dict(disc_learning_rate=0.0), r"disc_learning_rate: must be a finite number > 0.0, got 0.0"),
+        (dict(posterior_batch_size=0), r"posterior_batch_size: must be an integer >= 1, got 0"),
+        (dict(posterior_gradient_steps=1.5), r"posterior_gradient_steps: must be an integer >= 0, got 1.5"),
+        (dict(posterior_learning_rate=0.0), r"posterior_learning_rate: must be a finite number > 0.0, got 0.0"),
     ],
 )
-def test_bad_discriminator_training_options(kwargs, message):
+def test_bad_posterior_training_options(kwargs, message):
     with pytest.raises(ValueError, match=message):
         build(**kwargs)
 

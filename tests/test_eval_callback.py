@@ -19,7 +19,7 @@ def test_an_evaluation_rolls_each_episode_out_once_and_scores_it(tmp_path, n_eva
     seen = []
 
     def extra(model, episodes):
-        seen.append((episodes, intrinsic_objective(episodes, model.discriminator, model.prior)))
+        seen.append((episodes, intrinsic_objective(episodes, model.posterior, model.prior)))
         return {"coverage": coverage(episodes), "LGR_z": None}
 
     eval_env = DummyVecEnv([lambda: Monitor(cheetah(episode_steps=30)) for _ in range(n_eval_envs)])

@@ -104,7 +104,7 @@ def test_only_states_at_their_targets_are_kept(tmp_path):
 
 def test_reference_scores_follow_the_metrics_definitions():
     """LGR_v and LGR(z) of the stored reference segments, recomputed here with numpy and q's mode."""
-    from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+    from sb3_vgcrl.posterior import FamilyPosterior, PosteriorConfig
     from sb3_vgcrl.priors import make_prior
 
     rng = np.random.default_rng(0)
@@ -119,8 +119,8 @@ def test_reference_scores_follow_the_metrics_definitions():
                            "reference_expert_observations": expert_obs, "reference_expert_positions": np.zeros((5, 1)),
                            "reference_expert_lengths": lengths})
     th.manual_seed(0)
-    q = Discriminator(2, make_prior("uniform", 2), PosteriorConfig())
-    scores = states.reference_scores(discriminator=q, goal_indices=[0, 3])
+    q = FamilyPosterior(2, make_prior("uniform", 2), PosteriorConfig())
+    scores = states.reference_scores(posterior=q, goal_indices=[0, 3])
     segment = [expert_obs[:3], expert_obs[:3], expert_obs[3:], expert_obs[3:]]
 
     def lgr_v(parts):

@@ -22,8 +22,8 @@ PIN = pathlib.Path(__file__).resolve().parent / "data" / "gradient_step_pin.json
 #: q's settings that take different paths through the step: SAC's batch shared, q's own batches, two q steps, SN
 CASES: Dict[str, Dict[str, Any]] = {
     "shared": {},
-    "own_batch": {"disc_batch_size": 48},
-    "two_q_steps": {"disc_gradient_steps": 2},
+    "own_batch": {"posterior_batch_size": 48},
+    "two_q_steps": {"posterior_gradient_steps": 2},
     "spectral_norm": {"spectral_norm": 2.0, "posterior": {"family": "gaussian", "std": "learned", "mapping": "mlp"}},
 }
 #: the parameters' values at these flat positions are pinned, with each tensor's sum and sum of squares
@@ -47,13 +47,14 @@ def _pinned_numbers(case: str) -> Dict[str, Dict[str, Any]]:
     model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **TINY_SAC, **CASES[case])
     model.learn(160)
     tensors = {f"policy.{k}": v for k, v in model.policy.state_dict().items()}
-    tensors.update({f"q.{k}": v for k, v in model.discriminator.state_dict().items()})
+    tensors.update({f"q.{k}": v for k, v in model.posterior.state_dict().items()})
     numbers = {}
     for name, tensor in sorted(tensors.items()):
         flat = tensor.detach().double().flatten()
         idx = np.linspace(0, flat.numel() - 1, min(PROBES, flat.numel())).astype(int)
         numbers[name] = {"sum": float(flat.sum()), "sum_sq": float((flat ** 2).sum()), "probes": flat[idx].tolist()}
-    numbers["_counts"] = {"n_updates": model._n_updates, "disc_n_updates": model.disc_n_updates}
+    # the pinned file keeps the key it was written with (before q's rename)
+    numbers["_counts"] = {"n_updates": model._n_updates, "disc_n_updates": model.posterior_n_updates}
     return numbers
 
 

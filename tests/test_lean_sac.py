@@ -11,8 +11,8 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from sb3_vgcrl import VGCRLSAC
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
 from sb3_vgcrl.lean_sac import LeanSAC
+from sb3_vgcrl.posterior import FamilyPosterior, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.zoo.runs import load_run
 from tests.helpers import TINY_SAC, pendulum
@@ -102,15 +102,15 @@ def test_vgcrl_sac_step_equals_sb3_sac_train_on_the_same_batch(spectral_norm):
                         for _ in range(2))
     for m in (model, reference):
         m.learn(TINY_SAC["learning_starts"])  # the same random actions, so the same buffer; no update yet
-    th.testing.assert_close(model.discriminator.state_dict(), reference.discriminator.state_dict())
+    th.testing.assert_close(model.posterior.state_dict(), reference.posterior.state_dict())
 
     class SteppingBuffer(type(reference.replay_buffer)):
         """SAC.train's every sample() is followed by q's step on its real pairs, as VGCRLSAC.train orders them."""
 
         def sample(self, batch_size, env=None):
-            reference.disc_trainer.begin_step()
+            reference.posterior_trainer.begin_step()
             batch = super().sample(batch_size, env)
-            reference.disc_trainer.train_on(batch)
+            reference.posterior_trainer.train_on(batch)
             return batch
 
     class SB3Update(VGCRLSAC):
@@ -119,11 +119,11 @@ def test_vgcrl_sac_step_equals_sb3_sac_train_on_the_same_batch(spectral_norm):
 
     reference.__class__ = SB3Update
     reference.replay_buffer.__class__ = SteppingBuffer
-    reference.disc_trainer.init_callback(reference)
+    reference.posterior_trainer.init_callback(reference)
     for _ in _train_alike([reference, model]):
         _assert_same(reference, model)
-        th.testing.assert_close(model.discriminator.state_dict(), reference.discriminator.state_dict(), rtol=1e-5, atol=1e-5)
-        assert model.disc_n_updates == reference.disc_n_updates
+        th.testing.assert_close(model.posterior.state_dict(), reference.posterior.state_dict(), rtol=1e-5, atol=1e-5)
+        assert model.posterior_n_updates == reference.posterior_n_updates
     assert model._policy_facts.features_shared, "MultiInputPolicy's CombinedExtractors: features once per batch"
 
 
@@ -166,7 +166,7 @@ def test_reused_spectral_norm_weights_equal_recomputed_ones():
     state equal those of two forwards that each compute their weights."""
     prior = make_prior("uniform", 2)
     th.manual_seed(0)
-    q = Discriminator(3, prior, PosteriorConfig(hidden_sizes=(32, 32)), lipschitz=2.0)
+    q = FamilyPosterior(3, prior, PosteriorConfig(hidden_sizes=(32, 32)), spectral_norm=2.0)
     twin = copy.deepcopy(q)
     goals, hindsight, z = th.randn(64, 3), th.randn(40, 3), th.rand(64, 2) * 2 - 1
     with q.weights_reused():

@@ -8,8 +8,8 @@ import pytest
 import torch as th
 
 from sb3_vgcrl import LatentGoalWrapper
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
 from sb3_vgcrl.metrics import Rollouts, coverage, evaluate_metrics, intrinsic_objective, rollout
+from sb3_vgcrl.posterior import FamilyPosterior, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
 
 CALM = dict(n_dims=2, wind=[0.0, 0.0])
@@ -34,7 +34,7 @@ class IgnoreTheGoal:
 
 
 def gcrl_posterior(prior):
-    return Discriminator(2, prior, PosteriorConfig(std="fixed", mapping="identity", tanh=False))
+    return FamilyPosterior(2, prior, PosteriorConfig(std="fixed", mapping="identity", tanh=False))
 
 
 def test_a_policy_that_reaches_its_goal_has_lgr_near_zero():
@@ -54,7 +54,7 @@ def test_a_policy_that_reaches_its_goal_has_lgr_near_zero():
 def test_f_of_a_policy_that_ignores_z_is_at_its_floor():
     """A q that says nothing beyond the prior (uniform logits): F = 0 exactly."""
     prior = make_prior("categorical", 4)
-    q = Discriminator(2, prior, PosteriorConfig(family="categorical", mapping="linear"))
+    q = FamilyPosterior(2, prior, PosteriorConfig(family="categorical", mapping="linear"))
     with th.no_grad():
         q.linear_mean.weight.zero_()
         q.linear_mean.bias.zero_()
@@ -66,7 +66,7 @@ def test_f_of_a_policy_that_ignores_z_is_at_its_floor():
 def test_an_always_right_categorical_posterior_gives_log_k(K):
     """Goal features that reveal z (a scaled one-hot) under an identity categorical q: F = log K."""
     prior = make_prior("categorical", K)
-    q = Discriminator(K, prior, PosteriorConfig(family="categorical", mapping="identity"))
+    q = FamilyPosterior(K, prior, PosteriorConfig(family="categorical", mapping="identity"))
     latents = np.eye(K, dtype=np.float32)[np.arange(3 * K) % K]
     goals = [np.repeat(50.0 * z[None], 20, axis=0) for z in latents]
     rollouts = Rollouts(latents, goals, [np.zeros((20, 1))] * len(latents), [np.zeros((20, 0))] * len(latents))

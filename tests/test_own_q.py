@@ -11,8 +11,8 @@ import yaml
 from torch.distributions import Independent, Normal
 
 from sb3_vgcrl import VGCRLSAC
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
 from sb3_vgcrl.experiments.sweep import check_trials, trials_of
+from sb3_vgcrl.posterior import FamilyPosterior, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
 from tests.custom_q import LinearGaussianQ
 from tests.helpers import ENV, TINY_SAC, pendulum, run
@@ -29,17 +29,17 @@ def test_the_normal_prior_is_exact_and_unbounded():
     assert prior.contains(np.array([40.0, -7.0, 0.0])) and not prior.contains(np.array([np.inf, 0.0, 0.0]))
     env = pendulum(prior="normal")
     assert env.observation_space["desired_goal"].is_bounded() is False
-    q = Discriminator(3, prior, PosteriorConfig())
+    q = FamilyPosterior(3, prior, PosteriorConfig())
     assert q.use_tanh is False, "under the normal prior q's default is the plain Gaussian"
     with pytest.raises(ValueError, match="posterior.tanh: tanh maps z into .* the 'normal' prior's support is R"):
-        Discriminator(3, prior, PosteriorConfig(tanh=True))
+        FamilyPosterior(3, prior, PosteriorConfig(tanh=True))
 
 
 def test_your_own_q_with_the_normal_prior_trains_saves_loads(tmp_path):
     env = pendulum(prior="normal")
     model = VGCRLSAC("MultiInputPolicy", env, posterior=dict(family=LinearGaussianQ, init_log_std=-0.5), seed=0,
                      spectral_norm=2.0, **TINY_SAC)
-    q = model.discriminator
+    q = model.posterior
     assert isinstance(q, LinearGaussianQ) and q.log_std.detach().tolist() == [-0.5] * 3
     assert abs(th.linalg.matrix_norm(q.mean.weight, ord=2).item() - 2.0) < 1e-3, "spectral norm's c reaches it"
     before = [p.detach().clone() for p in q.parameters()]
@@ -53,9 +53,9 @@ def test_your_own_q_with_the_normal_prior_trains_saves_loads(tmp_path):
 
     model.save(tmp_path / "own.zip")
     loaded = VGCRLSAC.load(tmp_path / "own.zip", env=pendulum(prior="normal"))
-    assert isinstance(loaded.discriminator, LinearGaussianQ)
+    assert isinstance(loaded.posterior, LinearGaussianQ)
     g = th.randn(7, 3)
-    th.testing.assert_close(loaded.discriminator.log_prob(z[:7], g), q.log_prob(z[:7], g))
+    th.testing.assert_close(loaded.posterior.log_prob(z[:7], g), q.log_prob(z[:7], g))
     assert loaded.prior.name == "normal"
 
 

@@ -21,10 +21,10 @@ def test_from_preset_and_make_env_build_what_train_builds(tmp_path, env_id):
 
     model, trained = preset_model(env_id, seed=3, device="cpu"), VGCRLSAC.load(run / f"{env_id}.zip", device="cpu")
     for key in ("posterior", "spectral_norm", "learning_starts", "batch_size", "gamma", "tau", "buffer_size",
-                "disc_learning_rate", "disc_batch_size", "disc_gradient_steps", "replay_buffer_kwargs", "prior"):
+                "posterior_learning_rate", "posterior_batch_size", "posterior_gradient_steps", "replay_buffer_kwargs", "prior"):
         assert getattr(model, key) == getattr(trained, key), key
     # -n 1 takes no gradient step: the saved weights are the ones the same seed gives a new model
-    for ours, theirs in ((model.policy, trained.policy), (model.discriminator, trained.discriminator)):
+    for ours, theirs in ((model.policy, trained.policy), (model.posterior, trained.posterior)):
         for (name, value), other in zip(ours.state_dict().items(), theirs.state_dict().values()):
             assert th.equal(value, other), name
     for env in (model.get_env(), make_env(env_id, seed=3)):

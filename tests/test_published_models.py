@@ -27,7 +27,7 @@ def test_every_published_model_loads():
     assert len(models) >= 30
     for path in models:
         model = VGCRLSAC.load(path, device="cpu")
-        assert model.num_timesteps > 0 and model.discriminator.goal_dim > 0, path
+        assert model.num_timesteps > 0 and model.posterior.goal_dim > 0, path
 
 
 @pytest.mark.parametrize("case", list(CASES))

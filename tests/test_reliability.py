@@ -315,7 +315,7 @@ def test_a_checkpoint_zip_exists_only_once_complete(tmp_path):
     folder = tmp_path / "vgcrl_sac" / f"{ENV}_1"
     for step in (200, 400):
         with zipfile.ZipFile(folder / f"rl_model_{step}_steps.zip") as archive:
-            assert archive.testzip() is None and "discriminator.pth" in archive.namelist()
+            assert archive.testzip() is None and "posterior.pth" in archive.namelist()
         with open(folder / f"rl_model_replay_buffer_{step}_steps.pkl", "rb") as file:
             assert pickle.load(file).saved_at_timestep == step
 

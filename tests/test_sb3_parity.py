@@ -119,28 +119,28 @@ def test_loaded_models_step_the_fast_path(tmp_path):
     # a model of this package saved before fused Adam (q's optimizer too)
     trained = load_run(str(ROOT / "tests" / "data" / "logs_2cad57b"), "WindyPointMass2D-v0", device="cpu")
     model = VGCRLSAC.load(trained.model_path, env=trained.make_env(), device="cpu")
-    groups = [g for o in (model.actor.optimizer, model.critic.optimizer, model.disc_optimizer) for g in o.param_groups]
+    groups = [g for o in (model.actor.optimizer, model.critic.optimizer, model.posterior_optimizer) for g in o.param_groups]
     assert all(g["fused"] is True and g["foreach"] is None for g in groups)
     model.learning_starts = 0
     model.learn(20, reset_num_timesteps=False)
-    assert all(_fast(o) for o in (model.actor.optimizer, model.critic.optimizer, model.disc_optimizer))
+    assert all(_fast(o) for o in (model.actor.optimizer, model.critic.optimizer, model.posterior_optimizer))
     # and a new model's optimizers step the same way
     new = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **TINY_SAC)
     new.learn(120)
-    assert all(_fast(o) for o in (new.actor.optimizer, new.critic.optimizer, new.disc_optimizer))
+    assert all(_fast(o) for o in (new.actor.optimizer, new.critic.optimizer, new.posterior_optimizer))
 
 
 def test_custom_objects_set_qs_learning_rate(tmp_path):
     model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **TINY_SAC)
     model.learn(110)
     model.save(tmp_path / "m")
-    loaded = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu", custom_objects={"disc_learning_rate": 1e-5})
-    assert loaded.disc_learning_rate == 1e-5
-    assert [g["lr"] for g in loaded.disc_optimizer.param_groups] == [1e-5]
+    loaded = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu", custom_objects={"posterior_learning_rate": 1e-5})
+    assert loaded.posterior_learning_rate == 1e-5
+    assert [g["lr"] for g in loaded.posterior_optimizer.param_groups] == [1e-5]
     loaded.learn(30, reset_num_timesteps=False)
-    assert [g["lr"] for g in loaded.disc_optimizer.param_groups] == [1e-5]
+    assert [g["lr"] for g in loaded.posterior_optimizer.param_groups] == [1e-5]
     kept = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu")
-    assert [g["lr"] for g in kept.disc_optimizer.param_groups] == [3e-4] and np.isclose(kept.disc_learning_rate, 3e-4)
+    assert [g["lr"] for g in kept.posterior_optimizer.param_groups] == [3e-4] and np.isclose(kept.posterior_learning_rate, 3e-4)
 
 
 def test_torch_internals_that_moved_take_the_library_path(monkeypatch):
@@ -155,20 +155,20 @@ def test_torch_internals_that_moved_take_the_library_path(monkeypatch):
 def test_qs_learning_rate_takes_rl_zoos_linear_schedule(tmp_path):
     from sb3_vgcrl.zoo.hyperparams import RunConfig
 
-    arguments = RunConfig.from_hyperparams({"disc_learning_rate": "lin_1e-3", **TINY_SAC}).model_arguments()
+    arguments = RunConfig.from_hyperparams({"posterior_learning_rate": "lin_1e-3", **TINY_SAC}).model_arguments()
     model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, device="cpu", **arguments)
-    assert model.disc_optimizer.param_groups[0]["lr"] == pytest.approx(1e-3), "the schedule's start"
+    assert model.posterior_optimizer.param_groups[0]["lr"] == pytest.approx(1e-3), "the schedule's start"
     model.learn(200)
     model._current_progress_remaining = 0.25  # as SB3 sets it before each train() call
     model.train(gradient_steps=1, batch_size=32)
-    assert model.disc_optimizer.param_groups[0]["lr"] == pytest.approx(2.5e-4)
-    assert model.logger.name_to_value["train/disc_learning_rate"] == pytest.approx(2.5e-4)
+    assert model.posterior_optimizer.param_groups[0]["lr"] == pytest.approx(2.5e-4)
+    assert model.logger.name_to_value["train/posterior_learning_rate"] == pytest.approx(2.5e-4)
     model.save(tmp_path / "m")
     loaded = VGCRLSAC.load(tmp_path / "m", env=pendulum(), device="cpu")
-    assert callable(loaded.disc_learning_rate)
-    assert loaded.disc_optimizer.param_groups[0]["lr"] == pytest.approx(loaded.current_disc_learning_rate())
-    with pytest.raises(ValueError, match="disc_learning_rate"):
-        RunConfig.from_hyperparams({"disc_learning_rate": "lin_x"})
+    assert callable(loaded.posterior_learning_rate)
+    assert loaded.posterior_optimizer.param_groups[0]["lr"] == pytest.approx(loaded.current_posterior_learning_rate())
+    with pytest.raises(ValueError, match="posterior_learning_rate"):
+        RunConfig.from_hyperparams({"posterior_learning_rate": "lin_x"})
 
 
 class VGCRLActorPolicy(MultiInputPolicy):
@@ -177,18 +177,18 @@ class VGCRLActorPolicy(MultiInputPolicy):
     make_actor = ActorPolicy.make_actor
 
 
-@pytest.mark.parametrize("disc_gradient_steps", [1, 2])
-def test_a_customised_policy_trains_q_after_sb3s_train_on_batches_of_its_own(disc_gradient_steps):
-    model = VGCRLSAC(VGCRLActorPolicy, pendulum(), seed=0, device="cpu", disc_gradient_steps=disc_gradient_steps,
+@pytest.mark.parametrize("posterior_gradient_steps", [1, 2])
+def test_a_customised_policy_trains_q_after_sb3s_train_on_batches_of_its_own(posterior_gradient_steps):
+    model = VGCRLSAC(VGCRLActorPolicy, pendulum(), seed=0, device="cpu", posterior_gradient_steps=posterior_gradient_steps,
                      **{**TINY_SAC, "policy_kwargs": dict(net_arch=[16])})
     model.learn(TINY_SAC["learning_starts"])
     assert model._policy_facts.not_lean is not None
-    q_before = {k: v.clone() for k, v in model.discriminator.state_dict().items()}
+    q_before = {k: v.clone() for k, v in model.posterior.state_dict().items()}
     sampled = []
     buffer = model.replay_buffer
     original = buffer.sample_latent_pairs
     buffer.sample_latent_pairs = lambda n: sampled.append(n) or original(n)  # counts q's own batches
     model.train(gradient_steps=3, batch_size=32)
-    assert model._n_updates == 3 and model.disc_n_updates == 3 * disc_gradient_steps
-    assert sampled == [model.batch_size] * (3 * disc_gradient_steps), "every q step on a batch of its own"
-    assert any(not th.equal(v, model.discriminator.state_dict()[k]) for k, v in q_before.items())
+    assert model._n_updates == 3 and model.posterior_n_updates == 3 * posterior_gradient_steps
+    assert sampled == [model.batch_size] * (3 * posterior_gradient_steps), "every q step on a batch of its own"
+    assert any(not th.equal(v, model.posterior.state_dict()[k]) for k, v in q_before.items())

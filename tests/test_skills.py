@@ -29,7 +29,7 @@ def test_latent_for_is_the_mode_of_q_single_and_batched(trained):
     goals = np.array([[0.5, -0.5], [2.0, 1.0], [0.0, 0.0]], dtype=np.float32)
     z = model.latent_for(goals)
     assert z.shape == (3, model.prior.dim) and z.dtype == np.float32
-    np.testing.assert_allclose(z, model.discriminator.mode(th.as_tensor(goals)).detach().numpy(), rtol=1e-6)
+    np.testing.assert_allclose(z, model.posterior.mode(th.as_tensor(goals)).detach().numpy(), rtol=1e-6)
     np.testing.assert_array_equal(model.latent_for(goals[1]), z[1])
     assert run_.config.model["posterior"]["mapping"] == "identity"
     np.testing.assert_array_equal(z, goals), "the point mass's preset is identity GCRL (no tanh): z* = g*"

@@ -109,8 +109,12 @@ def test_importing_the_package_loads_the_extension_only():
     from sb3_vgcrl.zoo.presets import preset_model
 
     assert sb3_vgcrl.preset_model is preset_model
-    with pytest.warns(DeprecationWarning, match="import it from sb3_vgcrl.discriminator"):
-        assert sb3_vgcrl.PosteriorConfig.__module__ == "sb3_vgcrl.discriminator"
+    with pytest.warns(DeprecationWarning, match="use sb3_vgcrl.posterior.PosteriorConfig"):
+        assert sb3_vgcrl.PosteriorConfig.__module__ == "sb3_vgcrl.posterior"
+    from sb3_vgcrl.posterior import FamilyPosterior
+
+    with pytest.warns(DeprecationWarning, match="use sb3_vgcrl.posterior.FamilyPosterior"):
+        assert sb3_vgcrl.Discriminator is FamilyPosterior
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         sb3_vgcrl.nope  # noqa: B018
 
@@ -153,7 +157,7 @@ def test_model_keys_come_from_the_algorithm_signature():
     ours = set(init_parameters(VGCRLSAC)) - _NOT_KEYS["model"]
     model_keys = {key for key, (_, consumer) in KEYS.items() if consumer == "model"}
     assert sac < ours and model_keys == ours
-    assert {"optimize_memory_usage", "stats_window_size", "n_steps", "disc_learning_rate"} <= model_keys
+    assert {"optimize_memory_usage", "stats_window_size", "n_steps", "posterior_learning_rate"} <= model_keys
     assert KEYS["learning_rate"][0] == (int, float, str)  # float | Schedule: numbers and lin_<v>
     assert KEYS["train_freq"][0] == (int, list)
     assert KEYS["goal_indices"] == ((list, type(None)), "wrapper")
@@ -191,7 +195,7 @@ def test_a_run_saved_before_the_restructuring_loads_and_acts_as_it_did(capsys):
     assert trained.model.num_timesteps == expected["num_timesteps"] == 1200
     assert trained.config.model["spectral_norm"] == 2.0 and trained.config.n_timesteps == 1200
     with th.no_grad():
-        log_q = trained.model.discriminator.log_prob(th.tensor(expected["latents"]), th.tensor(expected["goals"]))
+        log_q = trained.model.posterior.log_prob(th.tensor(expected["latents"]), th.tensor(expected["goals"]))
     np.testing.assert_allclose(log_q.numpy(), expected["log_q"], rtol=1e-5, atol=1e-6)
     obs = {key: np.array(value, dtype=np.float32) for key, value in expected["observation"].items()}
     np.testing.assert_allclose(trained.model.predict(obs, deterministic=True)[0], expected["action"], rtol=1e-5, atol=1e-6)
@@ -255,10 +259,10 @@ def test_an_old_models_q_config_has_every_field_a_new_one_has():
     """A PosteriorConfig pickled before ``kwargs`` existed (logs_2cad57b) gets every later field at its default."""
     import dataclasses
 
-    from sb3_vgcrl.discriminator import PosteriorConfig
+    from sb3_vgcrl.posterior import PosteriorConfig
 
     trained = load_run(str(ROOT / "tests" / "data" / "logs_2cad57b"), "WindyPointMass2D-v0", device="cpu")
-    for config in (trained.model.posterior, trained.model.discriminator.config):
+    for config in (trained.model.posterior_config, trained.model.posterior.config):
         assert isinstance(config, PosteriorConfig)
         text = repr(config)
         for field in dataclasses.fields(PosteriorConfig):

@@ -86,7 +86,7 @@ def test_a_grid_stopped_by_sigint_then_sigkill_continues_with_the_same_command(t
         assert len(list(events.glob("events.out.tfevents.*"))) == 2, "one file per part"
         accumulator = EventAccumulator(str(events))
         accumulator.Reload()
-        assert {"train/F_batch", "train/intrinsic_reward", "train/q_std", "eval/F"} <= set(accumulator.Tags()["scalars"])
+        assert {"train/F_batch", "train/intrinsic_reward", "train/posterior_std", "eval/F"} <= set(accumulator.Tags()["scalars"])
         assert [e.step for e in accumulator.Scalars("eval/F")][-1] == BUDGET
 
     shutil.rmtree(logs)  # a fresh machine with the published results committed: nothing runs again
@@ -246,6 +246,11 @@ def test_a_trial_published_after_the_sweep_started_does_not_run_again(tmp_path, 
     (trial,) = [t for t in trials_of(load_grid(shipped_file("ant_pilot", "grids"))) if t["name"] == "Ant-v4_G2_vel_r8_s0"]
     reports = []
     monkeypatch.setattr(sweep.tune, "report", reports.append)
+
+    def would_train(*args, **kwargs):
+        raise RuntimeError("would train")
+
+    monkeypatch.setattr(sweep.subprocess, "Popen", would_train)  # a wrong answer fails at once, not after 200k steps
     config = {"trial": trial, "log_root": str(tmp_path), "publish_root": str(root), "n_timesteps": 200_000,
               "poll_s": 0.1, "cpus_per_trial": 1}
     sweep.run_trial(config)
@@ -253,11 +258,6 @@ def test_a_trial_published_after_the_sweep_started_does_not_run_again(tmp_path, 
     published = np.load(root / trial["name"] / "vgcrl_sac" / "Ant-v4_1" / "evaluations.npz")
     assert [r["timesteps"] for r in reports] == list(published["timesteps"])
     assert [r["trial"] for r in reports] == [trial["name"]] * len(published["timesteps"])
-
-    def would_train(*args, **kwargs):
-        raise RuntimeError("would train")
-
-    monkeypatch.setattr(sweep.subprocess, "Popen", would_train)
     with pytest.raises(RuntimeError, match="would train"):  # published at a smaller budget than asked: it trains
         sweep.run_trial({**config, "n_timesteps": 300_000})
     assert (tmp_path / trial["name"] / "train.log").is_file()

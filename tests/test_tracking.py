@@ -61,7 +61,7 @@ def test_track_sends_config_metrics_and_files_in_offline_mode(tmp_path):
     history = [{item.key or "/".join(item.nested_key): json.loads(item.value_json) for item in r.history.item}
                for r in records if r.WhichOneof("record_type") == "history"]
     logged = {key for row in history for key in row}
-    assert {"train/actor_loss", "train/critic_loss", "train/disc_loss", "rollout/ep_rew_mean", "time/fps", "eval/F",
+    assert {"train/actor_loss", "train/critic_loss", "train/posterior_loss", "rollout/ep_rew_mean", "time/fps", "eval/F",
             "eval/F_sem"} <= logged, logged
     evaluations = np.load(run / "evaluations.npz")
     eval_rows = [row for row in history if "eval/F" in row]

@@ -13,7 +13,7 @@ from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
-from sb3_vgcrl.discriminator import Discriminator, PosteriorConfig
+from sb3_vgcrl.posterior import FamilyPosterior, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
 
 TINY = dict(learning_starts=100, batch_size=64, buffer_size=5_000, policy_kwargs=dict(net_arch=[32, 32]))
@@ -42,13 +42,13 @@ def test_q_after_training_equals_a_fresh_q_of_its_state_dict(tmp_path, prior, la
     with the optimizer VGCRLSAC builds (fused Adam on CPU), and so does a saved-then-loaded q."""
     env = pendulum(prior=prior, latent_dim=latent_dim)
     model = VGCRLSAC("MultiInputPolicy", env, posterior=posterior, spectral_norm=spectral_norm, seed=0, **TINY)
-    if model.disc_optimizer is not None:
-        assert model.disc_optimizer.defaults["fused"], "the test must cover the optimizer VGCRLSAC really uses"
+    if model.posterior_optimizer is not None:
+        assert model.posterior_optimizer.defaults["fused"], "the test must cover the optimizer VGCRLSAC really uses"
     model.learn(260)
-    q = model.discriminator
+    q = model.posterior
     g = th.randn(128, 3) * 3
     z = model.prior.sample(128)
-    fresh = Discriminator(3, model.prior, PosteriorConfig.from_any(posterior), spectral_norm).eval()
+    fresh = FamilyPosterior(3, model.prior, PosteriorConfig.from_any(posterior), spectral_norm).eval()
     fresh.load_state_dict(q.state_dict())
     with th.no_grad():
         no_grad = q.log_prob(z, g)
@@ -57,7 +57,7 @@ def test_q_after_training_equals_a_fresh_q_of_its_state_dict(tmp_path, prior, la
     model.save(tmp_path / "model")
     loaded = VGCRLSAC.load(tmp_path / "model")
     with th.no_grad():
-        th.testing.assert_close(loaded.discriminator.log_prob(z, g), no_grad, atol=1e-5, rtol=1e-5)
+        th.testing.assert_close(loaded.posterior.log_prob(z, g), no_grad, atol=1e-5, rtol=1e-5)
     # The env's step rewards use the same q.
     reward = env.compute_reward(g[:5].numpy(), z[:5].numpy(), {})
     np.testing.assert_allclose(reward, (no_grad[:5] - model.prior.log_prob(z[:5])).numpy(), atol=1e-5, rtol=1e-5)
@@ -69,13 +69,13 @@ def test_seed_fixes_q_whatever_the_global_torch_state():
         th.manual_seed(global_seed)
         models.append(VGCRLSAC("MultiInputPolicy", pendulum(), seed=7, **TINY))
     first, second = models
-    for key, value in first.discriminator.state_dict().items():
-        assert th.equal(value, second.discriminator.state_dict()[key]), key
+    for key, value in first.posterior.state_dict().items():
+        assert th.equal(value, second.posterior.state_dict()[key]), key
     for key, value in first.policy.state_dict().items():
         assert th.equal(value, second.policy.state_dict()[key]), key
     th.manual_seed(3)
     other = VGCRLSAC("MultiInputPolicy", pendulum(), seed=8, **TINY)
-    assert not all(th.equal(v, other.discriminator.state_dict()[k]) for k, v in first.discriminator.state_dict().items())
+    assert not all(th.equal(v, other.posterior.state_dict()[k]) for k, v in first.posterior.state_dict().items())
 
 
 def test_sb3_eval_callback_and_evaluate_policy_get_intrinsic_returns(tmp_path):
@@ -83,7 +83,7 @@ def test_sb3_eval_callback_and_evaluate_policy_get_intrinsic_returns(tmp_path):
     eval_env = pendulum()
     callback = EvalCallback(eval_env, eval_freq=150, n_eval_episodes=2, log_path=str(tmp_path), verbose=0)
     model.learn(300, callback=callback)
-    assert eval_env.discriminator is model.discriminator
+    assert eval_env.posterior is model.posterior
     results = np.load(tmp_path / "evaluations.npz")["results"]
     assert results.shape == (2, 2) and np.all(results != 0), "returns are intrinsic returns, never silent zeros"
 
@@ -141,7 +141,7 @@ def test_the_first_python_example_runs(tmp_path, monkeypatch, page, heading):
     exec(compile(short, page, "exec"), namespace)
     model = namespace["model"]
     assert (tmp_path / "cheetah_vgcrl.zip").is_file()
-    assert model.num_timesteps == 1100 and model.disc_n_updates > 0
+    assert model.num_timesteps == 1100 and model.posterior_n_updates > 0
     assert namespace["action"].shape[-1] == 6
 
 
@@ -155,8 +155,8 @@ def test_the_own_q_example_runs():
     namespace: dict = {}
     exec(compile(short, "docs/own_q.md", "exec"), namespace)
     model = namespace["model"]
-    assert isinstance(model.discriminator, namespace["MyQ"]) and model.prior.name == "normal"
-    assert model.num_timesteps == 1100 and model.disc_n_updates > 0
+    assert isinstance(model.posterior, namespace["MyQ"]) and model.prior.name == "normal"
+    assert model.num_timesteps == 1100 and model.posterior_n_updates > 0
 
 
 def test_training_waits_for_a_finished_episode():
@@ -181,14 +181,14 @@ def test_continuing_without_the_replay_buffer_collects_first(tmp_path):
     assert loaded._n_updates - updates == 100
 
 
-@pytest.mark.parametrize("disc_gradient_steps, disc_batch_size", [(0, None), (2, 32)])
-def test_a_loaded_model_trains_q_as_it_was_saved(tmp_path, disc_gradient_steps, disc_batch_size):
-    model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, disc_gradient_steps=disc_gradient_steps,
-                     disc_batch_size=disc_batch_size, **TINY)
+@pytest.mark.parametrize("posterior_gradient_steps, posterior_batch_size", [(0, None), (2, 32)])
+def test_a_loaded_model_trains_q_as_it_was_saved(tmp_path, posterior_gradient_steps, posterior_batch_size):
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), seed=0, posterior_gradient_steps=posterior_gradient_steps,
+                     posterior_batch_size=posterior_batch_size, **TINY)
     model.save(tmp_path / "model")
     loaded = VGCRLSAC.load(tmp_path / "model", env=pendulum())
     loaded.learn(200)
-    assert loaded.disc_n_updates == disc_gradient_steps * loaded._n_updates and loaded._n_updates > 0
+    assert loaded.posterior_n_updates == posterior_gradient_steps * loaded._n_updates and loaded._n_updates > 0
 
 
 def test_compute_reward_broadcasts_a_single_goal_or_latent():
@@ -207,7 +207,7 @@ def test_compute_reward_broadcasts_a_single_goal_or_latent():
 
 def test_a_wide_q_samples_z_where_its_density_is_scored():
     """|u| > 7.25 would make tanh(u) round to 1; the sample is clipped and scored where it lies."""
-    q = Discriminator(2, make_prior("uniform", 2), PosteriorConfig(std="learned", log_std_max=math.log(50.0)))
+    q = FamilyPosterior(2, make_prior("uniform", 2), PosteriorConfig(std="learned", log_std_max=math.log(50.0)))
     with th.no_grad():
         q.head.bias[2:] = 10.0  # log std clipped at log 50
     params = q.params(th.zeros(4096, 2))
@@ -223,14 +223,14 @@ def test_a_wide_q_samples_z_where_its_density_is_scored():
 def test_mode_under_tanh_is_not_the_most_likely_z_for_a_wide_q():
     """What mode()'s docstring says: tanh of u's mode, which stops being z's mode once sigma_u > 0.71."""
     prior = make_prior("uniform", 1)
-    q = Discriminator(1, prior, PosteriorConfig(std="fixed", fixed_log_std=math.log(1.0), mapping="identity"))
+    q = FamilyPosterior(1, prior, PosteriorConfig(std="fixed", fixed_log_std=math.log(1.0), mapping="identity"))
     g = th.zeros(1, 1)
     grid = th.linspace(-0.999, 0.999, 2001)[:, None]
     density = q.log_prob(grid, g.expand(len(grid), 1))
     assert density.max() > q.log_prob(q.mode(g), g) + 0.5
-    narrow = Discriminator(1, prior, PosteriorConfig(std="fixed", fixed_log_std=math.log(0.5), mapping="identity"))
+    narrow = FamilyPosterior(1, prior, PosteriorConfig(std="fixed", fixed_log_std=math.log(0.5), mapping="identity"))
     assert abs(grid[narrow.log_prob(grid, g.expand(len(grid), 1)).argmax()].item() - narrow.mode(g).item()) < 1e-2
-    assert "NOT the most likely z" in Discriminator.mode_from.__doc__
+    assert "NOT the most likely z" in FamilyPosterior.mode_from.__doc__
 
 
 def test_warnings_stay_quiet_for_a_model_built_env():

@@ -20,7 +20,7 @@ from tests.helpers import ENV, run
 BUDGET = 1200
 SPACE = {"name": "tiny", "env": ENV, "n_timesteps": BUDGET, "eval_freq": 300, "eval_episodes": 2, "seed": 0,
          "hyperparams": {"learning_starts": 150, "batch_size": 32, "policy_kwargs": "dict(net_arch=[32, 32])"},
-         "space": {"disc_learning_rate": {"loguniform": [1.0e-5, 1.0e-2]},
+         "space": {"posterior_learning_rate": {"loguniform": [1.0e-5, 1.0e-2]},
                    "posterior.log_std_min": {"uniform": [-2.0, -0.5]},
                    "spectral_norm": {"choice": [0.0, 2.0]}},
          "num_samples": 6, "asha": {"grace_period": 300, "reduction_factor": 2}}
@@ -58,7 +58,7 @@ def test_a_search_stopped_then_continued_stops_trials_early_and_its_best_entry_t
     for r in rows:
         steps = int(r["timesteps"])
         assert steps in (300, 600, BUDGET) and (steps < BUDGET) == (r["stopped_early"] == "True")
-        assert 1e-5 <= float(r["disc_learning_rate"]) <= 1e-2 and float(r["spectral_norm"]) in (0.0, 2.0)
+        assert 1e-5 <= float(r["posterior_learning_rate"]) <= 1e-2 and float(r["spectral_norm"]) in (0.0, 2.0)
         entry = yaml.safe_load((logs / "tiny" / r["trial"] / "conf.yml").read_text())[ENV]
         assert entry["posterior"]["log_std_min"] == pytest.approx(float(r["posterior.log_std_min"]))
         assert entry["posterior"]["family"] == "gaussian", "a nested key keeps its mapping's other keys"
@@ -73,7 +73,7 @@ def test_a_search_stopped_then_continued_stops_trials_early_and_its_best_entry_t
                   "--eval-freq", "-1", "--verbose", "0")
     assert trained.returncode == 0
     config = yaml.safe_load((tmp_path / "best" / "vgcrl_sac" / f"{ENV}_1" / ENV / "config.yml").read_text())
-    assert config["disc_learning_rate"] == pytest.approx(float(best_row["disc_learning_rate"]))
+    assert config["posterior_learning_rate"] == pytest.approx(float(best_row["posterior_learning_rate"]))
 
 
 @pytest.mark.slow
@@ -86,7 +86,7 @@ def test_space_files_are_checked_before_ray_starts(tmp_path):
     with pytest.raises(UserError, match=r"space: ent_coef: \{'normal': \[0, 1\]\} must be one of"):
         load_space(write_space(tmp_path, space={"ent_coef": {"normal": [0, 1]}}))
     with pytest.raises(UserError, match=r"loguniform needs \[low, high\] with low < high and low > 0, got \[0, 1\]"):
-        load_space(write_space(tmp_path, space={"disc_learning_rate": {"loguniform": [0, 1]}}))
+        load_space(write_space(tmp_path, space={"posterior_learning_rate": {"loguniform": [0, 1]}}))
     with pytest.raises(UserError, match="metric: 'reward' is not a reported metric"):
         load_space(write_space(tmp_path, metric="reward"))
     with pytest.raises(UserError, match="asha: grace_period 5000 is over n_timesteps 400: ASHA could never stop"):

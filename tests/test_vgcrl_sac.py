@@ -12,7 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
 from sb3_vgcrl import VGCRLSAC, PosteriorHerReplayBuffer
-from sb3_vgcrl.discriminator import Discriminator
+from sb3_vgcrl.posterior import FamilyPosterior
 from tests.helpers import TINY_SAC, cheetah
 
 # A few thousand env steps with few gradient steps: behaviour, not learning.
@@ -39,32 +39,32 @@ def make_model(n_envs=1, **kwargs):
 @pytest.mark.parametrize("n_envs", [1, 2])
 @pytest.mark.slow
 def test_trains_with_user_callbacks_and_logs(tmp_path, n_envs):
-    model = make_model(n_envs=n_envs, disc_gradient_steps=2)
+    model = make_model(n_envs=n_envs, posterior_gradient_steps=2)
     assert isinstance(model, SAC)
     model.set_logger(configure(str(tmp_path), ["csv"]))
-    before = [p.detach().clone() for p in model.discriminator.parameters()]
+    before = [p.detach().clone() for p in model.posterior.parameters()]
     counter = CountSteps()
     checkpoints = CheckpointCallback(save_freq=1000 // n_envs, save_path=str(tmp_path / "ckpt"), name_prefix="vgcrl")
     model.learn(2000, callback=[counter, checkpoints], log_interval=1)
     assert model.num_timesteps == 2000
     assert counter.calls == 2000 // n_envs
-    assert model.disc_n_updates == 2 * model._n_updates > 0
-    after = list(model.discriminator.parameters())
+    assert model.posterior_n_updates == 2 * model._n_updates > 0
+    after = list(model.posterior.parameters())
     assert any(not th.equal(a, b) for a, b in zip(before, after)), "q must be trained"
-    assert not model.discriminator.training, "q stays in eval mode outside its updates"
+    assert not model.posterior.training, "q stays in eval mode outside its updates"
     with open(tmp_path / "progress.csv") as f:
         rows = list(csv.DictReader(f))
-    for key in ("train/disc_loss", "train/F_batch", "train/intrinsic_reward", "train/q_std", "rollout/ep_rew_mean"):
+    for key in ("train/posterior_loss", "train/F_batch", "train/intrinsic_reward", "train/posterior_std", "rollout/ep_rew_mean"):
         values = [float(r[key]) for r in rows if r.get(key)]
         assert values and np.isfinite(values).all(), key
-    # train/q_std: q's mean std over the goals of the newest transitions (no RNG draw)
+    # train/posterior_std: q's mean std over the goals of the newest transitions (no RNG draw)
     buffer = model.replay_buffer
     newest = buffer.next_observations["achieved_goal"][(buffer.pos - 1 - np.arange(256)) % buffer.buffer_size]
     np.testing.assert_array_equal(buffer.recent_goals(256).numpy(), newest.reshape(256 * n_envs, -1))
-    model.disc_trainer.record_logs()
+    model.posterior_trainer.record_logs()
     with th.no_grad():
-        expected = model.discriminator.stddev(buffer.recent_goals(256)).mean().item()
-    assert model.logger.name_to_value["train/q_std"] == pytest.approx(expected, rel=1e-6)
+        expected = model.posterior.stddev(buffer.recent_goals(256)).mean().item()
+    assert model.logger.name_to_value["train/posterior_std"] == pytest.approx(expected, rel=1e-6)
     saved = sorted(p.name for p in (tmp_path / "ckpt").iterdir())
     assert saved == ["vgcrl_1000_steps.zip", "vgcrl_2000_steps.zip"]
     VGCRLSAC.load(tmp_path / "ckpt" / "vgcrl_2000_steps.zip")
@@ -74,7 +74,7 @@ def test_a_function_callback_is_called():
     model = make_model()
     calls = []
     model.learn(600, callback=lambda local_vars, global_vars: calls.append(1) or True)
-    assert len(calls) == 600 and model.disc_n_updates > 0
+    assert len(calls) == 600 and model.posterior_n_updates > 0
 
 
 def test_save_load_without_env_gives_identical_outputs(tmp_path):
@@ -83,8 +83,8 @@ def test_save_load_without_env_gives_identical_outputs(tmp_path):
     model.save(tmp_path / "model")
     loaded = VGCRLSAC.load(tmp_path / "model")
     assert loaded.env is None
-    assert isinstance(loaded.discriminator, Discriminator)
-    assert loaded.prior == model.prior and loaded.posterior == model.posterior
+    assert isinstance(loaded.posterior, FamilyPosterior)
+    assert loaded.prior == model.prior and loaded.posterior_config == model.posterior_config
 
     env = cheetah()
     observations = []
@@ -97,10 +97,10 @@ def test_save_load_without_env_gives_identical_outputs(tmp_path):
 
     g = th.as_tensor(batch["achieved_goal"])
     z = th.rand(20, 2) * 2 - 1
-    th.testing.assert_close(loaded.discriminator.log_prob(z, g), model.discriminator.log_prob(z, g), rtol=0, atol=0)
-    th.testing.assert_close(loaded.discriminator.mode(g), model.discriminator.mode(g), rtol=0, atol=0)
-    for key, value in model.disc_optimizer.state_dict()["state"].items():
-        th.testing.assert_close(loaded.disc_optimizer.state_dict()["state"][key]["exp_avg"], value["exp_avg"])
+    th.testing.assert_close(loaded.posterior.log_prob(z, g), model.posterior.log_prob(z, g), rtol=0, atol=0)
+    th.testing.assert_close(loaded.posterior.mode(g), model.posterior.mode(g), rtol=0, atol=0)
+    for key, value in model.posterior_optimizer.state_dict()["state"].items():
+        th.testing.assert_close(loaded.posterior_optimizer.state_dict()["state"][key]["exp_avg"], value["exp_avg"])
 
 
 def test_load_with_env_and_replay_buffer_continues_training(tmp_path):
@@ -108,22 +108,22 @@ def test_load_with_env_and_replay_buffer_continues_training(tmp_path):
     model.learn(1000)
     model.save(tmp_path / "model")
     model.save_replay_buffer(tmp_path / "buffer")
-    saved = {k: v.clone() for k, v in model.discriminator.state_dict().items()}
+    saved = {k: v.clone() for k, v in model.posterior.state_dict().items()}
 
     env = cheetah()
     loaded = VGCRLSAC.load(tmp_path / "model", env=env)
-    for key, value in loaded.discriminator.state_dict().items():
+    for key, value in loaded.posterior.state_dict().items():
         assert th.equal(value, saved[key]), key
     loaded.load_replay_buffer(tmp_path / "buffer")
     buffer = loaded.replay_buffer
     assert isinstance(buffer, PosteriorHerReplayBuffer)
-    assert buffer.discriminator is loaded.discriminator and buffer.pos == 1000
-    assert env.discriminator is loaded.discriminator, "the env's step reward uses the loaded q"
-    updates = loaded.disc_n_updates
+    assert buffer.posterior is loaded.posterior and buffer.pos == 1000
+    assert env.posterior is loaded.posterior, "the env's step reward uses the loaded q"
+    updates = loaded.posterior_n_updates
     loaded.learn(500, reset_num_timesteps=False)
     assert loaded.num_timesteps == 1500
-    assert loaded.disc_n_updates > updates
-    assert any(not th.equal(v, saved[k]) for k, v in loaded.discriminator.state_dict().items())
+    assert loaded.posterior_n_updates > updates
+    assert any(not th.equal(v, saved[k]) for k, v in loaded.posterior.state_dict().items())
 
 
 @pytest.mark.parametrize(
@@ -132,15 +132,15 @@ def test_load_with_env_and_replay_buffer_continues_training(tmp_path):
         (dict(family="gaussian", std="fixed", mapping="identity", tanh=False), "uniform", 17, {}),
         (dict(family="gmm", n_components=3), "uniform", 2, dict(spectral_norm=0.95)),
         # q on batches of its own (not SAC's), here with P-HER off
-        (dict(family="categorical"), "categorical", 4, dict(replay_buffer_kwargs=dict(relabel=False), disc_batch_size=32)),
+        (dict(family="categorical"), "categorical", 4, dict(replay_buffer_kwargs=dict(relabel=False), posterior_batch_size=32)),
     ],
 )
 def test_families_train(posterior, prior, latent_dim, kwargs):
     env = cheetah(prior=prior, latent_dim=latent_dim)
     model = VGCRLSAC("MultiInputPolicy", env, posterior=posterior, **dict(FAST, **kwargs))
     model.learn(700)
-    assert model.disc_n_updates == model._n_updates > 0
-    assert np.isfinite(model.disc_trainer.last_reward_mean.item())
+    assert model.posterior_n_updates == model._n_updates > 0
+    assert np.isfinite(model.posterior_trainer.last_reward_mean.item())
 
 
 def test_trains_under_vecnormalize_with_raw_goal_features_for_q():
@@ -155,7 +155,7 @@ def test_trains_under_vecnormalize_with_raw_goal_features_for_q():
     raw = th.as_tensor(buffer.observations["observation"][: buffer.pos, 0])
     assert not th.isin(batch.observations["observation"], raw).all()
     z = batch.observations["desired_goal"]
-    expected = model.discriminator.log_prob(z, batch.next_observations["achieved_goal"]) - model.prior.log_prob(z)
+    expected = model.posterior.log_prob(z, batch.next_observations["achieved_goal"]) - model.prior.log_prob(z)
     th.testing.assert_close(batch.rewards.squeeze(1), expected.detach())
 
 
@@ -171,10 +171,10 @@ def test_reward_normalisation_needs_per_step_rewards():
         VGCRLSAC("MultiInputPolicy", env, **FAST)
 
 
-def test_zero_discriminator_steps_leave_q_as_it_is():
-    model = make_model(disc_gradient_steps=0)
-    before = {k: v.clone() for k, v in model.discriminator.state_dict().items()}
+def test_zero_posterior_steps_leave_q_as_it_is():
+    model = make_model(posterior_gradient_steps=0)
+    before = {k: v.clone() for k, v in model.posterior.state_dict().items()}
     model.learn(600)
-    assert model._n_updates > 0 and model.disc_n_updates == 0 and not model.shares_sac_batch
-    for key, value in model.discriminator.state_dict().items():
+    assert model._n_updates > 0 and model.posterior_n_updates == 0 and not model.shares_sac_batch
+    for key, value in model.posterior.state_dict().items():
         assert th.equal(value, before[key]), key

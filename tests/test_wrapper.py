@@ -67,7 +67,7 @@ def test_compute_reward_is_vectorised_and_matches_the_step_reward():
     g = np.random.randn(7, 3).astype(np.float32)
     z = np.random.uniform(-1, 1, (7, 3)).astype(np.float32)
     rewards = env.compute_reward(g, z, [{}] * 7)
-    expected = model.discriminator.log_prob(th.as_tensor(z), th.as_tensor(g)) + 3 * np.log(2)
+    expected = model.posterior.log_prob(th.as_tensor(z), th.as_tensor(g)) + 3 * np.log(2)
     assert rewards.shape == (7,)
     np.testing.assert_allclose(rewards, expected.detach().numpy(), atol=1e-5)
 
@@ -76,7 +76,7 @@ def test_episode_reward_timing_reports_the_exact_return_at_the_end():
     envs = {timing: pendulum(step_reward=timing) for timing in ("step", "episode", "off")}
     model = VGCRLSAC("MultiInputPolicy", envs["step"], **TINY_SAC)
     for env in envs.values():
-        env.attach_discriminator(model.discriminator)
+        env.attach_posterior(model.posterior)
         env.reset(seed=4)
     actions = [envs["step"].action_space.sample() for _ in range(20)]
     rewards = {timing: [] for timing in envs}
@@ -100,12 +100,12 @@ def test_bad_step_reward():
         pendulum(step_reward="always")
 
 
-def test_without_a_discriminator():
+def test_without_a_posterior():
     env = pendulum()
     env.reset(seed=0)
     _, reward, *_ = env.step(env.action_space.sample())
     assert reward == 0.0
-    with pytest.raises(RuntimeError, match="no discriminator"):
+    with pytest.raises(RuntimeError, match="no posterior"):
         env.compute_reward(np.zeros(3), np.zeros(3), {})
 
 
@@ -131,4 +131,4 @@ def test_ant_torso_velocity_and_position_together():
                                                         targets.goal_features(None, ["x_position", "y_position"])], axis=1))
     model = VGCRLSAC("MultiInputPolicy", env, **{**TINY_SAC, "learning_starts": 50}, seed=0)
     model.learn(80)
-    assert model.discriminator.goal_dim == 4 and model.replay_buffer.next_observations["achieved_goal"].shape[-1] == 4
+    assert model.posterior.goal_dim == 4 and model.replay_buffer.next_observations["achieved_goal"].shape[-1] == 4

@@ -5,10 +5,10 @@
 #   prior, latent_dim            p(z): "uniform" box [-1,1]^G (latent_dim = G) or "categorical" (K)
 #   goal_indices, goal_info_keys goal features g = phi(s): observation indices, scalar info entries, or both
 #   step_reward                  the env's reported reward: "episode" (default), "step" or "off"
-#   posterior                    q(z|g): family, std, mapping, ... (sb3_vgcrl.discriminator.PosteriorConfig)
+#   posterior                    q(z|g): family, std, mapping, ... (sb3_vgcrl.posterior.PosteriorConfig)
 #   spectral_norm                Lipschitz scale c of every layer of q (0 = off); the paper uses 2.0
 #   n_sampled_goal, goal_selection_strategy, relabel, relabel_latent   P-HER
-#   disc_learning_rate, disc_batch_size, disc_gradient_steps          training of q
+#   posterior_learning_rate, posterior_batch_size, posterior_gradient_steps          training of q
 #
 # Early termination (decision): off for the locomotion envs. The reward log q(z|s') - log p(z)
 # is negative wherever q finds z unlikely, so ending an episode when the robot falls would

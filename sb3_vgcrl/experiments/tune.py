@@ -61,7 +61,7 @@ USAGE = """A space file, in the grid file's YAML style (``sb3_vgcrl/data/searche
     conf_file: null                # the base entry's hyperparameter file (default: the package's)
     hyperparams: {learning_starts: 5000}   # over the base entry, for every trial
     space:                         # distributions over any hyperparameter; nested keys with dots
-      disc_learning_rate: {loguniform: [1.0e-5, 1.0e-3]}
+      posterior_learning_rate: {loguniform: [1.0e-5, 1.0e-3]}
       spectral_norm: {choice: [0.0, 1.0, 2.0]}
       posterior.log_std_min: {uniform: [-3.0, -0.5]}
       n_sampled_goal: {randint: [0, 5]}    # integers low .. high - 1 (Tune's randint)

@@ -9,10 +9,12 @@ import argparse
 import importlib
 import signal
 import sys
+import warnings
 from typing import Any, Callable, List, Optional
 
 from sb3_vgcrl.checks import UserError, check_int_flags
-from sb3_vgcrl.zoo.runs import ALGO, TrainedRun, checkpoint_step, load_run, run_folder
+from sb3_vgcrl.zoo.hyperparams import import_gym_packages
+from sb3_vgcrl.zoo.runs import ALGO, TrainedRun, checkpoint_step, load_run, quiet_upstream_warnings, run_folder
 
 #: what ``sb3-vgcrl --help`` says above the commands (the module's docstring is for readers of the code)
 CONSOLE_HELP = """Variational goal-conditioned RL (VGCRL) for Stable-Baselines3: train, watch, evaluate, plot, sweep
@@ -63,17 +65,6 @@ def check_run_flags(args: argparse.Namespace) -> None:
         raise UserError(f"--algo: this package's runs are {ALGO}, got {args.algo!r}; other algorithms are rl_zoo3's")
 
 
-def import_gym_packages(modules: List[str]) -> None:
-    """Import the modules of ``--gym-packages`` (they register their envs).
-
-    :raises UserError: one that cannot be imported, with the reason."""
-    for module in modules:
-        try:
-            importlib.import_module(module)
-        except ImportError as error:
-            raise UserError(f"--gym-packages: cannot import {module!r}: {error}") from None
-
-
 def load_run_from_flags(args: argparse.Namespace) -> TrainedRun:
     """The :class:`~sb3_vgcrl.zoo.runs.TrainedRun` that :func:`add_run_flags`' flags name."""
     import_gym_packages(args.gym_packages)
@@ -101,10 +92,17 @@ def raise_interrupted(signum: int, frame: Any) -> None:
     raise Interrupted(signum)
 
 
+def one_line_warning(message: Any, category: type, filename: str, lineno: int, line: Optional[str] = None) -> str:
+    """A warning as the commands print it: its category and message on one line (no source line)."""
+    return f"{category.__name__}: {message}\n"
+
+
 def exit_on_user_error(run: Callable[[Optional[List[str]]], int], argv: Optional[List[str]] = None) -> int:
-    """``run(argv)``; a user error (any ``ValueError``: :class:`~sb3_vgcrl.checks.UserError` and the
+    """``run(argv)``, warnings printed on one line each; a user error (any ``ValueError``: :class:`~sb3_vgcrl.checks.UserError` and the
     checks' errors) is printed as one line and gives exit code 2; a stop signal that ``run`` did not
     handle itself gives 128 + its number (130 for SIGINT, 143 for SIGTERM), as a shell reports it."""
+    warnings.formatwarning = one_line_warning
+    quiet_upstream_warnings()
     try:
         return run(argv)
     except ValueError as error:

@@ -105,7 +105,7 @@ def enjoy(argv: Optional[List[str]] = None) -> int:
         os.environ["MUJOCO_GL"] = "egl"  # offscreen MuJoCo rendering on a machine without a screen
     trained = load_run_from_flags(args)
     model, folder = trained.model, trained.folder
-    goal = goal_to_reach(args, model.discriminator.goal_dim)
+    goal = goal_to_reach(args, model.posterior.goal_dim)
     if goal is not None:
         latents = [model.latent_for(goal)] * args.n_episodes
         print(f"goal g* = {np.array2string(goal, precision=3, separator=',')}: "
@@ -114,7 +114,7 @@ def enjoy(argv: Optional[List[str]] = None) -> int:
         latents = latents_to_run(args, model.prior, np.random.default_rng(args.seed))
     env = trained.make_env(**({"render_mode": "rgb_array"} if args.video else {}))
     env.step_reward = "step"  # every step's reward, so that an episode cut by -n is summed too
-    env.attach_discriminator(model.discriminator)
+    env.attach_posterior(model.posterior)
     normalizer = trained.observation_normalizer(env)
 
     frames: list = []

@@ -1,8 +1,9 @@
-"""rl-zoo-style hyperparameter files: loading, ``-params`` overrides, key and type checks.
+"""A run's configuration, resolved once: the rl-zoo-style file's entry, then ``-params``, checked in one pass.
 
-Each entry maps a key to a value; :data:`KEYS` lists every key with its allowed types, and
-:func:`split_hyperparams` sends each to its consumer (the wrapper, the model, the run).
-Values given as rl-zoo's ``"dict(a=1, b='x')"`` strings are parsed as Python literals.
+:func:`resolve` is the one way in (train, sweep, tune and the preset entry points call it); :func:`resolve_saved`
+reads what a run recorded (``config.yml``). :data:`KEYS` lists every key with its allowed types and
+:func:`split_hyperparams` sends each to its consumer (wrapper, model, run); rl-zoo's ``"dict(a=1)"`` strings are
+parsed as Python literals. The algorithm and the wrapper keep their own argument checks for Python users.
 """
 
 import ast
@@ -10,20 +11,25 @@ import collections.abc
 import copy
 import dataclasses
 import difflib
+import importlib
 import importlib.resources
 import inspect
 import pathlib
+import sys
 import types
 import typing
-from typing import Any, Dict, List, Optional, Tuple, Union
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
+import gymnasium as gym
 import torch as th
 import yaml
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.checks import UserError, check_int, check_number, load_class
-from sb3_vgcrl.vgcrl_sac import VGCRLSAC, check_sac_options
+from sb3_vgcrl.posterior import PosteriorConfig
+from sb3_vgcrl.priors import make_prior
+from sb3_vgcrl.vgcrl_sac import VGCRLSAC, check_sac_options, renamed_hyperparameters
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 DEFAULT_FILE = "vgcrl_sac.yml"
@@ -106,7 +112,7 @@ def _key_table() -> Dict[str, Tuple[Tuple[type, ...], str]]:
 #: (LatentGoalWrapper argument), "run" (the train command).
 KEYS: Dict[str, Tuple[Tuple[type, ...], str]] = _key_table()
 _DICT_KEYS = tuple(key for key, (allowed, _) in KEYS.items() if dict in allowed)
-_SCHEDULE_KEYS = ("learning_rate", "disc_learning_rate")
+_SCHEDULE_KEYS = ("learning_rate", "posterior_learning_rate")
 
 
 #: a user error in a hyperparameter file or override (kept as a name; it is :class:`UserError`)
@@ -257,7 +263,7 @@ def check(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
     :return: a checked copy.
     """
     checked: Dict[str, Any] = {}
-    for key, value in hyperparams.items():
+    for key, value in renamed_hyperparameters(hyperparams, where).items():
         if key not in KEYS:
             raise HyperparamError(f"{where}: unknown hyperparameter {key!r}{close_matches(key, KEYS)}")
         types, _ = KEYS[key]
@@ -427,7 +433,7 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
         check_number("gamma", h["gamma"], minimum=0.0, maximum=1.0)
     if "tau" in h:
         check_number("tau", h["tau"], minimum=0.0, maximum=1.0, strict_minimum=True)
-    for key in ("learning_rate", "disc_learning_rate"):
+    for key in ("learning_rate", "posterior_learning_rate"):
         if key in h and not isinstance(h[key], str):
             check_number(key, h[key], minimum=0.0, strict_minimum=True)
     train_freq = h.get("train_freq")
@@ -455,3 +461,92 @@ def check_ranges(hyperparams: Dict[str, Any]) -> None:
                                                       for n in sizes):
                 raise ValueError(f"policy_kwargs.net_arch: layer sizes must be integers >= 1 "
                                  f"(a list, or a dict of lists for pi and qf), got {net_arch!r}")
+
+
+def import_gym_packages(modules: Sequence[str]) -> None:
+    """Import the modules of ``--gym-packages`` (they register their envs).
+
+    :raises UserError: one that cannot be imported, with the reason."""
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            raise UserError(f"--gym-packages: cannot import {module!r}: {error}") from None
+
+
+def resolve(env_id: str, conf_file: Optional[str] = None, overrides: Optional[Dict[str, Any]] = None,
+            env_kwargs: Optional[Dict[str, Any]] = None, n_timesteps: Optional[int] = None,
+            flags: Tuple[str, str] = ("-params", "--env"), gym_packages: Sequence[str] = ()) -> RunConfig:
+    """The run's configuration, checked before any env is built: ``env_id``'s entry in ``conf_file`` (default: the
+    shipped file), ``overrides`` over it (keys replaced whole, as ``-params``), ``env_kwargs`` merged over its
+    ``env_kwargs`` (as ``--env-kwargs``) and ``n_timesteps`` as the budget (as ``-n``).
+
+    :param flags: how the errors name the overrides and the env id (the command line's flags by default).
+    :param gym_packages: modules to import first (``--gym-packages``: they register env ids).
+    :raises UserError: an unknown env id, key or value, naming it.
+    """
+    overrides_flag, env_flag = flags
+    import_gym_packages(gym_packages)
+    if env_id not in gym.registry:
+        raise UserError(f"{env_flag}: unknown environment id {env_id!r}{close_matches(env_id, gym.registry)}")
+    source = conf_file or "the package's vgcrl_sac.yml"
+    data = read_file(conf_file)
+    hyperparams = check(entry_for(env_id, data, source), where=f"{source} [{env_id}]")
+    if uses_default_entry(env_id, data):
+        print(f"{env_flag} {env_id}: no entry in {source}; using its 'default' entry (g = the whole observation, "
+              f"or a GoalEnv's achieved_goal)", file=sys.stderr)
+    hyperparams.update(check(dict(overrides or {}), where=overrides_flag))
+    hyperparams["env_kwargs"] = {**hyperparams.get("env_kwargs", {}), **(env_kwargs or {})}
+    if n_timesteps is not None:
+        hyperparams["n_timesteps"] = n_timesteps
+    if "n_timesteps" not in hyperparams:
+        raise UserError(f"{source} [{env_id}]: missing required hyperparameter 'n_timesteps'")
+    config = RunConfig.from_hyperparams(hyperparams, where=f"{source} [{env_id}]")
+    check_values(config)
+    check_learning_starts(env_id, config)
+    return config
+
+
+def resolve_saved(path: pathlib.Path, env_kwargs: Optional[Dict[str, Any]] = None,
+                  n_timesteps: Optional[int] = None) -> RunConfig:
+    """The configuration a run recorded (its ``<Env>/config.yml``; keys and types checked again, values as they
+    were checked when it started), with ``env_kwargs`` merged over its own and ``n_timesteps`` as the budget."""
+    hyperparams = yaml.safe_load(path.read_text())
+    if env_kwargs:
+        hyperparams["env_kwargs"] = {**(hyperparams.get("env_kwargs") or {}), **env_kwargs}
+    if n_timesteps is not None:
+        hyperparams["n_timesteps"] = n_timesteps
+    return RunConfig.from_hyperparams(hyperparams, where=str(path))
+
+
+def for_eval_env(config: RunConfig, eval_env_kwargs: Optional[List[str]]) -> RunConfig:
+    """The eval env's configuration: ``config`` with ``--eval-env-kwargs`` (``KEY:VALUE`` pairs) over its env_kwargs."""
+    extra = parse_key_values(eval_env_kwargs, "--eval-env-kwargs")
+    return dataclasses.replace(config, env_kwargs={**config.env_kwargs, **extra}) if extra else config
+
+
+def check_learning_starts(env_id: str, config: RunConfig) -> None:
+    """P-HER samples finished episodes only: SAC's first update needs one in every env. A budget at or
+    below ``learning_starts`` runs no gradient step: a warning names both."""
+    episode_steps = config.env_kwargs.get("max_episode_steps") or gym.spec(env_id).max_episode_steps
+    n_envs = config.n_envs
+    learning_starts = config.model.get("learning_starts", 100)  # SAC's default
+    if episode_steps is not None and learning_starts < episode_steps * n_envs:
+        raise UserError(
+            f"learning_starts: must be at least {episode_steps * n_envs} (episodes of {episode_steps} steps in "
+            f"{n_envs} env(s); P-HER samples finished episodes only), got {learning_starts}"
+        )
+    if config.n_timesteps is not None and config.n_timesteps <= learning_starts:
+        print(f"warning: n_timesteps {config.n_timesteps} <= learning_starts {learning_starts}: the run collects "
+              f"transitions only, with no gradient step", file=sys.stderr)
+
+
+def check_values(config: RunConfig) -> None:
+    """Value checks that need no env (the prior, q's choices, counts). The rest (P-HER options,
+    scales, dims) is checked by the wrapper and the model as they are built, before training."""
+    try:
+        prior = make_prior(config.wrapper.get("prior", "uniform"), config.wrapper.get("latent_dim", 2))
+        PosteriorConfig.from_any(config.model.get("posterior")).check_choices(prior)
+        check_ranges(config.hyperparams())
+    except (ValueError, TypeError) as error:
+        raise UserError(str(error)) from None

@@ -10,79 +10,17 @@ another). Overrides are hyperparameter keys, each replacing the entry's value as
 merged, as ``--env-kwargs``), checked as ``train`` checks them before an env is built.
 """
 
-import sys
-from typing import Any, Dict, Optional, Tuple, Union
+from typing import Any, Optional, Union
 
-import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_vgcrl.checks import MAX_SEED, UserError, check_int
-from sb3_vgcrl.discriminator import PosteriorConfig
-from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
-from sb3_vgcrl.zoo.hyperparams import RunConfig, check, check_ranges, close_matches, entry_for, read_file, uses_default_entry
-from sb3_vgcrl.zoo.runs import make_vec_envs, normalized
+from sb3_vgcrl.zoo.hyperparams import RunConfig, resolve
+from sb3_vgcrl.zoo.runs import make_vec_envs, normalized, quiet_upstream_warnings
 
 #: how the errors name what was passed (the command line's -params and --env otherwise)
 _FLAGS = ("overrides", "env_id")
-
-
-def config_for(env_id: str, conf_file: Optional[str] = None, overrides: Optional[Dict[str, Any]] = None,
-               env_kwargs: Optional[Dict[str, Any]] = None, n_timesteps: Optional[int] = None,
-               flags: Tuple[str, str] = ("-params", "--env")) -> RunConfig:
-    """The run's hyperparameters: the entry of ``env_id`` in ``conf_file`` (default: the shipped file), ``overrides``
-    over it (keys replaced whole, as ``-params``), ``env_kwargs`` merged over its ``env_kwargs`` (as ``--env-kwargs``)
-    and ``n_timesteps`` as the budget (as ``-n``); checked as ``train`` checks them, before any env is built.
-
-    :param flags: how the errors name the overrides and the env id (the command line's flags by default).
-    :raises UserError: an unknown env id, key or value, naming it.
-    """
-    overrides_flag, env_flag = flags
-    if env_id not in gym.registry:
-        raise UserError(f"{env_flag}: unknown environment id {env_id!r}{close_matches(env_id, gym.registry)}")
-    source = conf_file or "the package's vgcrl_sac.yml"
-    data = read_file(conf_file)
-    hyperparams = check(entry_for(env_id, data, source), where=f"{source} [{env_id}]")
-    if uses_default_entry(env_id, data):
-        print(f"{env_flag} {env_id}: no entry in {source}; using its 'default' entry (g = the whole observation, "
-              f"or a GoalEnv's achieved_goal)", file=sys.stderr)
-    hyperparams.update(check(dict(overrides or {}), where=overrides_flag))
-    hyperparams["env_kwargs"] = {**hyperparams.get("env_kwargs", {}), **(env_kwargs or {})}
-    if n_timesteps is not None:
-        hyperparams["n_timesteps"] = n_timesteps
-    if "n_timesteps" not in hyperparams:
-        raise UserError(f"{source} [{env_id}]: missing required hyperparameter 'n_timesteps'")
-    config = RunConfig.from_hyperparams(hyperparams, where=f"{source} [{env_id}]")
-    check_values(config)
-    check_learning_starts(env_id, config)
-    return config
-
-
-def check_learning_starts(env_id: str, config: RunConfig) -> None:
-    """P-HER samples finished episodes only: SAC's first update needs one in every env. A budget at or
-    below ``learning_starts`` runs no gradient step: a warning names both."""
-    episode_steps = config.env_kwargs.get("max_episode_steps") or gym.spec(env_id).max_episode_steps
-    n_envs = config.n_envs
-    learning_starts = config.model.get("learning_starts", 100)  # SAC's default
-    if episode_steps is not None and learning_starts < episode_steps * n_envs:
-        raise UserError(
-            f"learning_starts: must be at least {episode_steps * n_envs} (episodes of {episode_steps} steps in "
-            f"{n_envs} env(s); P-HER samples finished episodes only), got {learning_starts}"
-        )
-    if config.n_timesteps is not None and config.n_timesteps <= learning_starts:
-        print(f"warning: n_timesteps {config.n_timesteps} <= learning_starts {learning_starts}: the run collects "
-              f"transitions only, with no gradient step", file=sys.stderr)
-
-
-def check_values(config: RunConfig) -> None:
-    """Value checks that need no env (the prior, q's choices, counts). The rest (P-HER options,
-    scales, dims) is checked by the wrapper and the model as they are built, before training."""
-    try:
-        prior = make_prior(config.wrapper.get("prior", "uniform"), config.wrapper.get("latent_dim", 2))
-        PosteriorConfig.from_any(config.model.get("posterior")).check_choices(prior)
-        check_ranges(config.hyperparams())
-    except (ValueError, TypeError) as error:
-        raise UserError(str(error)) from None
 
 
 def preset_config(env_id: str, conf_file: Optional[str] = None, **overrides: Any) -> RunConfig:
@@ -92,10 +30,11 @@ def preset_config(env_id: str, conf_file: Optional[str] = None, **overrides: Any
         ``.hyperparams()`` is what ``train`` writes in the run's ``config.yml``.
     :raises UserError: an unknown env id, key or value, naming it.
     """
+    quiet_upstream_warnings()
     env_kwargs = overrides.pop("env_kwargs", None)
     n_timesteps = overrides.pop("n_timesteps", None)
-    return config_for(env_id, conf_file, overrides, env_kwargs, None if n_timesteps is None else int(n_timesteps),
-                      flags=_FLAGS)
+    return resolve(env_id, conf_file, overrides, env_kwargs, None if n_timesteps is None else int(n_timesteps),
+                   flags=_FLAGS)
 
 
 def env_of(env_id: str, config: RunConfig, n_envs: Optional[int] = None,

@@ -36,11 +36,11 @@ def lgr_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any =
         chosen = np.linspace(0, len(chosen) - 1, n_targets).round().astype(int)
     goals = target_states.goal_features(wrapper.get("goal_indices"), wrapper.get("goal_info_keys"))
     policy = model if normalize_obs is None else NormalizedPolicy(model, normalize_obs)
-    result["LGR_z"], result["LGR_v"] = goal_reaching(policy, model.discriminator, lambda: make_latent_env(env_id, config),
+    result["LGR_z"], result["LGR_v"] = goal_reaching(policy, model.posterior, lambda: make_latent_env(env_id, config),
                                                      goals[chosen], target_states.observations[chosen],
                                                      target_states.velocity_obs_indices, max_steps, seed)
     if target_states.reference:
-        result.update(target_states.reference_scores(chosen, model.discriminator, wrapper.get("goal_indices"),
+        result.update(target_states.reference_scores(chosen, model.posterior, wrapper.get("goal_indices"),
                                                      wrapper.get("goal_info_keys")))
     return result
 

@@ -5,11 +5,14 @@ import json
 import pathlib
 import re
 import signal
+import sys
+import warnings
 import zipfile
-from typing import Any, Callable, Dict, List, Optional, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Set, Tuple, Union
 
 import gymnasium as gym
 import yaml
+from gymnasium.envs.registration import find_highest_version, parse_env_id
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
@@ -17,7 +20,7 @@ from sb3_vgcrl.atomic import atomic_open
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
-from sb3_vgcrl.zoo.hyperparams import RunConfig, load_classes, parse_key_values
+from sb3_vgcrl.zoo.hyperparams import RunConfig, for_eval_env, load_classes, resolve_saved
 
 ALGO = "vgcrl_sac"
 #: the eval envs of a run are seeded ``seed + EVAL_SEED_OFFSET`` (its training envs ``seed``)
@@ -47,8 +50,43 @@ def evaluation_folders(path: pathlib.Path) -> List[pathlib.Path]:
     return sorted(npz.parent for npz in path.rglob("evaluations.npz"))
 
 
+_QUIET: Dict[str, Set[str]] = {"installed": set(), "outdated": set()}
+
+
+def quiet_upstream_warnings(env_id: Optional[str] = None) -> None:
+    """Each of MuJoCo's warnings once per process, and one line of ours per outdated env id in place of
+    Gymnasium's deprecation: MuJoCo's XML compiler warns at every env built (``settotalmass`` on the v4 files, 35
+    times in a short HalfCheetah run) and Gymnasium at every ``gym.make`` of a v4 id. A MuJoCo warning handler
+    the user installed is kept."""
+    if not _QUIET["installed"]:
+        _QUIET["installed"].add("yes")
+        # Gymnasium's own "once" filter forgets at every change of the filters (SB3 and torch make some)
+        warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider upgrading")
+        try:
+            import mujoco
+        except ImportError:
+            mujoco = None
+        if mujoco is not None and mujoco.get_mju_user_warning() is None:
+            seen: Set[str] = set()
+
+            def once(message: str) -> None:
+                if message not in seen:
+                    seen.add(message)
+                    print(f"MuJoCo WARNING (shown once per process): {message}", file=sys.stderr)
+
+            mujoco.set_mju_user_warning(once)
+    if env_id is not None and env_id not in _QUIET["outdated"] and env_id in gym.registry:
+        _QUIET["outdated"].add(env_id)
+        namespace, name, version = parse_env_id(env_id)
+        newest = find_highest_version(namespace, name)
+        if version is not None and newest is not None and newest > version:
+            print(f"note: {env_id} is an older version of {name} (Gymnasium's newest: v{newest}); the paper's envs "
+                  f"and this package's MuJoCo presets are v4", file=sys.stderr)
+
+
 def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> LatentGoalWrapper:
     """``gym.make(env_id, **env_kwargs)`` in a LatentGoalWrapper, both as ``config`` says."""
+    quiet_upstream_warnings(env_id)
     env = gym.make(env_id, **{**config.env_kwargs, **make_kwargs})
     for wrapper_class, kwargs in load_classes("env_wrapper", config.env_wrapper):
         env = wrapper_class(env, **kwargs)  # rl-zoo's env_wrapper, on the env inside the latent wrapper
@@ -86,12 +124,6 @@ def _origin(error: BaseException) -> str:
     while tb is not None and tb.tb_next is not None:
         tb = tb.tb_next
     return tb.tb_frame.f_globals.get("__name__", "?") if tb is not None else "?"
-
-
-def eval_env_config(config: RunConfig, eval_env_kwargs: Optional[List[str]]) -> RunConfig:
-    """The eval env's config: ``config`` with ``--eval-env-kwargs`` (``KEY:VALUE`` pairs) over its env_kwargs."""
-    extra = parse_key_values(eval_env_kwargs, "--eval-env-kwargs")
-    return dataclasses.replace(config, env_kwargs={**config.env_kwargs, **extra}) if extra else config
 
 
 CHECKPOINT_PREFIX = "rl_model"
@@ -205,9 +237,9 @@ def model_data(model_path: pathlib.Path) -> Dict[str, Any]:
             names = set(archive.namelist())
             if archive.testzip() is not None or "data" not in names:
                 raise zipfile.BadZipFile("a damaged entry")
-            if "discriminator.pth" not in names:
+            if not names & {"posterior.pth", "discriminator.pth"}:  # q's state dict (its name before the rename)
                 raise UserError(f"{model_path} is not a VGCRL-SAC model: a Stable-Baselines3 model without q "
-                                f"(no discriminator.pth)")
+                                f"(no posterior.pth)")
             return json.loads(archive.read("data"))
     except (zipfile.BadZipFile, OSError, ValueError) as error:
         if isinstance(error, UserError):
@@ -265,7 +297,7 @@ def load_run_config(folder: pathlib.Path, env_id: str) -> RunConfig:
     path = folder / env_id / "config.yml"
     if not path.is_file():
         raise RunNotFound(f"no {path}: not a run folder written by sb3_vgcrl.train")
-    return RunConfig.from_hyperparams(yaml.safe_load(path.read_text()), where=str(path))
+    return resolve_saved(path)
 
 
 @dataclasses.dataclass
@@ -327,7 +359,7 @@ class TrainedRun:
     def eval_env(self, n_envs: int = 1, seed: Optional[int] = None) -> Any:
         """The run's eval VecEnv as ``train`` builds it (Monitor, seeds; the saved VecNormalize statistics,
         not training, when it was trained with ``normalize``), with the run's ``--eval-env-kwargs``."""
-        config = eval_env_config(self.config, self.recorded_flags().get("eval_env_kwargs"))
+        config = for_eval_env(self.config, self.recorded_flags().get("eval_env_kwargs"))
         venv = make_vec_envs(self.env_id, config, n_envs, seed, None, "dummy")
         path = self.vecnormalize_path()
         if path is not None:

@@ -31,20 +31,14 @@ from sb3_vgcrl.metrics import maze_of_vec_env
 from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal, lock_run_folder, release_run_folder, stop_signals_held
 from sb3_vgcrl.target_states import target_states_for
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
-from sb3_vgcrl.zoo.cli import Interrupted, exit_on_user_error, import_gym_packages, raise_interrupted
-from sb3_vgcrl.zoo.hyperparams import (
-    RunConfig,
-    load_classes,
-    parse_key_values,
-)
-from sb3_vgcrl.zoo.presets import config_for
+from sb3_vgcrl.zoo.cli import Interrupted, exit_on_user_error, raise_interrupted
+from sb3_vgcrl.zoo.hyperparams import RunConfig, for_eval_env, load_classes, parse_key_values, resolve, resolve_saved
 from sb3_vgcrl.zoo.run_metrics import model_metrics
 from sb3_vgcrl.zoo.runs import (
     ALGO,
     CHECKPOINT_PREFIX,
     EVAL_SEED_OFFSET,
     RunNotFound,
-    eval_env_config,
     load_run_config,
     make_vec_envs,
     model_data,
@@ -178,10 +172,10 @@ def check_flags(args: argparse.Namespace) -> None:
 
 
 def resolve_config(args: argparse.Namespace) -> RunConfig:
-    """Everything checked before an env is built: env id, entry, keys, types, values."""
-    import_gym_packages(args.gym_packages)
-    return config_for(args.env, args.conf_file, parse_key_values(args.hyperparams, "-params"),
-                      parse_key_values(args.env_kwargs, "--env-kwargs"), args.n_timesteps if args.n_timesteps > 0 else None)
+    """Everything checked before an env is built: env id, entry, keys, types, values (:func:`resolve`)."""
+    return resolve(args.env, args.conf_file, parse_key_values(args.hyperparams, "-params"),
+                   parse_key_values(args.env_kwargs, "--env-kwargs"), args.n_timesteps if args.n_timesteps > 0 else None,
+                   gym_packages=args.gym_packages)
 
 
 def continued_config(args: argparse.Namespace, trained_agent: pathlib.Path) -> RunConfig:
@@ -198,10 +192,8 @@ def continued_config(args: argparse.Namespace, trained_agent: pathlib.Path) -> R
     source_config = trained_agent.parent / args.env / "config.yml"
     if not source_config.is_file():
         return resolve_config(args)
-    config = load_run_config(trained_agent.parent, args.env)
-    env_kwargs = {**config.env_kwargs, **parse_key_values(args.env_kwargs, "--env-kwargs")}
-    n_timesteps = args.n_timesteps if args.n_timesteps > 0 else config.n_timesteps
-    return RunConfig.from_hyperparams({**config.hyperparams(), "env_kwargs": env_kwargs, "n_timesteps": n_timesteps})
+    return resolve_saved(source_config, parse_key_values(args.env_kwargs, "--env-kwargs"),
+                         args.n_timesteps if args.n_timesteps > 0 else None)
 
 
 def next_run_folder(log_folder: str, env_id: str, with_uuid: bool = False) -> pathlib.Path:
@@ -314,7 +306,7 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                 save_vecnormalize=True, verbose=args.verbose,
                                                 keep_replay_buffers=args.keep_replay_buffers))
     if args.eval_freq > 0:
-        config = eval_env_config(config, getattr(args, "eval_env_kwargs", None))
+        config = for_eval_env(config, getattr(args, "eval_env_kwargs", None))
         eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
         extra_metrics = None
         # LGR needs target states; coverage needs positions (a maze, or an env with torso-position keys).

@@ -9,7 +9,7 @@ eval_episodes: 10
 seed: 0
 hyperparams: {latent_dim: 2}
 space:
-  disc_learning_rate: {loguniform: [1.0e-5, 1.0e-3]}
+  posterior_learning_rate: {loguniform: [1.0e-5, 1.0e-3]}
   spectral_norm: {choice: [0.0, 1.0, 2.0, 4.0]}
   posterior.log_std_min: {uniform: [-3.0, -0.5]}
   posterior.log_std_max: {uniform: [0.5, 3.0]}

@@ -6,15 +6,16 @@ import math
 import pytest
 import torch as th
 
-from sb3_vgcrl.discriminator import Discriminator, LipschitzLinear, PosteriorConfig
+from sb3_vgcrl.posterior import FamilyPosterior, PosteriorConfig
 from sb3_vgcrl.priors import make_prior
+from sb3_vgcrl.spectral_norm import SpectralNormLinear
 
 G, DIM_G, BATCH = 3, 5, 64
 LOG_2PI = math.log(2 * math.pi)
 
 
-def make(family="gaussian", prior="uniform", latent_dim=G, goal_dim=DIM_G, lipschitz=0.0, **config):
-    return Discriminator(goal_dim, make_prior(prior, latent_dim), PosteriorConfig(family=family, **config), lipschitz)
+def make(family="gaussian", prior="uniform", latent_dim=G, goal_dim=DIM_G, spectral_norm=0.0, **config):
+    return FamilyPosterior(goal_dim, make_prior(prior, latent_dim), PosteriorConfig(family=family, **config), spectral_norm)
 
 
 def random_z(n=BATCH, dim=G):
@@ -151,8 +152,8 @@ def test_gcrl_equivalence():
 
 @pytest.mark.parametrize("c", [0.5, 2.0, 7.0])
 def test_spectral_norm_bounds_every_layer(c):
-    q = make(std="full", lipschitz=c)
-    layers = [m for m in q.modules() if isinstance(m, LipschitzLinear)]
+    q = make(std="full", spectral_norm=c)
+    layers = [m for m in q.modules() if isinstance(m, SpectralNormLinear)]
     assert len(layers) == 2 + 1, "two hidden layers and the layer of the three heads"
     assert not any(type(m) is th.nn.Linear for m in q.modules())
     # Power iteration runs when q trains; a few steps converge the estimate.
@@ -170,7 +171,7 @@ def test_spectral_norm_bounds_every_layer(c):
         assert sigma >= c * 0.9, "the scale c must be applied"
 
 
-class TorchLipschitzLinear(th.nn.Module):
+class TorchSpectralNormLinear(th.nn.Module):
     """The reference: torch's spectral_norm parametrization of nn.Linear, times c (the layer of earlier releases)."""
 
     def __init__(self, n_in, n_out, c):
@@ -183,12 +184,12 @@ class TorchLipschitzLinear(th.nn.Module):
 
 
 def test_spectral_norm_equals_torchs_parametrization():
-    """LipschitzLinear against torch's spectral_norm: the same initial state from the same seed, then
+    """SpectralNormLinear against torch's spectral_norm: the same initial state from the same seed, then
     training steps (power iteration, backward, Adam) and eval forwards with equal values, gradients, u and v."""
     th.manual_seed(3)
-    ours = th.nn.Sequential(LipschitzLinear(5, 32, 2.0), th.nn.ReLU(), LipschitzLinear(32, 4, 2.0))
+    ours = th.nn.Sequential(SpectralNormLinear(5, 32, 2.0), th.nn.ReLU(), SpectralNormLinear(32, 4, 2.0))
     th.manual_seed(3)
-    torchs = th.nn.Sequential(TorchLipschitzLinear(5, 32, 2.0), th.nn.ReLU(), TorchLipschitzLinear(32, 4, 2.0))
+    torchs = th.nn.Sequential(TorchSpectralNormLinear(5, 32, 2.0), th.nn.ReLU(), TorchSpectralNormLinear(32, 4, 2.0))
     th.testing.assert_close(list(ours.state_dict().values()), list(torchs.state_dict().values()))
     optimizers = [th.optim.Adam(net.parameters(), lr=1e-2) for net in (ours, torchs)]
     for step in range(5):
@@ -207,9 +208,9 @@ def test_spectral_norm_equals_torchs_parametrization():
 
 
 def test_a_state_dict_of_torchs_spectral_norm_loads():
-    """Models saved before LipschitzLinear held torch's parametrization keys; they load, to the same outputs."""
-    torchs = TorchLipschitzLinear(5, 7, 2.0)
-    ours = LipschitzLinear(5, 7, 2.0)
+    """Models saved before SpectralNormLinear held torch's parametrization keys; they load, to the same outputs."""
+    torchs = TorchSpectralNormLinear(5, 7, 2.0)
+    ours = SpectralNormLinear(5, 7, 2.0)
     assert set(torchs.state_dict()) != set(ours.state_dict())
     ours.load_state_dict(torchs.state_dict())
     x = th.randn(BATCH, 5)
@@ -219,8 +220,8 @@ def test_a_state_dict_of_torchs_spectral_norm_loads():
 
 
 def test_spectral_norm_off_uses_plain_linear_layers():
-    q = make(lipschitz=0.0)
-    assert not any(isinstance(m, LipschitzLinear) for m in q.modules())
+    q = make(spectral_norm=0.0)
+    assert not any(isinstance(m, SpectralNormLinear) for m in q.modules())
     assert any(type(m) is th.nn.Linear for m in q.modules())
 
 
@@ -242,7 +243,7 @@ def test_stddev_is_refused_where_q_has_no_one_std():
 
 @pytest.mark.parametrize("fused", [False, True])  # VGCRLSAC builds the fused one on CPU and CUDA
 def test_spectral_norm_weights_follow_updates_and_loads(fused):
-    q = make(std="learned", lipschitz=2.0)
+    q = make(std="learned", spectral_norm=2.0)
     g, z = th.randn(BATCH, DIM_G), random_z()
     with th.no_grad():
         before = q.log_prob(z, g)
@@ -256,7 +257,7 @@ def test_spectral_norm_weights_follow_updates_and_loads(fused):
     with th.no_grad():
         after = q.log_prob(z, g)
         assert not th.allclose(before, after), "an update must change the no-grad outputs"
-        fresh = make(std="learned", lipschitz=2.0).eval()
+        fresh = make(std="learned", spectral_norm=2.0).eval()
         fresh.log_prob(z, g)
         fresh.load_state_dict(q.state_dict())
         th.testing.assert_close(fresh.log_prob(z, g), after)
@@ -264,7 +265,7 @@ def test_spectral_norm_weights_follow_updates_and_loads(fused):
 
 
 def test_training_params_runs_the_power_iteration_as_train_mode_does():
-    q = make(std="learned", lipschitz=2.0).eval()  # as VGCRLSAC keeps it
+    q = make(std="learned", spectral_norm=2.0).eval()  # as VGCRLSAC keeps it
     twin = copy.deepcopy(q)
     g = th.randn(BATCH, DIM_G)
     u_before = {k: v.clone() for k, v in q.state_dict().items() if k.endswith("_u")}
@@ -321,7 +322,7 @@ def test_written_out_sample_equals_torch_distributions(tanh):
 def test_input_scale_is_q_of_the_scaled_features(family, mapping):
     prior = make_prior("uniform", 2)
     th.manual_seed(0)
-    scaled = Discriminator(2, prior, PosteriorConfig(family=family, mapping=mapping, input_scale=5.0), lipschitz=2.0)
+    scaled = FamilyPosterior(2, prior, PosteriorConfig(family=family, mapping=mapping, input_scale=5.0), spectral_norm=2.0)
     scaled.eval()  # as q runs outside its own update: spectral norm's power iteration stands still
     plain = copy.deepcopy(scaled)
     plain.config.input_scale = 1.0
@@ -335,4 +336,4 @@ def test_input_scale_is_q_of_the_scaled_features(family, mapping):
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "5"])
 def test_input_scale_must_be_positive(bad):
     with pytest.raises(ValueError, match=r"posterior.input_scale: must be a finite number > 0.0, got"):
-        Discriminator(2, make_prior("uniform", 2), PosteriorConfig(input_scale=bad))
+        FamilyPosterior(2, make_prior("uniform", 2), PosteriorConfig(input_scale=bad))

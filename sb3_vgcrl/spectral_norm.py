@@ -7,7 +7,7 @@ import torch as th
 from torch import nn
 
 
-class LipschitzLinear(nn.Module):
+class SpectralNormLinear(nn.Module):
     """A spectrally normalised linear layer scaled by ``c``: its weight has largest singular value c.
 
     The effective weight is ``c * W / sigma`` with ``sigma = u^T W v``, where u and v are
@@ -15,9 +15,9 @@ class LipschitzLinear(nn.Module):
     and random draws, 16 iterations at construction, then one per forward in training mode,
     u and v updated in place and without gradient, eps 1e-12), written out for this layer.
     torch's parametrization adds Python work per layer and forward on top of this math (measured in
-    docs/development.md); tests/test_discriminator.py checks values, gradients and u, v against it (1e-5).
+    docs/development.md); tests/test_posterior.py checks values, gradients and u, v against it (1e-5).
     In eval mode a forward only divides by the current estimate of sigma_max. Inside
-    :meth:`Discriminator.weights_reused` the effective weight is computed once and reused.
+    :meth:`FamilyPosterior.weights_reused` the effective weight is computed once and reused.
 
     State: ``weight_orig`` W ``(out, in)``, ``bias`` ``(out,)``, and the buffers ``weight_u``
     ``(out,)`` and ``weight_v`` ``(in,)``. A state dict saved with torch's parametrization
@@ -25,7 +25,7 @@ class LipschitzLinear(nn.Module):
 
     :param in_features: input size.
     :param out_features: output size.
-    :param lipschitz: the scale c > 0.
+    :param spectral_norm: the scale c > 0.
     """
 
     #: torch's parametrization's state-dict keys (earlier releases) -> this layer's
@@ -38,13 +38,13 @@ class LipschitzLinear(nn.Module):
     weight_u: th.Tensor
     weight_v: th.Tensor
 
-    def __init__(self, in_features: int, out_features: int, lipschitz: float, eps: float = 1e-12):
+    def __init__(self, in_features: int, out_features: int, spectral_norm: float, eps: float = 1e-12):
         super().__init__()
         linear = nn.Linear(in_features, out_features)
         # bias before weight: q.parameters() keeps the order of earlier releases, which a saved Adam state follows
         self.bias = linear.bias
         self.weight_orig = linear.weight
-        self.lipschitz = float(lipschitz)
+        self.spectral_norm = float(spectral_norm)
         self.eps = eps
         with th.no_grad():
             u = nn.functional.normalize(linear.weight.new_empty(out_features).normal_(0, 1), dim=0, eps=eps)
@@ -73,7 +73,7 @@ class LipschitzLinear(nn.Module):
             self._power_iteration(1)
         # clones: a later power iteration must not change what this weight's backward reads
         sigma = th.vdot(self.weight_u.clone(), th.mv(self.weight_orig, self.weight_v.clone()))
-        weight = self.weight_orig * (self.lipschitz / sigma)
+        weight = self.weight_orig * (self.spectral_norm / sigma)
         if self._reuse:
             self._reused = weight
         return weight
@@ -93,4 +93,4 @@ class LipschitzLinear(nn.Module):
 
     def extra_repr(self) -> str:
         out_features, in_features = self.weight_orig.shape
-        return f"in_features={in_features}, out_features={out_features}, lipschitz={self.lipschitz}"
+        return f"in_features={in_features}, out_features={out_features}, spectral_norm={self.spectral_norm}"
