@@ -86,9 +86,9 @@ def sb3_train(model: VGCRLSAC, optimizers: Dict[str, th.optim.Optimizer], timer:
     actor_optimizer, critic_optimizer, ent_coef_optimizer = optimizers["actor"], optimizers["critic"], optimizers["ent_coef"]
     model.policy.set_training_mode(True)
     model._update_learning_rate([actor_optimizer, critic_optimizer, ent_coef_optimizer])
-    model.posterior_trainer.begin_step()
-    replay_data = model.replay_buffer.sample(batch_size, env=model._vec_normalize_env)
-    model.posterior_trainer.train_on(replay_data)
+    with model.posterior_trainer.sac_batch():
+        replay_data = model.replay_buffer.sample(batch_size, env=model._vec_normalize_env)
+        model.posterior_trainer.train_on(replay_data)
     discounts = replay_data.discounts if replay_data.discounts is not None else model.gamma
     actions_pi, log_prob = model.actor.action_log_prob(replay_data.observations)
     log_prob = log_prob.reshape(-1, 1)

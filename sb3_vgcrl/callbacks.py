@@ -36,13 +36,18 @@ class IntrinsicEvalCallback(EvalCallback):
     :param eval_seed: reseed the eval env with it before every evaluation, so that each one runs the
         same latents and initial states (differences between evaluations are the policy's, which
         makes picking the best model less noisy) and ``evaluate`` on a saved model reproduces its F.
+    :param final_evaluation: also evaluate the final model when ``learn`` reaches its step count and the last
+        evaluation was earlier (a run shorter than ``eval_freq`` still gets ``evaluations.npz`` and a best model);
+        a run stopped early (a callback returned False) is not evaluated again. The train command turns it on.
 
     Other parameters are SB3's ``EvalCallback``'s.
     """
 
     def __init__(self, *args: Any, extra_metrics: Optional[Callable[[Any, Rollouts], Dict[str, Optional[float]]]] = None,
-                 eval_seed: Optional[int] = None, position_keys: Sequence[str] = (), **kwargs: Any):
+                 eval_seed: Optional[int] = None, position_keys: Sequence[str] = (), final_evaluation: bool = False,
+                 **kwargs: Any):
         super().__init__(*args, **kwargs)
+        self.final_evaluation = final_evaluation
         self.extra_metrics = extra_metrics
         self.eval_seed = eval_seed
         self.position_keys = tuple(position_keys)
@@ -91,6 +96,17 @@ class IntrinsicEvalCallback(EvalCallback):
         if getattr(self, "_evaluate_at_start", False):
             self._evaluate_at_start = False
             self._on_step()  # n_calls is a multiple of eval_freq: the missing evaluation, at this step
+
+    def _on_training_end(self) -> None:
+        super()._on_training_end()
+        finished = self.num_timesteps >= getattr(self.model, "_total_timesteps", float("inf"))
+        evaluated = bool(self.evaluations_timesteps) and self.evaluations_timesteps[-1] >= self.num_timesteps
+        if self.final_evaluation and self.eval_freq > 0 and finished and not evaluated:
+            eval_freq, self.eval_freq = self.eval_freq, 1  # SB3's _on_step evaluates when n_calls % eval_freq == 0
+            try:
+                self._on_step()
+            finally:
+                self.eval_freq = eval_freq
 
     def _on_step(self) -> bool:
         if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):

@@ -264,6 +264,12 @@ class Posterior(nn.Module):
     def advance_spectral_norm(self) -> None:
         """One power iteration of spectral norm's estimates (what :meth:`training_params` runs first); here none."""
 
+    @contextlib.contextmanager
+    def forward_kept(self) -> Iterator[None]:
+        """Inside, one forward may serve several callers (:meth:`FamilyPosterior.forward_kept`); here each
+        call evaluates q again."""
+        yield
+
     def log_prob_from(self, params: Dict[str, th.Tensor], z: th.Tensor) -> th.Tensor:
         return self.log_prob(z, params["g"])
 
@@ -347,6 +353,8 @@ class FamilyPosterior(Posterior):
             self.linear_mean = self._linear(self.goal_dim, n_mean)
         #: the spectrally normalised layers (what ``training_params`` switches to training mode)
         self._spectral_norm_layers: List[SpectralNormLinear] = [m for m in self.modules() if isinstance(m, SpectralNormLinear)]
+        #: the forward kept inside :meth:`forward_kept` (``g`` and its ``params``), else None
+        self._kept: Optional[Dict[str, Any]] = None
         if G > 1:
             self.register_buffer("_tril_rows", th.tril_indices(G, G, offset=-1)[0], persistent=False)
             self.register_buffer("_tril_cols", th.tril_indices(G, G, offset=-1)[1], persistent=False)
@@ -355,7 +363,7 @@ class FamilyPosterior(Posterior):
         return SpectralNormLinear(n_in, n_out, self.spectral_norm) if self.spectral_norm > 0 else nn.Linear(n_in, n_out)
 
     def params(self, g: th.Tensor) -> Dict[str, th.Tensor]:
-        """One forward pass.
+        """One forward pass (or the one kept inside :meth:`forward_kept`).
 
         :param g: shape ``(batch, goal_dim)``.
 
@@ -363,6 +371,28 @@ class FamilyPosterior(Posterior):
             ``(batch, K)``) and, where the family has them, ``log_std`` (same shape as
             ``mean``, clipped), ``off_diag`` ``(batch, G(G-1)/2)``, ``mix_logits`` ``(batch, K)``.
         """
+        kept = self._kept
+        if kept is None or (kept and kept["g"] is not g):
+            return self._forward(g)
+        if not kept:  # the context's first forward: with autograd, for a caller that trains q on it later
+            with th.enable_grad():
+                kept.update(g=g, params=self._forward(g))
+        params = kept["params"]
+        return params if th.is_grad_enabled() else {name: value.detach() for name, value in params.items()}
+
+    @contextlib.contextmanager
+    def forward_kept(self) -> Iterator[None]:
+        """Inside, q's first forward (:meth:`params`) is taken with autograd and kept: later calls on that very
+        tensor get it back, detached when gradients are off, so that a SAC batch's reached goals are evaluated
+        once for the rewards (the buffer, without gradient) and for q's loss (its trainer, with the graph).
+        Close it before q's optimizer steps again: the kept forward read the weights as they were."""
+        self._kept = {}
+        try:
+            yield
+        finally:
+            self._kept = None
+
+    def _forward(self, g: th.Tensor) -> Dict[str, th.Tensor]:
         cfg = self.config
         if cfg.input_scale != 1.0:
             g = g * cfg.input_scale

@@ -7,11 +7,12 @@ Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) and a
 samples finished episodes only).
 """
 
+import contextlib
 import io
 import math
 import pathlib
 import warnings
-from typing import Any, Dict, Iterable, List, Optional, Tuple, Type, Union
+from typing import Any, Dict, Iterable, Iterator, List, Optional, Tuple, Type, Union
 
 import numpy as np
 import torch as th
@@ -104,8 +105,8 @@ class PosteriorTrainer(BaseCallback):
     """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's loss, steps and logs.
 
     :class:`VGCRLSAC` builds it and installs it first in the callback list of every ``learn()``; nothing else
-    steps q's optimizer (``model.posterior_optimizer``). ``VGCRLSAC.train`` calls :meth:`begin_step` before it samples
-    each SAC batch and :meth:`train_on` with that batch: q takes ``posterior_gradient_steps`` steps there. With
+    steps q's optimizer (``model.posterior_optimizer``). ``VGCRLSAC.train`` samples each SAC batch inside :meth:`sac_batch`
+    and calls :meth:`train_on` with that batch there: q takes ``posterior_gradient_steps`` steps there. With
     ``posterior_batch_size=None`` the first trains on the batch's real pairs; the others (all of them with an integer
     ``posterior_batch_size``) on batches of real pairs sampled for q alone.
 
@@ -129,11 +130,19 @@ class PosteriorTrainer(BaseCallback):
         #: mean reward of the last SAC batch q saw (nats, a 0-d tensor), or None
         self.last_reward_mean: Optional[th.Tensor] = None
 
-    def begin_step(self) -> None:
-        """Before SAC's batch is sampled: when q's first step trains on that batch, spectral norm's power
-        iteration runs now, so that the batch's rewards and q's loss on it read the same weights."""
-        if self.model.shares_sac_batch:
-            self.model.posterior.advance_spectral_norm()
+    @contextlib.contextmanager
+    def sac_batch(self) -> Iterator[None]:
+        """Around the sampling of one SAC batch and q's steps on it. When q's first step trains on that batch,
+        spectral norm's power iteration runs first (the batch's rewards and q's loss read the same weights) and q
+        keeps its forward on the batch's reached goals (:meth:`~sb3_vgcrl.posterior.FamilyPosterior.forward_kept`):
+        one evaluation scores the rewards in the buffer and gives q's loss here."""
+        if not self.model.shares_sac_batch:
+            yield
+            return
+        q = self.model.posterior
+        q.advance_spectral_norm()
+        with q.forward_kept():
+            yield
 
     def train_on(self, batch: Optional[PosteriorReplayBufferSamples]) -> None:
         """q's steps for one SAC gradient step.
@@ -437,11 +446,11 @@ class VGCRLSAC(LeanSAC):
             return
         logs, actor_parameters = self._begin_train()
         for gradient_step in range(gradient_steps):
-            # the sample: P-HER's batch, relabelled and scored with q as it is now (data: no graph, no state)
-            q_trainer.begin_step()
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            # q's step(s): on the batch's real (z, g') pairs (and on pairs of its own)
-            q_trainer.train_on(replay_data)
+            with q_trainer.sac_batch():  # q evaluates the batch's reached goals once: for the rewards and its loss
+                # the sample: P-HER's batch, relabelled and scored with q as it is now (data: no graph, no state)
+                replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+                # q's step(s): on the batch's real (z, g') pairs (and on pairs of its own)
+                q_trainer.train_on(replay_data)
             # SAC's step, as SB3's SAC.train: the entropy coefficient, the critics, the actor, the target critics
             if self.use_sde:
                 self.actor.reset_noise()
@@ -509,11 +518,29 @@ class VGCRLSAC(LeanSAC):
         """SB3's callback set-up, with q's trainer first and q attached to every EvalCallback's env."""
         user_callback = super()._init_callback(callback, progress_bar)
         for eval_env in _eval_envs_of(user_callback):
+            if eval_env.observation_space != self.observation_space:
+                raise ValueError(f"eval_env: its observation space {eval_env.observation_space} is not the model's "
+                                 f"{self.observation_space}; build it as the training env was built (same env id "
+                                 f"and wrapper settings, e.g. sb3_vgcrl.make_env(env_id) for a preset's)")
             self.attach(eval_env)
         callbacks = CallbackList([self.posterior_trainer])
         callbacks.init_callback(self)
         callbacks.callbacks.append(user_callback)  # already initialised by SB3 above
         return callbacks
+
+    def predict(self, observation: Union[np.ndarray, Dict[str, np.ndarray]], state: Optional[Tuple[np.ndarray, ...]] = None,
+                episode_start: Optional[np.ndarray] = None,
+                deterministic: bool = False) -> Tuple[np.ndarray, Optional[Tuple[np.ndarray, ...]]]:
+        """SB3's ``predict`` on the wrapper's dict observation; any other observation is refused in one line
+        saying what to pass (SB3 fails with an IndexError or a shape error)."""
+        if not isinstance(observation, dict) or not set(GOAL_KEYS) <= set(observation):
+            got = (f"a dict with keys {sorted(observation)}" if isinstance(observation, dict)
+                   else f"{type(observation).__name__} of shape {np.shape(observation)}")
+            raise ValueError(f"observation: VGCRLSAC.predict needs the LatentGoalWrapper's dict {list(GOAL_KEYS)} (what "
+                             f"the wrapped env returns), got {got}; for a plain observation add the goal features and "
+                             f"a skill: dict(observation=obs, achieved_goal=g, desired_goal=z), z from "
+                             f"model.prior.sample_numpy(rng) or model.latent_for(goal)")
+        return super().predict(observation, state, episode_start, deterministic)
 
     def learn(self, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
               tb_log_name: str = "VGCRLSAC", reset_num_timesteps: bool = True, progress_bar: bool = False) -> "VGCRLSAC":

@@ -155,11 +155,13 @@ def test_continue_with_i_without_a_saved_buffer(tmp_path):
 def test_enjoy_sums_an_episode_cut_short_and_train_names_only_written_files(tmp_path):
     result = train_tiny(tmp_path, "--verbose", "1", n="200")  # --eval-freq 200: one evaluation
     assert "best_model.zip (by the intrinsic objective)" in result.stdout
+    # shorter than --eval-freq: the final model is evaluated all the same (rl-zoo3 users expect evaluations.npz)
     short = run("sb3_vgcrl.train", "--env", ENV, "-n", "160", "-f", str(tmp_path), "--eval-freq", "1000", *TINY)
-    assert "best model:     none (no evaluation ran" in short.stdout
-    assert not (tmp_path / "vgcrl_sac" / f"{ENV}_2" / "best_model.zip").exists()
+    assert (tmp_path / "vgcrl_sac" / f"{ENV}_2" / "best_model.zip").is_file()
+    with np.load(tmp_path / "vgcrl_sac" / f"{ENV}_2" / "evaluations.npz") as evaluations:
+        assert list(evaluations["timesteps"]) == [160] and np.isfinite(evaluations["F"]).all()
     (logs,) = [line for line in short.stdout.splitlines() if line.strip().startswith("logs:")]
-    assert logs.endswith(f"(monitor files, {ENV}/config.yml)"), "no evaluation ran: no evaluations.npz named"
+    assert logs.endswith(f"(monitor files, evaluations.npz, {ENV}/config.yml)")
     assert "evaluations.npz" in [line for line in result.stdout.splitlines() if line.strip().startswith("logs:")][0]
     assert not list(tmp_path.rglob(".lock")), "a finished run leaves no lock file"
     result = run("sb3_vgcrl.enjoy", "--env", ENV, "-f", str(tmp_path), "--exp-id", "1", "--z", "0.5,-0.2",

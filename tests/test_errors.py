@@ -169,3 +169,43 @@ def test_log_interval_says_what_minus_one_means(tmp_path, capsys):
 
     assert main(["--env", "WindyPointMass2D-v0", "-f", str(tmp_path), "--log-interval", "-2"]) == 2
     assert "--log-interval: must be an integer >= 1 (or -1: SB3's default), got -2" in capsys.readouterr().err
+
+
+def test_predict_on_an_observation_without_z_says_what_to_pass():
+    """SB3 answers a plain observation with an IndexError, and after learn() with a shape error."""
+    model = build()
+    obs, _ = gym.make("Pendulum-v1").reset(seed=0)
+    for bad in (obs, {"observation": obs}):
+        with pytest.raises(ValueError, match=r"VGCRLSAC.predict needs the LatentGoalWrapper's dict \['observation', "
+                                             r"'achieved_goal', 'desired_goal'\] .*dict\(observation=obs, achieved_goal=g, "
+                                             r"desired_goal=z\)"):
+            model.predict(bad)
+    wrapped, _ = pendulum().reset(seed=0)
+    action, _ = model.predict(wrapped, deterministic=True)
+    assert action.shape == (1,)
+
+
+def test_an_eval_env_that_does_not_match_the_model_is_refused_when_learning_starts():
+    """An EvalCallback on an env with other goal features crashed at its first evaluation, inside SB3."""
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    model = build()
+    other = pendulum(goal_indices=[0, 1], latent_dim=2)  # achieved_goal of 2 features, z of 2 where the model has 3
+    with pytest.raises(ValueError, match=r"eval_env: its observation space Dict\(.*\) is not the model's Dict\(.*\); "
+                                         r"build it as the training env was built"):
+        model.learn(10, callback=EvalCallback(other, eval_freq=5, n_eval_episodes=1))
+    assert model.num_timesteps == 0, "refused before any step"
+    model.learn(10, callback=EvalCallback(pendulum(), eval_freq=5, n_eval_episodes=1))  # a matching one runs
+    assert model.num_timesteps == 10
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (dict(gama=0.9), r"overrides: unknown hyperparameter 'gama' \(did you mean gamma\?\)"),
+    (dict(batch_size="big"), r"overrides: 'batch_size' must be int, got str 'big'"),
+    (dict(latent_dim=0), r"latent_dim"),
+])
+def test_preset_config_checks_keys_types_and_values_as_the_command_line_does(overrides, message):
+    from sb3_vgcrl import preset_config
+
+    with pytest.raises(ValueError, match=message):
+        preset_config("WindyPointMass2D-v0", **overrides)

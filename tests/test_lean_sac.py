@@ -108,9 +108,9 @@ def test_vgcrl_sac_step_equals_sb3_sac_train_on_the_same_batch(spectral_norm):
         """SAC.train's every sample() is followed by q's step on its real pairs, as VGCRLSAC.train orders them."""
 
         def sample(self, batch_size, env=None):
-            reference.posterior_trainer.begin_step()
-            batch = super().sample(batch_size, env)
-            reference.posterior_trainer.train_on(batch)
+            with reference.posterior_trainer.sac_batch():
+                batch = super().sample(batch_size, env)
+                reference.posterior_trainer.train_on(batch)
             return batch
 
     class SB3Update(VGCRLSAC):

@@ -192,10 +192,19 @@ def test_i_on_a_checkpoint_takes_its_own_buffer_and_never_another(tmp_path):
     assert "saved at step 600, the model at step 300" in result.stderr
     assert "empty replay buffer; collecting 150 transitions" in result.stdout
 
-    result = run("sb3_vgcrl.train", "--env", ENV, "-i", str(checkpoint), "-f", str(tmp_path), "-params", "gamma:0.9",
-                 check=False)
-    assert result.returncode == 2 and "-params: not applied with -i" in result.stderr
+    # -params over a loaded model, as rl-zoo3 applies them; what it cannot change is refused, named
+    result = run("sb3_vgcrl.train", "--env", ENV, "-i", str(checkpoint), "-f", str(tmp_path), "-params",
+                 "latent_dim:3", "policy_kwargs:dict(net_arch=[8])", "gamma:0.9", check=False)
+    assert result.returncode == 2 and "-params: latent_dim, policy_kwargs cannot change on a loaded model (-i)" \
+        in result.stderr
     assert not (tmp_path / "vgcrl_sac" / f"{ENV}_4").exists()
+    run("sb3_vgcrl.train", "--env", ENV, "-i", str(checkpoint), "-f", str(tmp_path), "-n", "50", "--eval-freq", "-1",
+        "-params", "gamma:0.9", "posterior_learning_rate:1e-4")
+    changed = VGCRLSAC.load(tmp_path / "vgcrl_sac" / f"{ENV}_4" / f"{ENV}.zip")
+    assert (changed.gamma, changed.posterior_learning_rate, changed.num_timesteps) == (0.9, 1e-4, 350)
+    assert changed.posterior_optimizer.param_groups[0]["lr"] == 1e-4
+    recorded = load_config(tmp_path / "vgcrl_sac" / f"{ENV}_4")
+    assert (recorded["gamma"], recorded["posterior_learning_rate"]) == (0.9, 1e-4)
 
 
 def load_config(run_folder):

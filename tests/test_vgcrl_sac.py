@@ -178,3 +178,23 @@ def test_zero_posterior_steps_leave_q_as_it_is():
     assert model._n_updates > 0 and model.posterior_n_updates == 0 and not model.shares_sac_batch
     for key, value in model.posterior.state_dict().items():
         assert th.equal(value, before[key]), key
+
+
+@pytest.mark.parametrize("spectral_norm", [0.0, 2.0])
+def test_one_gradient_step_evaluates_q_once_on_the_batch_and_once_on_the_hindsight_goals(spectral_norm):
+    """The buffer scores the batch's reached goals and q's loss is taken on them: one forward serves both
+    (the forward kept inside PosteriorTrainer.sac_batch), as the step before the buffer became data only did.
+    The pin test (tests/test_gradient_step_pin.py) holds that the numbers are the same."""
+    from tests.helpers import pendulum
+
+    model = VGCRLSAC("MultiInputPolicy", pendulum(), spectral_norm=spectral_norm, seed=0, device="cpu", **TINY_SAC)
+    model.learn(TINY_SAC["learning_starts"] + 20)
+    rows, forward = [], model.posterior._forward
+    model.posterior._forward = lambda g: (rows.append(len(g)), forward(g))[1]
+    model.train(1, batch_size=64)
+    assert rows == [64, int(0.8 * 64)], "reached goals once (rewards and q's loss), hindsight goals once"
+    assert model.posterior._kept is None, "nothing kept after the step"
+    model.posterior_batch_size = 32  # q samples pairs of its own: nothing to share
+    rows.clear()
+    model.train(1, batch_size=64)
+    assert rows == [64, int(0.8 * 64), 32]

@@ -507,11 +507,33 @@ def resolve(env_id: str, conf_file: Optional[str] = None, overrides: Optional[Di
     return config
 
 
+#: what a loaded model cannot change (``-i`` with ``-params``): its networks, its entropy coefficient's form, its
+#: env's spaces and its buffer; the wrapper's and the buffer's keys are refused too (see :func:`changeable_on_load`)
+FIXED_ON_LOAD = ("policy", "policy_kwargs", "posterior", "spectral_norm", "ent_coef", "use_sde", "buffer_size",
+                 "n_envs", "normalize", "env_wrapper")
+
+
+def changeable_on_load(overrides: Dict[str, Any], flag: str = "-params") -> Dict[str, Any]:
+    """``overrides`` checked (:func:`check`) for a model that is loaded to continue (rl-zoo3's ``-i``): SAC's and
+    q's training settings (learning rates, batch sizes, gradient steps, gamma, tau, ...) and ``callback``.
+
+    :raises UserError: naming every key a loaded model cannot change (:data:`FIXED_ON_LOAD`, the wrapper's and
+        the buffer's keys).
+    """
+    checked = check(overrides, where=flag)
+    fixed = [key for key in checked if key in FIXED_ON_LOAD or KEYS[key][1] in ("wrapper", "buffer")]
+    if fixed:
+        raise UserError(f"{flag}: {', '.join(fixed)} cannot change on a loaded model (-i): they shape its networks, "
+                        f"its env's spaces or its replay buffer; start a new run without -i to change them")
+    return checked
+
+
 def resolve_saved(path: pathlib.Path, env_kwargs: Optional[Dict[str, Any]] = None,
-                  n_timesteps: Optional[int] = None) -> RunConfig:
+                  n_timesteps: Optional[int] = None, overrides: Optional[Dict[str, Any]] = None) -> RunConfig:
     """The configuration a run recorded (its ``<Env>/config.yml``; keys and types checked again, values as they
-    were checked when it started), with ``env_kwargs`` merged over its own and ``n_timesteps`` as the budget."""
-    hyperparams = yaml.safe_load(path.read_text())
+    were checked when it started), with ``env_kwargs`` merged over its own, ``n_timesteps`` as the budget and
+    ``overrides`` (checked keys, as :func:`changeable_on_load` returns them) over its values."""
+    hyperparams = {**yaml.safe_load(path.read_text()), **(overrides or {})}
     if env_kwargs:
         hyperparams["env_kwargs"] = {**(hyperparams.get("env_kwargs") or {}), **env_kwargs}
     if n_timesteps is not None:

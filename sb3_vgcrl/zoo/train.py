@@ -32,7 +32,18 @@ from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal, lock_run_folder, rele
 from sb3_vgcrl.target_states import target_states_for
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
 from sb3_vgcrl.zoo.cli import Interrupted, exit_on_user_error, raise_interrupted
-from sb3_vgcrl.zoo.hyperparams import RunConfig, for_eval_env, load_classes, parse_key_values, resolve, resolve_saved
+from sb3_vgcrl.zoo.hyperparams import (
+    KEYS,
+    RunConfig,
+    changeable_on_load,
+    check_values,
+    for_eval_env,
+    load_classes,
+    model_arguments,
+    parse_key_values,
+    resolve,
+    resolve_saved,
+)
 from sb3_vgcrl.zoo.run_metrics import model_metrics
 from sb3_vgcrl.zoo.runs import (
     ALGO,
@@ -179,12 +190,10 @@ def resolve_config(args: argparse.Namespace) -> RunConfig:
 
 
 def continued_config(args: argparse.Namespace, trained_agent: pathlib.Path) -> RunConfig:
-    """With ``-i``: the hyperparameters of the model's own run (its config.yml, else the file's entry),
-    ``-n`` as the budget to add and ``--env-kwargs`` applied. ``-params`` are refused: the model's
-    hyperparameters are in its zip, and SB3 cannot change most of them on a loaded model."""
-    if args.hyperparams:
-        raise UserError("-params: not applied with -i (a loaded model keeps the hyperparameters saved in its zip); "
-                        "drop -params, or start a new run without -i")
+    """With ``-i``: the hyperparameters of the model's own run (its config.yml, else the file's entry), with
+    ``-params`` over them as rl-zoo3 applies them to a loaded model (what it cannot change is refused, named:
+    :func:`~sb3_vgcrl.zoo.hyperparams.changeable_on_load`), ``-n`` as the budget to add and ``--env-kwargs``."""
+    overrides = changeable_on_load(parse_key_values(args.hyperparams, "-params"))
     try:
         model_data(trained_agent)  # a damaged or foreign zip: one line, before any folder
     except UserError as error:
@@ -192,8 +201,10 @@ def continued_config(args: argparse.Namespace, trained_agent: pathlib.Path) -> R
     source_config = trained_agent.parent / args.env / "config.yml"
     if not source_config.is_file():
         return resolve_config(args)
-    return resolve_saved(source_config, parse_key_values(args.env_kwargs, "--env-kwargs"),
-                         args.n_timesteps if args.n_timesteps > 0 else None)
+    config = resolve_saved(source_config, parse_key_values(args.env_kwargs, "--env-kwargs"),
+                           args.n_timesteps if args.n_timesteps > 0 else None, overrides)
+    check_values(config)
+    return config
 
 
 def next_run_folder(log_folder: str, env_id: str, with_uuid: bool = False) -> pathlib.Path:
@@ -278,9 +289,13 @@ def load_to_continue(args: argparse.Namespace, config: RunConfig, env: Any, trai
             env.training = True
         else:
             env = normalized(env, training=True, options=config.normalize)
+    # -params over the saved values, as rl-zoo3 passes them to load (continued_config refused what cannot change)
+    # (a resumed run's checkpoint holds them already)
+    applied = {} if args.resume else model_arguments({key: value for key, value in changeable_on_load(
+        parse_key_values(args.hyperparams, "-params")).items() if KEYS[key][1] == "model"})
     try:
         model = VGCRLSAC.load(trained_agent, env=env, device=args.device, tensorboard_log=tensorboard_log,
-                              verbose=args.verbose)
+                              verbose=args.verbose, **applied)
     except ValueError as error:  # SB3: the env's spaces differ from the model's
         raise UserError(f"-i: {trained_agent} does not fit --env {args.env}: {error}") from None
     if buffer_path.is_file():
@@ -321,7 +336,8 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
                                                eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
                                                best_model_save_path=str(run), deterministic=True,
                                                verbose=args.verbose, extra_metrics=extra_metrics,
-                                               eval_seed=seed + EVAL_SEED_OFFSET, position_keys=layouts.position_keys(args.env)))
+                                               eval_seed=seed + EVAL_SEED_OFFSET, position_keys=layouts.position_keys(args.env),
+                                               final_evaluation=True))
     callbacks += [callback_class(**kwargs) for callback_class, kwargs in load_classes("callback", config.callback)]
     if getattr(args, "track", False):
         callbacks.append(TrackingCallback(run, args.env, args, config.hyperparams()))
@@ -521,7 +537,7 @@ def learn_and_save(model: VGCRLSAC, env: Any, run: pathlib.Path, args: argparse.
         if (run / "best_model.zip").is_file():
             print(f"  best model:     {run / 'best_model.zip'} (by the intrinsic objective)")
         elif args.eval_freq > 0:
-            print(f"  best model:     none (no evaluation ran: the run was shorter than --eval-freq {args.eval_freq})")
+            print("  best model:     none (the run stopped before its first evaluation)")
         written = [name for name, there in (("monitor files", any(run.glob("*.monitor.csv"))),
                                             ("evaluations.npz", (run / "evaluations.npz").is_file())) if there]
         print(f"  logs:           {run} ({', '.join([*written, f'{args.env}/config.yml'])})")
