@@ -14,6 +14,7 @@ import pathlib
 import warnings
 from typing import Any, Dict, Iterable, Iterator, List, Optional, Tuple, Type, Union
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -27,7 +28,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_nor
 from sb3_vgcrl import lean_sac, optimizers
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer, PosteriorReplayBufferSamples
-from sb3_vgcrl.checks import check_int, check_number
+from sb3_vgcrl.checks import check_int, check_number, load_class
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.posterior import FamilyPosterior, Posterior, PosteriorConfig, check_spectral_norm, intrinsic_reward, make_posterior
 from sb3_vgcrl.priors import Prior
@@ -67,6 +68,12 @@ def check_sac_options(n_steps: int = 1, optimize_memory_usage: bool = False) -> 
         raise ValueError(f"optimize_memory_usage: SB3's dict-observation buffers do not support it; allowed: false, "
                          f"got {optimize_memory_usage!r}")
 
+
+#: what builds the env when the constructor gets an env id or a plain Gymnasium env (``"module:function"``, called as
+#: ``factory(env, seed)`` and returning the env and one line saying what it built): by default the preset layer's, so
+#: that ``VGCRLSAC(policy, "Ant-v4")`` trains on what ``train --env Ant-v4`` does. Named, not imported: the algorithm
+#: does not import the layer above it, and another factory can be set here.
+ENV_FACTORY = "sb3_vgcrl.zoo.presets:latent_env_for"
 
 #: names before q's rename of 2026-12-22 (hyperparameters, attributes, zip entries) -> today's: q is "posterior" everywhere
 RENAMED = {
@@ -276,6 +283,7 @@ class VGCRLSAC(LeanSAC):
                 f"replay_buffer_class: VGCRLSAC recomputes rewards in the buffer and needs a "
                 f"PosteriorHerReplayBuffer (sub)class, got {replay_buffer_class!r}"
             )
+        env = _latent_env(env, kwargs.get("seed"), kwargs.get("verbose", 0))
         self.posterior_n_updates = 0
         self.prior: Optional[Prior] = None
         self.posterior_trainer = PosteriorTrainer()
@@ -596,6 +604,22 @@ class VGCRLSAC(LeanSAC):
         return state_dicts, variables
 
 
+def _latent_env(env: Union[GymEnv, str, None], seed: Optional[int], verbose: int) -> Union[GymEnv, None]:
+    """``env`` itself, or for an env id or a plain Gymnasium env what :data:`ENV_FACTORY` builds (SB3 takes both)."""
+    if isinstance(env, gym.Env):
+        try:
+            env.get_wrapper_attr("prior")
+            return env  # a LatentGoalWrapper is in it
+        except AttributeError:
+            pass
+    elif not isinstance(env, str):
+        return env
+    built, what = load_class(ENV_FACTORY, "VGCRLSAC.ENV_FACTORY")(env, seed)
+    if verbose >= 1:
+        print(f"VGCRLSAC: {what}")
+    return built
+
+
 def _prior_of(env: VecEnv) -> Prior:
     try:
         return env.get_attr("prior", indices=[0])[0]
@@ -605,9 +629,9 @@ def _prior_of(env: VecEnv) -> Prior:
         except AttributeError:
             spec = None
         env_id = getattr(spec, "id", None) or "ENV_ID"
-        raise ValueError(f"env: VGCRLSAC needs an env wrapped in LatentGoalWrapper; wrap it: LatentGoalWrapper(gym.make("
-                         f"{env_id!r}), prior=\"uniform\", latent_dim=2), or build what train --env {env_id} builds: "
-                         f"sb3_vgcrl.preset_model({env_id!r})") from None
+        raise ValueError(f"env: VGCRLSAC needs an env wrapped in LatentGoalWrapper; give the env id, "
+                         f"VGCRLSAC(policy, {env_id!r}), for the env train --env {env_id} trains on, or that env as a "
+                         f"VecEnv: sb3_vgcrl.make_env({env_id!r})") from None
 
 
 def _eval_envs_of(callback: BaseCallback) -> List[VecEnv]:

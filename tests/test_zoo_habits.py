@@ -30,3 +30,40 @@ def test_upstream_warnings_come_once_per_process():
     assert "out of date" not in result.stderr, result.stderr
     assert result.stderr.count("note: HalfCheetah-v4 is an older version of HalfCheetah") == 1
     assert result.stderr.count("note: Ant-v4 is an older version of Ant") == 1
+
+
+def test_sb3s_constructor_forms_build_the_presets_env(capsys):
+    """SB3 takes an env id or a plain Gymnasium env; VGCRLSAC builds from them what train --env trains on, and
+    says so in one line. An EvalCallback on the preset's env (what the error suggests) fits the model."""
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    from sb3_vgcrl import VGCRLSAC, make_env
+
+    env_id = "WindyPointMass2D-v0"
+    preset = make_env(env_id).observation_space
+    small = dict(learning_starts=100, batch_size=32, buffer_size=2000, policy_kwargs=dict(net_arch=[16]))
+    by_id = VGCRLSAC("MultiInputPolicy", env_id, verbose=1, seed=0, **small)
+    assert by_id.observation_space == preset
+    assert f"VGCRLSAC: built the preset's env for '{env_id}', as sb3_vgcrl.make_env('{env_id}') does" \
+        in capsys.readouterr().out
+    by_env = VGCRLSAC("MultiInputPolicy", gym.make(env_id), verbose=1, **small)
+    assert by_env.observation_space == preset
+    assert f"VGCRLSAC: wrapped {env_id} as its preset does: LatentGoalWrapper(" in capsys.readouterr().out
+    by_id.learn(220, callback=EvalCallback(make_env(env_id), eval_freq=200, n_eval_episodes=1, verbose=0))
+    assert by_id.num_timesteps == 220
+
+
+def test_the_fix_the_unwrapped_env_error_suggests_works():
+    import re
+
+    import pytest
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_vgcrl import VGCRLSAC
+
+    with pytest.raises(ValueError, match=r"give the env id, VGCRLSAC\(policy, 'Pendulum-v1'\)") as error:
+        VGCRLSAC("MultiInputPolicy", make_vec_env("Pendulum-v1"))
+    suggested = re.search(r"VGCRLSAC\(policy, ('[^']+')\)", str(error.value)).group(1)
+    model = VGCRLSAC("MultiInputPolicy", eval(suggested), learning_starts=300, buffer_size=1000)  # noqa: S307
+    assert model.env.num_envs == 1 and model.prior is not None

@@ -10,13 +10,15 @@ another). Overrides are hyperparameter keys, each replacing the entry's value as
 merged, as ``--env-kwargs``), checked as ``train`` checks them before an env is built.
 """
 
-from typing import Any, Optional, Union
+from typing import Any, Dict, Optional, Tuple, Union
 
+import gymnasium as gym
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_vgcrl.checks import MAX_SEED, UserError, check_int
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC
-from sb3_vgcrl.zoo.hyperparams import RunConfig, resolve
+from sb3_vgcrl.wrapper import LatentGoalWrapper
+from sb3_vgcrl.zoo.hyperparams import RunConfig, load_classes, resolve
 from sb3_vgcrl.zoo.runs import make_vec_envs, normalized, quiet_upstream_warnings
 
 #: how the errors name what was passed (the command line's -params and --env otherwise)
@@ -54,6 +56,33 @@ def env_of(env_id: str, config: RunConfig, n_envs: Optional[int] = None,
         raise UserError(str(error)) from None
     env = make_vec_envs(env_id, config, config.n_envs if n_envs is None else n_envs, seed, None, "dummy")
     return normalized(env, training=True, options=config.normalize) if config.normalize else env
+
+
+def latent_env_for(env: Union[str, gym.Env], seed: Optional[int] = None) -> Tuple[Union[VecEnv, gym.Env], str]:
+    """What ``VGCRLSAC(policy, env)`` trains on when ``env`` is an env id or a plain Gymnasium env (its
+    ``ENV_FACTORY``): for an id, the preset's env (:func:`make_env`); for an env, that env wrapped as its id's
+    preset wraps it (rl-zoo's ``env_wrapper``, then the LatentGoalWrapper; the file's ``default`` entry for an id
+    without one, the wrapper's defaults for an env without an id).
+
+    :return: the env and one line saying what was built.
+    """
+    if isinstance(env, str):
+        config = preset_config(env)
+        return env_of(env, config, seed=seed), (f"built the preset's env for {env!r}, as sb3_vgcrl.make_env({env!r}) "
+                                                f"does: LatentGoalWrapper({_arguments(config.wrapper)})")
+    env_id = env.spec.id if env.spec is not None else None
+    if env_id is None or env_id not in gym.registry:
+        return LatentGoalWrapper(env), "wrapped the env (no registered id) in LatentGoalWrapper's defaults"
+    config = preset_config(env_id)
+    for wrapper_class, kwargs in load_classes("env_wrapper", config.env_wrapper):
+        env = wrapper_class(env, **kwargs)
+    ignored = f"; its env_kwargs {config.env_kwargs} apply only to an env id" if config.env_kwargs else ""
+    return LatentGoalWrapper(env, **config.wrapper), (f"wrapped {env_id} as its preset does: "
+                                                      f"LatentGoalWrapper({_arguments(config.wrapper)}){ignored}")
+
+
+def _arguments(kwargs: Dict[str, Any]) -> str:
+    return ", ".join(f"{key}={value!r}" for key, value in kwargs.items())
 
 
 def make_env(env_id: str, n_envs: int = 1, seed: Optional[int] = None, conf_file: Optional[str] = None,
