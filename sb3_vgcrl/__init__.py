@@ -43,7 +43,7 @@ _PRESETS = {"make_env", "preset_config", "preset_model"}
 #: names this package exported before 2026-12-22 -> (module, name there): they still import, with a DeprecationWarning
 _MOVED = {
     "Discriminator": ("sb3_vgcrl.posterior", "FamilyPosterior"),
-    "DiscriminatorTrainer": ("sb3_vgcrl.vgcrl_sac", "PosteriorTrainer"),
+    "DiscriminatorTrainer": ("sb3_vgcrl.posterior_trainer", "PosteriorTrainer"),
     "LeanSAC": ("sb3_vgcrl.lean_sac", "LeanSAC"),
     "LipschitzLinear": ("sb3_vgcrl.spectral_norm", "SpectralNormLinear"),
     "PosteriorConfig": ("sb3_vgcrl.posterior", "PosteriorConfig"),

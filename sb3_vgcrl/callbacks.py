@@ -1,5 +1,5 @@
 """SB3 callbacks of training runs: intrinsic evaluation, and checkpoints that survive a kill (q's own
-trainer, a callback too, is the algorithm's: :class:`sb3_vgcrl.vgcrl_sac.PosteriorTrainer`)."""
+trainer, a callback too, is the algorithm's: :class:`sb3_vgcrl.posterior_trainer.PosteriorTrainer`)."""
 
 import os
 import pathlib

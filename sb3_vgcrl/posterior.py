@@ -9,7 +9,6 @@ are in :class:`FamilyPosterior`'s docstring; :class:`Posterior` is the protocol 
 import contextlib
 import dataclasses
 import math
-import warnings
 from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
 
 import torch as th
@@ -28,7 +27,7 @@ from torch.distributions import (
 
 from sb3_vgcrl.checks import check_choice, check_int, check_number, load_class
 from sb3_vgcrl.priors import Prior
-from sb3_vgcrl.spectral_norm import SpectralNormLinear
+from sb3_vgcrl.spectral_norm import SpectralNormLinear, check_spectral_norm
 
 FAMILIES = ("gaussian", "gmm", "categorical")
 STD_MODES = ("fixed", "learned", "full")
@@ -173,16 +172,6 @@ def is_custom_family(family: Any) -> bool:
                                         and (":" in family or "." in family))
 
 
-def check_spectral_norm(c: Any) -> float:
-    """The Lipschitz scale c of ``spectral_norm`` (0 = off).
-
-    :return: it as ``float``."""
-    try:
-        return check_number("spectral_norm", c, minimum=0.0)
-    except ValueError:
-        raise ValueError(f"spectral_norm: the Lipschitz scale c must be a finite number >= 0 (0 = off), got {c!r}") from None
-
-
 class Posterior(nn.Module):
     """What every q(z | g) is to the rest of the package, and the base class of your own.
 
@@ -228,12 +217,6 @@ class Posterior(nn.Module):
         self.spectral_norm = float(spectral_norm)
         # Empty buffer that follows .to(device): a q may have no parameters (identity, fixed std).
         self.register_buffer("_device_anchor", th.zeros(0), persistent=False)
-
-    @property
-    def lipschitz(self) -> float:  # the old name
-        """Deprecated name of :attr:`spectral_norm`."""
-        warnings.warn("Posterior.lipschitz is deprecated; read Posterior.spectral_norm", DeprecationWarning, stacklevel=2)
-        return self.spectral_norm
 
     @property
     def device(self) -> th.device:
@@ -382,10 +365,9 @@ class FamilyPosterior(Posterior):
 
     @contextlib.contextmanager
     def forward_kept(self) -> Iterator[None]:
-        """Inside, q's first forward (:meth:`params`) is taken with autograd and kept: later calls on that very
-        tensor get it back, detached when gradients are off, so that a SAC batch's reached goals are evaluated
-        once for the rewards (the buffer, without gradient) and for q's loss (its trainer, with the graph).
-        Close it before q's optimizer steps again: the kept forward read the weights as they were."""
+        """Inside, q's first forward (:meth:`params`) is taken with autograd and kept for later calls on that very
+        tensor (detached when gradients are off): a SAC batch's reached goals are evaluated once for the rewards
+        (the buffer) and for q's loss (its trainer). Close it before q's optimizer steps again."""
         self._kept = {}
         try:
             yield

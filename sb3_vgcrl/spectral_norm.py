@@ -6,6 +6,8 @@ from typing import Any, Dict, Optional
 import torch as th
 from torch import nn
 
+from sb3_vgcrl.checks import check_number
+
 
 class SpectralNormLinear(nn.Module):
     """A spectrally normalised linear layer scaled by ``c``: its weight has largest singular value c.
@@ -94,3 +96,13 @@ class SpectralNormLinear(nn.Module):
     def extra_repr(self) -> str:
         out_features, in_features = self.weight_orig.shape
         return f"in_features={in_features}, out_features={out_features}, spectral_norm={self.spectral_norm}"
+
+
+def check_spectral_norm(c: Any) -> float:
+    """The Lipschitz scale c of ``spectral_norm`` (0 = off).
+
+    :return: it as ``float``."""
+    try:
+        return check_number("spectral_norm", c, minimum=0.0)
+    except ValueError:
+        raise ValueError(f"spectral_norm: the Lipschitz scale c must be a finite number >= 0 (0 = off), got {c!r}") from None

@@ -83,11 +83,12 @@ def test_env_whose_observation_is_not_a_box():
 
 
 def test_model_on_an_unwrapped_env():
-    with pytest.raises(ValueError, match="env: VGCRLSAC needs an env wrapped in LatentGoalWrapper"):
-        VGCRLSAC("MlpPolicy", gym.make("Pendulum-v1"))
-    wrap = r"wrap it: LatentGoalWrapper\(gym.make\('WindyPointMass2D-v0'\), prior=\"uniform\", latent_dim=2\)"
-    with pytest.raises(ValueError, match=wrap + r".*sb3_vgcrl\.preset_model\('WindyPointMass2D-v0'\)"):
-        VGCRLSAC("MultiInputPolicy", "WindyPointMass2D-v0")
+    """A VecEnv without the wrapper is refused (an env id or a plain env is built as its preset: test_zoo_habits)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    with pytest.raises(ValueError, match=r"env: VGCRLSAC needs an env wrapped in LatentGoalWrapper; give the env id, "
+                                         r"VGCRLSAC\(policy, 'Pendulum-v1'\).*sb3_vgcrl.make_env\('Pendulum-v1'\)"):
+        VGCRLSAC("MultiInputPolicy", make_vec_env("Pendulum-v1"))
 
 
 def test_replay_buffer_class_must_recompute_rewards():

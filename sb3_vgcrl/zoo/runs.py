@@ -22,6 +22,11 @@ from sb3_vgcrl.vgcrl_sac import VGCRLSAC
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 from sb3_vgcrl.zoo.hyperparams import RunConfig, for_eval_env, load_classes, resolve_saved
 
+try:
+    import mujoco
+except ImportError:  # an extra of Gymnasium's: the point-mass and maze-free envs need none
+    mujoco = None
+
 ALGO = "vgcrl_sac"
 #: the eval envs of a run are seeded ``seed + EVAL_SEED_OFFSET`` (its training envs ``seed``)
 EVAL_SEED_OFFSET = 10_000
@@ -62,10 +67,6 @@ def quiet_upstream_warnings(env_id: Optional[str] = None) -> None:
         _QUIET["installed"].add("yes")
         # Gymnasium's own "once" filter forgets at every change of the filters (SB3 and torch make some)
         warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider upgrading")
-        try:
-            import mujoco
-        except ImportError:
-            mujoco = None
         if mujoco is not None and mujoco.get_mju_user_warning() is None:
             seen: Set[str] = set()
 
@@ -94,7 +95,7 @@ def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> Laten
 
 
 #: what a user can do when an env of a known family cannot be built here
-_ENV_HINTS = {"Fetch": "Gymnasium-Robotics' Fetch envs do not reset with mujoco >= 4 (README, Limits); "
+_ENV_HINTS = {"Fetch": "Gymnasium-Robotics' Fetch envs do not reset with mujoco >= 4 (docs/limitations.md); "
                        "the mazes (PointMaze, AntMaze) work"}
 
 
