@@ -1,4 +1,4 @@
-"""Ant-v4 x-y coverage as METRA and LSD count it (issue 22, item 4): the distinct 1 x 1 cells of the torso's
+"""Ant-v4 (or ``--env Humanoid-v4``) x-y coverage as METRA and LSD count it (issue 22, item 4): the distinct 1 x 1 cells of the torso's
 x-y visited by ``--trajectories`` deterministic trajectories of ``--steps`` steps (and ``distance``: the mean over
 them of the torso's x-y displacement from the first step to the last, m; ``distance_max`` the largest), their latents spread over
 the prior (``sb3_vgcrl.priors.spread_latents``), for trained runs, for uniformly random actions and for the
@@ -35,13 +35,11 @@ from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
 from sb3_vgcrl.priors import spread_latents  # noqa: E402
 from sb3_vgcrl.zoo.runs import RunNotFound, load_run  # noqa: E402
 
-ENV = "Ant-v4"
 
-
-def count(trained: Any, policy: Any, trajectories: int, steps: int, seed: int) -> Dict[str, Any]:
+def count(trained: Any, policy: Any, trajectories: int, steps: int, seed: int, env_id: str) -> Dict[str, Any]:
     latents = spread_latents(trained.model.prior, trajectories, seed)
     reached = rollout(policy, trained.make_env, latents, seed=seed, max_steps=steps,
-                      position_keys=layouts.position_keys(ENV))
+                      position_keys=layouts.position_keys(env_id))
     # how far each skill takes the torso: |p_T - p_1| in the x-y plane (p_1: after the first step), m
     distances = [float(np.linalg.norm(p[-1] - p[0])) for p in reached.positions if len(p)]
     return {"cells": coverage(reached), "distance": round(float(np.mean(distances)), 3),
@@ -50,7 +48,8 @@ def count(trained: Any, policy: Any, trajectories: int, steps: int, seed: int) -
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("runs", nargs="*", type=pathlib.Path, help="trained Ant-v4 run folders (<...>/vgcrl_sac/Ant-v4_1)")
+    parser.add_argument("runs", nargs="*", type=pathlib.Path, help="trained run folders (<...>/vgcrl_sac/Ant-v4_1)")
+    parser.add_argument("--env", default="Ant-v4", help="the runs' env (its torso x-y from info: Ant-v4, Humanoid-v4)")
     parser.add_argument("--trajectories", type=int, default=48)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
@@ -62,14 +61,14 @@ def main() -> int:
     args = parser.parse_args()
     rows: List[Dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as logs:
-        subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", ENV, "-n", "1", "-f", logs, "--seed",
+        subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", args.env, "-n", "1", "-f", logs, "--seed",
                         str(args.seed), "--eval-freq", "-1", "--verbose", "0"], check=True)
-        untrained = load_run(logs, ENV, device="cpu")
+        untrained = load_run(logs, args.env, device="cpu")
         rows.append({"policy": "random actions", **count(untrained, RandomPolicy(untrained.make_env().action_space,
                                                                                    args.seed),
-                                                           args.trajectories, args.steps, args.seed)})
+                                                           args.trajectories, args.steps, args.seed, args.env)})
         rows.append({"policy": "untrained preset policy", **count(untrained, untrained.policy(), args.trajectories,
-                                                                    args.steps, args.seed)})
+                                                                    args.steps, args.seed, args.env)})
     for folder in args.runs:
         for checkpoint in [*args.checkpoints, None]:
             try:
@@ -79,7 +78,7 @@ def main() -> int:
                 continue
             rows.append({"policy": str(folder), "num_timesteps": int(trained.model.num_timesteps),
                          **({} if checkpoint is None else {"checkpoint": checkpoint}),
-                         **count(trained, trained.policy(), args.trajectories, args.steps, args.seed)})
+                         **count(trained, trained.policy(), args.trajectories, args.steps, args.seed, args.env)})
     for row in rows:
         print(json.dumps(row), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

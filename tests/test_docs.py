@@ -180,3 +180,34 @@ def test_the_api_pages_examples_run(tmp_path, monkeypatch, capsys, where, code):
     monkeypatch.chdir(tmp_path)
     exec(compile(textwrap.dedent(code), where, "exec"), {})
     assert capsys.readouterr().out.strip(), "an example prints what it shows"
+
+
+#: a pointer in a message or docstring to a page and, after a comma, one of its headings: "docs/install.md, Threads"
+POINTER = re.compile(r"\b(README|docs/[\w/]+\.md|benchmarks/results/[\w/.+-]+\.md)(?:, ([A-Z][\w' -]*[\w']))?")
+
+
+def _headings(page: pathlib.Path) -> List[str]:
+    return [line.lstrip("#").strip() for line in page.read_text().splitlines() if line.startswith("#")]
+
+
+def test_every_page_and_section_the_package_points_to_exists():
+    """Messages send users to "docs/install.md, Threads" and the like: the page exists and has that heading."""
+    pointers = {(path.relative_to(ROOT), match.group(1), match.group(2))
+                for path in SOURCES for match in POINTER.finditer(path.read_text())}
+    assert pointers, "the package points users to its pages"
+    broken = []
+    for source, page, section in sorted(pointers, key=str):
+        target = ROOT / ("README.md" if page == "README" else page)
+        if not target.is_file() or (section is not None and not any(h.startswith(section) for h in _headings(target))):
+            broken.append(f"{source}: {page}, {section}")
+    assert broken == []
+
+
+def test_ci_runs_the_readmes_test_commands_and_names_existing_test_files():
+    readme = (ROOT / "README.md").read_text()
+    block = readme[readme.index("## Tests"):].split("```bash", 1)[1].split("```", 1)[0]
+    suite = [line.split("#")[0].strip() for line in block.splitlines() if "--dist loadfile" in line]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert suite and all(command in ci for command in suite), "CI runs the README's suite command"
+    named = set(re.findall(r"tests/[\w/]+\.py", ci))
+    assert named and all((ROOT / path).is_file() for path in named), sorted(p for p in named if not (ROOT / p).is_file())
