@@ -188,3 +188,80 @@ def test_truncate_last_trajectory(n_envs, n_steps, handle_timeout_termination):
     assert np.allclose(old_replay_buffer.actions[:pos], replay_buffer.actions[:pos])
     assert not np.allclose(old_replay_buffer.actions[pos:end_pos], replay_buffer.actions[pos:end_pos])
     assert np.allclose(old_replay_buffer.dones[end_pos:], replay_buffer.dones[end_pos:])
+
+
+# SB3's tests/test_save_load.py, SAC's cases
+
+
+def test_set_env(tmp_path):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    def one():
+        return LatentGoalWrapper(FloatBits(BitFlippingEnv(n_bits=N_BITS, continuous=True)))
+
+    env, env2, env3, env4 = DummyVecEnv([one]), DummyVecEnv([one]), one(), DummyVecEnv([one, one])
+    model = VGCRLSAC("MultiInputPolicy", env, policy_kwargs=dict(net_arch=[16]), learning_starts=50, train_freq=4)
+    model.learn(total_timesteps=64)
+    model.set_env(env2, force_reset=True)
+    assert model._last_obs is None
+    model.learn(total_timesteps=64, reset_num_timesteps=True)
+    assert model.num_timesteps == 64
+    model.set_env(env3)
+    model.learn(total_timesteps=64)
+    with pytest.raises(AssertionError):  # num_envs must be the same
+        model.set_env(env4)
+    model.set_env(model.get_env(), force_reset=False)
+    assert model._last_obs is not None
+    model.learn(total_timesteps=64, reset_num_timesteps=False)
+    assert model.num_timesteps == 2 * 64
+    current_env = model.get_env()
+    model.save(tmp_path / "test_save.zip")
+    del model
+    model = VGCRLSAC.load(tmp_path / "test_save.zip", env=current_env, force_reset=False)
+    assert model._last_obs is not None
+    model.learn(total_timesteps=64, reset_num_timesteps=False)
+    assert model.num_timesteps == 3 * 64
+    del model
+    model = VGCRLSAC.load(tmp_path / "test_save.zip", env=env3, force_reset=True)
+    assert model._last_obs is None
+    model.learn(total_timesteps=64, reset_num_timesteps=False)
+    assert model.num_timesteps == 3 * 64
+    del model
+    model = VGCRLSAC.load(tmp_path / "test_save.zip", env=env4)  # another number of envs
+    model.learn(total_timesteps=64)
+
+
+def test_exclude_include_saved_params(tmp_path):
+    model = VGCRLSAC("MultiInputPolicy", bit_flipping(1), policy_kwargs=dict(net_arch=[16]), verbose=2)
+    model.save(tmp_path / "test_save", exclude=["verbose"])
+    del model
+    model = VGCRLSAC.load(str(tmp_path / "test_save.zip"))
+    assert model.verbose != 2
+    model.verbose = 2
+    model.save(tmp_path / "test_save", exclude=["verbose"], include=["verbose"])
+    del model
+    custom_objects = dict(learning_rate=2e-5, dummy=1.0)
+    model = VGCRLSAC.load(str(tmp_path / "test_save.zip"), custom_objects=custom_objects, print_system_info=True)
+    assert model.verbose == 2
+    assert model.learning_rate == custom_objects["learning_rate"]
+    assert not hasattr(model, "dummy")
+
+
+@pytest.mark.parametrize("to", ["str", "pathlib", "bytes"])
+def test_save_to_a_path_or_a_file_object_and_load_it(tmp_path, to):
+    import io
+    import pathlib
+
+    model = VGCRLSAC("MultiInputPolicy", bit_flipping(1), policy_kwargs=dict(net_arch=[16]), learning_starts=20, seed=0)
+    model.learn(40)
+    target = {"str": str(tmp_path / "m"), "pathlib": pathlib.Path(tmp_path / "m"), "bytes": io.BytesIO()}[to]
+    model.save(target)
+    if to == "bytes":
+        target.seek(0)
+    else:
+        assert (tmp_path / "m.zip").is_file() and not list(tmp_path.glob("*.tmp*")), "SB3's suffix, nothing half-written"
+    loaded = VGCRLSAC.load(target if to == "bytes" else f"{tmp_path / 'm'}.zip")
+    for name, value in model.posterior.state_dict().items():
+        assert th.equal(value, loaded.posterior.state_dict()[name])
+    for name, value in model.policy.state_dict().items():
+        assert th.equal(value, loaded.policy.state_dict()[name])
