@@ -265,3 +265,37 @@ def test_save_to_a_path_or_a_file_object_and_load_it(tmp_path, to):
         assert th.equal(value, loaded.posterior.state_dict()[name])
     for name, value in model.policy.state_dict().items():
         assert th.equal(value, loaded.policy.state_dict()[name])
+
+
+# SB3's tests/test_buffers.py, the cases of a dict replay buffer
+
+
+def test_replay_buffer_normalization():
+    """Observations (z and goals included) and the recomputed rewards come out of sample() normalised."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(bit_flipping(1, step_reward="step"))
+    model = VGCRLSAC("MultiInputPolicy", env, learning_starts=1000, buffer_size=100, seed=0)
+    model.learn(100)  # random actions only: the buffer fills, nothing trains
+    sample = model.replay_buffer.sample(50, env)
+    for observations in [sample.observations, sample.next_observations]:
+        for key in observations.keys():
+            assert th.allclose(observations[key].mean(0), th.zeros(1), atol=1)
+    assert np.allclose(sample.rewards.mean(0), np.zeros(1), atol=1)
+
+
+@pytest.mark.parametrize("device", ["cpu", "auto"])
+def test_device_buffer(device):
+    from stable_baselines3.common.utils import get_device
+
+    model = VGCRLSAC("MultiInputPolicy", bit_flipping(1), learning_starts=1000, buffer_size=100, device=device)
+    model.learn(100)
+    desired_device = get_device(device).type
+    for value in model.replay_buffer.sample(50):
+        if isinstance(value, dict):
+            for key in value.keys():
+                assert value[key].device.type == desired_device
+        elif isinstance(value, th.Tensor):
+            assert value.device.type == desired_device
+        else:
+            assert value is None  # discounts are only set for an n-step buffer
