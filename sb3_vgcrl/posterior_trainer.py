@@ -21,7 +21,7 @@ class PosteriorTrainer(BaseCallback):
 
     :class:`VGCRLSAC` builds it and installs it first in the callback list of every ``learn()``; nothing else
     steps q's optimizer (``model.posterior_optimizer``). ``VGCRLSAC.train`` samples each SAC batch inside :meth:`sac_batch`
-    and calls :meth:`train_on` with that batch there: q takes ``posterior_gradient_steps`` steps there. With
+    and calls :meth:`train_on` with that batch: q takes ``posterior_gradient_steps`` steps there. With
     ``posterior_batch_size=None`` the first trains on the batch's real pairs; the others (all of them with an integer
     ``posterior_batch_size``) on batches of real pairs sampled for q alone.
 

@@ -20,7 +20,7 @@ def test_from_preset_and_make_env_build_what_train_builds(tmp_path, env_id):
     assert preset_config(env_id).n_timesteps == 1_000_000 if env_id == "Ant-v4" else 15_000
 
     model, trained = preset_model(env_id, seed=3, device="cpu"), VGCRLSAC.load(run / f"{env_id}.zip", device="cpu")
-    for key in ("posterior", "spectral_norm", "learning_starts", "batch_size", "gamma", "tau", "buffer_size",
+    for key in ("posterior_config", "spectral_norm", "learning_starts", "batch_size", "gamma", "tau", "buffer_size",
                 "posterior_learning_rate", "posterior_batch_size", "posterior_gradient_steps", "replay_buffer_kwargs", "prior"):
         assert getattr(model, key) == getattr(trained, key), key
     # -n 1 takes no gradient step: the saved weights are the ones the same seed gives a new model
