@@ -67,7 +67,7 @@ def quiet_upstream_warnings(env_id: Optional[str] = None) -> None:
         _QUIET["installed"].add("yes")
         # Gymnasium's own "once" filter forgets at every change of the filters (SB3 and torch make some)
         warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider upgrading")
-        if mujoco is not None and mujoco.get_mju_user_warning() is None:
+        if getattr(mujoco, "get_mju_user_warning", lambda: True)() is None:  # releases without the hook: as they are
             seen: Set[str] = set()
 
             def once(message: str) -> None:
