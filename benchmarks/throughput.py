@@ -24,6 +24,7 @@ import pathlib
 import sys
 import time
 import warnings
+from typing import Tuple
 
 import gymnasium as gym
 import numpy as np
@@ -35,6 +36,7 @@ from stable_baselines3 import SAC  # noqa: E402
 from stable_baselines3.her import HerReplayBuffer  # noqa: E402
 
 from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper  # noqa: E402
+from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 
 
 class FixedRewardWrapper(LatentGoalWrapper):
@@ -51,12 +53,18 @@ class FixedRewardWrapper(LatentGoalWrapper):
 KINDS = ("sac", "sac_dict", "vgcrl_sac")
 
 
-def build(kind: str, args: argparse.Namespace, seed: int):
+def settings(args: argparse.Namespace, seed: int) -> Tuple[dict, dict, dict, dict]:
+    """The settings every model of these benchmarks shares: SAC's, HER's, the wrapper's and ``gym.make``'s."""
     common = dict(batch_size=args.batch_size, buffer_size=args.buffer_size, learning_starts=args.warmup,
                   train_freq=1, gradient_steps=1, seed=seed, device="cpu")
     her = dict(n_sampled_goal=4, goal_selection_strategy="future")
     wrapper = dict(prior="uniform", latent_dim=len(args.goal_indices), goal_indices=args.goal_indices)
     make = dict(max_episode_steps=args.max_episode_steps) if args.max_episode_steps else {}
+    return common, her, wrapper, make
+
+
+def build(kind: str, args: argparse.Namespace, seed: int):
+    common, her, wrapper, make = settings(args, seed)
     if kind == "sac":
         env = FixedRewardWrapper(gym.make(args.env, **make), **wrapper)
         return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, **common)
@@ -165,9 +173,8 @@ def main() -> None:
           f"(target >= {result['target_ratio']}); / SAC+DictReplayBuffer median {result['median_ratio_to_sac_dict']:.3f}")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        tmp.replace(args.out)
+        with atomic_open(args.out, "w") as file:
+            file.write(json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":

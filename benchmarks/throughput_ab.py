@@ -27,7 +27,9 @@ import torch as th
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
-from throughput import add_model_arguments, build  # noqa: E402
+from throughput import add_model_arguments, build, settings  # noqa: E402
+
+from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 
 
 def import_before(package: pathlib.Path) -> object:
@@ -43,14 +45,11 @@ def import_before(package: pathlib.Path) -> object:
 
 def build_before(before: object, args: argparse.Namespace, seed: int):
     """The older version's VGCRLSAC with :func:`throughput.build`'s settings (its q's names as they were then)."""
-    common = dict(batch_size=args.batch_size, buffer_size=args.buffer_size, learning_starts=args.warmup,
-                  train_freq=1, gradient_steps=1, seed=seed, device="cpu")
-    make = dict(max_episode_steps=args.max_episode_steps) if args.max_episode_steps else {}
-    env = before.LatentGoalWrapper(gym.make(args.env, **make), step_reward=args.step_reward, prior="uniform",
-                                   latent_dim=len(args.goal_indices), goal_indices=args.goal_indices)
+    common, her, wrapper, make = settings(args, seed)
+    env = before.LatentGoalWrapper(gym.make(args.env, **make), step_reward=args.step_reward, **wrapper)
     return before.VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std),
                            spectral_norm=args.spectral_norm, disc_gradient_steps=1, disc_batch_size=args.posterior_batch_size,
-                           replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"), **common)
+                           replay_buffer_kwargs=her, **common)
 
 
 def measure(args: argparse.Namespace, before: object, seed: int) -> dict:
@@ -104,9 +103,8 @@ def main() -> None:
           f"{', '.join(f'{r:.3f}' for r in after_over_before)}, median {result['median_after_over_before']:.3f}")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        tmp.replace(args.out)
+        with atomic_open(args.out, "w") as file:
+            file.write(json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":
