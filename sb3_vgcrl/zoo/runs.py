@@ -1,6 +1,7 @@
 """Finding and rebuilding trained runs from an rl-zoo-style log folder (train, enjoy, evaluate)."""
 
 import dataclasses
+import functools
 import json
 import pathlib
 import re
@@ -8,7 +9,7 @@ import signal
 import sys
 import warnings
 import zipfile
-from typing import Any, Callable, Dict, List, Optional, Set, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import gymnasium as gym
 import yaml
@@ -55,34 +56,32 @@ def evaluation_folders(path: pathlib.Path) -> List[pathlib.Path]:
     return sorted(npz.parent for npz in path.rglob("evaluations.npz"))
 
 
-_QUIET: Dict[str, Set[str]] = {"installed": set(), "outdated": set()}
-
-
 def quiet_upstream_warnings(env_id: Optional[str] = None) -> None:
     """Each of MuJoCo's warnings once per process, and one line of ours per outdated env id in place of
     Gymnasium's deprecation: MuJoCo's XML compiler warns at every env built (``settotalmass`` on the v4 files, 35
     times in a short HalfCheetah run) and Gymnasium at every ``gym.make`` of a v4 id. A MuJoCo warning handler
     the user installed is kept."""
-    if not _QUIET["installed"]:
-        _QUIET["installed"].add("yes")
-        # Gymnasium's own "once" filter forgets at every change of the filters (SB3 and torch make some)
-        warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider upgrading")
-        if getattr(mujoco, "get_mju_user_warning", lambda: True)() is None:  # releases without the hook: as they are
-            seen: Set[str] = set()
+    _install_warning_hooks()
+    if env_id is not None and env_id in gym.registry:
+        _note_if_outdated(env_id)
 
-            def once(message: str) -> None:
-                if message not in seen:
-                    seen.add(message)
-                    print(f"MuJoCo WARNING (shown once per process): {message}", file=sys.stderr)
 
-            mujoco.set_mju_user_warning(once)
-    if env_id is not None and env_id not in _QUIET["outdated"] and env_id in gym.registry:
-        _QUIET["outdated"].add(env_id)
-        namespace, name, version = parse_env_id(env_id)
-        newest = find_highest_version(namespace, name)
-        if version is not None and newest is not None and newest > version:
-            print(f"note: {env_id} is an older version of {name} (Gymnasium's newest: v{newest}); the paper's envs "
-                  f"and this package's MuJoCo presets are v4", file=sys.stderr)
+@functools.cache  # once per process
+def _install_warning_hooks() -> None:
+    # Gymnasium's own "once" filter forgets at every change of the filters (SB3 and torch make some)
+    warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider upgrading")
+    if getattr(mujoco, "get_mju_user_warning", lambda: True)() is None:  # releases without the hook: as they are
+        mujoco.set_mju_user_warning(functools.cache(
+            lambda message: print(f"MuJoCo WARNING (shown once per process): {message}", file=sys.stderr)))
+
+
+@functools.cache  # once per env id
+def _note_if_outdated(env_id: str) -> None:
+    namespace, name, version = parse_env_id(env_id)
+    newest = find_highest_version(namespace, name)
+    if version is not None and newest is not None and newest > version:
+        print(f"note: {env_id} is an older version of {name} (Gymnasium's newest: v{newest}); the paper's envs "
+              f"and this package's MuJoCo presets are v4", file=sys.stderr)
 
 
 def make_latent_env(env_id: str, config: RunConfig, **make_kwargs: Any) -> LatentGoalWrapper:
