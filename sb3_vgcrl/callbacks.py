@@ -11,6 +11,7 @@ from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import check_int
+from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import EvaluationEpisodes, Rollouts, intrinsic_objective_of, maze_of_vec_env
 
 
@@ -32,7 +33,8 @@ class IntrinsicEvalCallback(EvalCallback):
         (:class:`~sb3_vgcrl.metrics.Rollouts`) at each evaluation; its values (e.g. coverage of those
         episodes and LGR on target rollouts, :func:`sb3_vgcrl.zoo.run_metrics.model_metrics`) are logged as
         ``eval/<key>`` and stored under ``<key>`` in ``evaluations.npz`` (NaN for None).
-    :param position_keys: ``info`` entries of the torso position the episodes record (for coverage).
+    :param position_keys: ``info`` entries of the torso position the episodes record (for coverage); None: the
+        eval env's own (:func:`sb3_vgcrl.envs.layouts.position_keys` of its id, none for an env without a layout).
     :param eval_seed: reseed the eval env with it before every evaluation, so that each one runs the
         same latents and initial states (differences between evaluations are the policy's, which
         makes picking the best model less noisy) and ``evaluate`` on a saved model reproduces its F.
@@ -44,13 +46,14 @@ class IntrinsicEvalCallback(EvalCallback):
     """
 
     def __init__(self, *args: Any, extra_metrics: Optional[Callable[[Any, Rollouts], Dict[str, Optional[float]]]] = None,
-                 eval_seed: Optional[int] = None, position_keys: Sequence[str] = (), final_evaluation: bool = False,
+                 eval_seed: Optional[int] = None, position_keys: Optional[Sequence[str]] = None,
+                 final_evaluation: bool = False,
                  **kwargs: Any):
         super().__init__(*args, **kwargs)
         self.final_evaluation = final_evaluation
         self.extra_metrics = extra_metrics
         self.eval_seed = eval_seed
-        self.position_keys = tuple(position_keys)
+        self.position_keys = None if position_keys is None else tuple(position_keys)
         self.evaluations_f: List[float] = []
         self.evaluations_f_sem: List[float] = []
         self.evaluations_extra: Dict[str, List[float]] = {}
@@ -91,6 +94,12 @@ class IntrinsicEvalCallback(EvalCallback):
         """Whether an evaluation falls on ``step`` (``n_calls`` set to it, as a resumed run does)."""
         return step > 0 and self.eval_freq > 0 and self.n_calls > 0 and self.n_calls % self.eval_freq == 0
 
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        if self.position_keys is None:
+            spec = self.eval_env.get_attr("spec", indices=[0])[0]
+            self.position_keys = layouts.position_keys(spec.id) if spec is not None else ()
+
     def _on_training_start(self) -> None:
         super()._on_training_start()
         if getattr(self, "_evaluate_at_start", False):
@@ -113,7 +122,7 @@ class IntrinsicEvalCallback(EvalCallback):
             return super()._on_step()
         if self.eval_seed is not None:
             self.eval_env.seed(self.eval_seed)  # the same latents and starts at every evaluation
-        self.episodes = EvaluationEpisodes(self.eval_env.num_envs, self.position_keys, maze_of_vec_env(self.eval_env))
+        self.episodes = EvaluationEpisodes(self.eval_env.num_envs, self.position_keys or (), maze_of_vec_env(self.eval_env))
         try:
             keep_going = super()._on_step()  # evaluate_policy calls _log_success_callback at every step
         finally:

@@ -45,3 +45,26 @@ def test_an_evaluation_rolls_each_episode_out_once_and_scores_it(tmp_path, n_eva
     assert [int(r["time/total_timesteps"]) for r in rows] == [60, 120]
     for row, f, cells in zip(rows, stored["F"], stored["coverage"]):
         assert float(row["eval/F"]) == pytest.approx(f) and float(row["eval/coverage"]) == cells, "in SB3's own dump"
+
+
+def test_position_keys_default_to_the_eval_envs_layout_and_metrics_are_empty_without_positions(tmp_path):
+    from sb3_vgcrl.metrics import Rollouts
+    from sb3_vgcrl.zoo.hyperparams import RunConfig
+    from sb3_vgcrl.zoo.run_metrics import model_metrics
+    from tests.helpers import pendulum
+
+    keys = {}
+    for name, make in [("cheetah", lambda: Monitor(cheetah(episode_steps=20))),
+                       ("pendulum", lambda: Monitor(pendulum(episode_steps=20)))]:
+        callback = IntrinsicEvalCallback(DummyVecEnv([make]), n_eval_episodes=1, eval_freq=20)
+        assert callback.position_keys is None
+        model = VGCRLSAC("MultiInputPolicy", make().env, seed=0, device="cpu", **TINY_SAC)
+        model.learn(20, callback=callback)
+        keys[name] = callback.position_keys
+    assert keys == {"cheetah": ("x_position",), "pendulum": ()}
+    # without positions and target states an evaluation has no metrics besides F; with positions, coverage
+    config = RunConfig.from_hyperparams({})
+    bare = Rollouts(np.zeros((1, 2), np.float32), [np.zeros((3, 2))], [np.zeros((3, 4))], [np.zeros((3, 0))])
+    assert model_metrics(None, bare, "Pendulum-v1", config) == {}
+    placed = Rollouts(bare.latents, bare.goals, bare.observations, [np.array([[0.2], [1.5], [1.7]])])
+    assert model_metrics(None, placed, "HalfCheetah-v4", config) == {"coverage": 2, "LGR_z": None, "LGR_v": None}

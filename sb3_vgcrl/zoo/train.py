@@ -26,8 +26,6 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_vgcrl.atomic import atomic_open, atomic_path, remove_stale_temp_files
 from sb3_vgcrl.callbacks import IntrinsicEvalCallback, SafeCheckpointCallback
 from sb3_vgcrl.checks import MAX_SEED, UserError, busy_machine_warning, check_device, check_int, check_writable_folder
-from sb3_vgcrl.envs import layouts
-from sb3_vgcrl.metrics import maze_of_vec_env
 from sb3_vgcrl.stopping import STOP_SIGNALS, StopOnSignal, lock_run_folder, release_run_folder, stop_signals_held
 from sb3_vgcrl.target_states import target_states_for
 from sb3_vgcrl.vgcrl_sac import VGCRLSAC, NonFiniteError
@@ -323,21 +321,17 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
     if args.eval_freq > 0:
         config = for_eval_env(config, getattr(args, "eval_env_kwargs", None))
         eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
-        extra_metrics = None
-        # LGR needs target states; coverage needs positions (a maze, or an env with torso-position keys).
-        has_positions = bool(layouts.position_keys(args.env)) or maze_of_vec_env(eval_env) is not None
-        if target_states is not None or has_positions:
-            extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config,
-                                              target_states=target_states, n_targets=args.eval_lgr_targets, seed=seed,
-                                              normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
+        # coverage where the episodes have positions, LGR where there are target states ({} where neither)
+        extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config, target_states=target_states,
+                                          n_targets=args.eval_lgr_targets, seed=seed,
+                                          normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
         if isinstance(env, VecNormalize):
             eval_env = normalized(eval_env, training=False, options=config.normalize)
         callbacks.append(IntrinsicEvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
                                                eval_freq=max(args.eval_freq // n_envs, 1), log_path=str(run),
                                                best_model_save_path=str(run), deterministic=True,
                                                verbose=args.verbose, extra_metrics=extra_metrics,
-                                               eval_seed=seed + EVAL_SEED_OFFSET, position_keys=layouts.position_keys(args.env),
-                                               final_evaluation=True))
+                                               eval_seed=seed + EVAL_SEED_OFFSET, final_evaluation=True))
     callbacks += [callback_class(**kwargs) for callback_class, kwargs in load_classes("callback", config.callback)]
     if getattr(args, "track", False):
         callbacks.append(TrackingCallback(run, args.env, args, config.hyperparams()))
