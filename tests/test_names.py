@@ -46,6 +46,8 @@ def test_old_keyword_arguments_and_attributes_still_work():
     with pytest.warns(FutureWarning, match="'disc_batch_size' is renamed 'posterior_batch_size'"):
         model = VGCRLSAC("MultiInputPolicy", env, disc_batch_size=32, disc_gradient_steps=2, buffer_size=1000)
     assert (model.posterior_batch_size, model.posterior_gradient_steps) == (32, 2)
+    with pytest.raises(ValueError, match="'disc_batch_size' is the old name of 'posterior_batch_size'"):
+        VGCRLSAC("MultiInputPolicy", env, disc_batch_size=32, posterior_batch_size=64, buffer_size=1000)
     assert isinstance(model.posterior, FamilyPosterior) and isinstance(model.posterior_config, PosteriorConfig)
     with pytest.warns(DeprecationWarning, match="VGCRLSAC.discriminator is renamed VGCRLSAC.posterior"):
         assert model.discriminator is model.posterior
