@@ -106,3 +106,16 @@ def test_ant_coverage_counts_cells_of_random_untrained_and_given_runs(tmp_path):
         assert (row["trajectories"], row["steps"]) == (3, 20) and 1 <= row["cells"] <= 4
         assert 0 <= row["distance"] <= row["distance_max"] < 1.5
     assert written["meta"]["commit"] and not list(out.parent.glob("*.tmp*"))  # written whole, by rename
+
+
+def test_step_trace_names_the_modules_one_gradient_step_runs(tmp_path):
+    out = tmp_path / "trace.txt"
+    done = subprocess.run([sys.executable, str(BENCHMARKS / "step_trace.py"), "--spectral-norm", "2.0", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = out.read_text().splitlines()
+    assert lines == done.stdout.splitlines()
+    modules = lines[1].split(": ", 1)[1].split(", ")
+    assert modules[0] == "sb3_vgcrl.vgcrl_sac" and {"sb3_vgcrl.buffer", "sb3_vgcrl.spectral_norm"} <= set(modules)
+    assert lines[2] == "  sb3_vgcrl.vgcrl_sac.VGCRLSAC.train" and len(lines) - 2 == int(lines[0].split(", ")[1].split()[0])
