@@ -50,7 +50,7 @@ def test_an_evaluation_rolls_each_episode_out_once_and_scores_it(tmp_path, n_eva
 def test_position_keys_default_to_the_eval_envs_layout_and_metrics_are_empty_without_positions(tmp_path):
     from sb3_vgcrl.metrics import Rollouts
     from sb3_vgcrl.zoo.hyperparams import RunConfig
-    from sb3_vgcrl.zoo.run_metrics import model_metrics
+    from sb3_vgcrl.zoo.run_metrics import model_metrics, training_metrics
     from tests.helpers import pendulum
 
     keys = {}
@@ -65,6 +65,7 @@ def test_position_keys_default_to_the_eval_envs_layout_and_metrics_are_empty_wit
     # without positions and target states an evaluation has no metrics besides F; with positions, coverage
     config = RunConfig.from_hyperparams({})
     bare = Rollouts(np.zeros((1, 2), np.float32), [np.zeros((3, 2))], [np.zeros((3, 4))], [np.zeros((3, 0))])
-    assert model_metrics(None, bare, "Pendulum-v1", config) == {}
+    assert training_metrics(None, bare, "Pendulum-v1", config) == {}
+    assert model_metrics(None, bare, "Pendulum-v1", config) == {"coverage": None, "LGR_z": None, "LGR_v": None}
     placed = Rollouts(bare.latents, bare.goals, bare.observations, [np.array([[0.2], [1.5], [1.7]])])
-    assert model_metrics(None, placed, "HalfCheetah-v4", config) == {"coverage": 2, "LGR_z": None, "LGR_v": None}
+    assert training_metrics(None, placed, "HalfCheetah-v4", config) == {"coverage": 2, "LGR_z": None, "LGR_v": None}

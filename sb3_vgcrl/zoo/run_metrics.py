@@ -49,10 +49,16 @@ def model_metrics(model: Any, episodes: Rollouts, env_id: str, config: RunConfig
                   n_targets: Optional[int] = None, max_steps: Optional[int] = None, seed: int = 0,
                   normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
     """An evaluation's metrics besides F: coverage of its own ``episodes`` (:func:`episode_metrics`) and LGR on
-    target rollouts (:func:`lgr_metrics`, whose parameters the others are); ``{}`` when neither applies
-    (no ``target_states``, and episodes without positions: no maze and no torso-position keys), so that such
-    a run's ``evaluations.npz`` holds F alone."""
-    if target_states is None and episodes.maze is None and not any(p.size for p in episodes.positions):
-        return {}
+    target rollouts (:func:`lgr_metrics`, whose parameters the others are)."""
     return {**episode_metrics(episodes),
             **lgr_metrics(model, env_id, config, target_states, n_targets, max_steps, seed, normalize_obs)}
+
+
+def training_metrics(model: Any, episodes: Rollouts, env_id: str, config: RunConfig, target_states: Any = None,
+                     **kwargs: Any) -> Dict[str, Optional[float]]:
+    """:func:`model_metrics` for ``train``'s evaluations, ``{}`` where neither applies (no ``target_states``, and
+    episodes without positions: no maze, no torso-position keys), so that such a run's ``evaluations.npz``
+    holds F alone."""
+    if target_states is None and episodes.maze is None and not any(p.size for p in episodes.positions):
+        return {}
+    return model_metrics(model, episodes, env_id, config, target_states, **kwargs)

@@ -42,7 +42,7 @@ from sb3_vgcrl.zoo.hyperparams import (
     resolve,
     resolve_saved,
 )
-from sb3_vgcrl.zoo.run_metrics import model_metrics
+from sb3_vgcrl.zoo.run_metrics import training_metrics
 from sb3_vgcrl.zoo.runs import (
     ALGO,
     CHECKPOINT_PREFIX,
@@ -322,7 +322,7 @@ def build_callbacks(args: argparse.Namespace, config: RunConfig, run: pathlib.Pa
         config = for_eval_env(config, getattr(args, "eval_env_kwargs", None))
         eval_env = make_vec_envs(args.env, config, args.n_eval_envs, seed + EVAL_SEED_OFFSET, None, "dummy")
         # coverage where the episodes have positions, LGR where there are target states ({} where neither)
-        extra_metrics = functools.partial(model_metrics, env_id=args.env, config=config, target_states=target_states,
+        extra_metrics = functools.partial(training_metrics, env_id=args.env, config=config, target_states=target_states,
                                           n_targets=args.eval_lgr_targets, seed=seed,
                                           normalize_obs=env.normalize_obs if isinstance(env, VecNormalize) else None)
         if isinstance(env, VecNormalize):
