@@ -286,7 +286,7 @@ def evaluate_metrics(policy: Any, posterior: Posterior, prior: Prior, make_env: 
     goal features ``target_goals`` ``(n, dim_g)``; LGR_v(s) when ``target_observations``
     ``(n, n_obs)`` and ``velocity_indices`` are given too.
 
-    :return: ``{"F", "LGR_z", "LGR_v", "coverage"}``, ``None`` where a metric does not apply, and
+    :return: ``{"F", "LGR_z", "LGR_v", "coverage", "distance"}``, ``None`` where a metric does not apply, and
         ``coverage_fine`` in a maze.
 
     The metrics (Choi et al. 2021, section 5 and appendix D.2; coverage is ours):
@@ -301,6 +301,8 @@ def evaluate_metrics(policy: Any, posterior: Posterior, prior: Prior, make_env: 
       visited over the F episodes; in a Gymnasium-Robotics maze, distinct maze cells of the x-y position.
     - **coverage_fine** (mazes only): distinct x-y bins of a quarter of a maze cell's side (16 per cell)
       visited over the same episodes, which tells apart policies that reach the same cells.
+    - **distance**: the mean over the same episodes of the position's straight-line distance from the first
+      step to the last (:func:`travel`; METRA's measure of skills that go far, with coverage).
     """
     rng = np.random.default_rng(seed)
     latents = np.stack([prior.sample_numpy(rng) for _ in range(n_episodes)])
@@ -328,9 +330,18 @@ def goal_reaching(policy: Any, posterior: Posterior, make_env: Callable[[], Late
     return latent_goal_reaching(reaching, posterior), lgr_v
 
 
+def travel(rollouts: Rollouts) -> Optional[float]:
+    """Mean over episodes of the straight-line distance from an episode's first recorded position to its last
+    (m of the torso, or maze units of the x-y position); None without positions."""
+    distances = [float(np.linalg.norm(p[-1] - p[0])) for p in rollouts.positions if len(p) and p.shape[-1]]
+    return float(np.mean(distances)) if distances else None
+
+
 def episode_metrics(episodes: Rollouts) -> Dict[str, Optional[float]]:
-    """What an evaluation's own episodes give besides F: ``coverage``, and ``coverage_fine`` in a maze."""
+    """What an evaluation's own episodes give besides F: ``coverage`` (``coverage_fine`` too in a maze) and
+    ``distance`` (:func:`travel`)."""
     result: Dict[str, Optional[float]] = {"coverage": coverage(episodes)}
     if episodes.maze is not None:
         result["coverage_fine"] = fine_coverage(episodes)
+    result["distance"] = travel(episodes)
     return result

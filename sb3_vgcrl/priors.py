@@ -1,5 +1,5 @@
-"""Priors p(z) over the latent goal: uniform on the box ``[-1, 1]^G``, categorical over K skills, or the
-standard normal on R^G (LSD's and METRA's prior).
+"""Priors p(z) over the latent goal: uniform on the box ``[-1, 1]^G``, categorical over K skills, the
+standard normal on R^G (LSD's prior), or uniform on the unit sphere (METRA's continuous skills).
 
 A prior is a small, picklable object: it is saved inside the model's zip and
 rebuilt without an env. ``sample`` and ``log_prob`` work on torch tensors;
@@ -13,7 +13,7 @@ import numpy as np
 import torch as th
 from torch.distributions import Independent, Normal, OneHotCategorical, Uniform
 
-PRIOR_NAMES = ("uniform", "categorical", "normal")
+PRIOR_NAMES = ("uniform", "categorical", "normal", "sphere")
 
 
 class Prior:
@@ -145,11 +145,42 @@ class StandardNormalPrior(Prior):
         return f"R^{self.dim} (any finite vector)"
 
 
-def make_prior(name: str, dim: int) -> Prior:
-    """Build a prior by name: ``"uniform"`` (box ``[-1,1]^dim``), ``"categorical"`` (K = dim) or
-    ``"normal"`` (standard normal on R^dim).
+class UnitSpherePrior(Prior):
+    """Uniform on the unit sphere S^(G-1) of R^G (METRA's continuous skills, its ``unit_length``), G >= 2:
+    ``log p(z) = -log |S^(G-1)| = lgamma(G / 2) - log 2 - (G / 2) log pi`` (``-log 2 pi`` on the circle), a density
+    on the sphere's surface. Drawn as a normalised standard normal."""
 
-    :raises ValueError: unknown name, ``dim < 1`` for the box, ``K < 2`` for the categorical.
+    name = "sphere"
+
+    def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
+        raise NotImplementedError("the sphere prior has no torch distribution; use sample() and log_prob()")
+
+    def sample(self, n: int, device: Union[th.device, str] = "cpu") -> th.Tensor:
+        z = th.randn(n, self.dim, device=device)
+        return z / z.norm(dim=-1, keepdim=True)
+
+    @property
+    def log_prob_constant(self) -> float:
+        return math.lgamma(self.dim / 2) - math.log(2.0) - self.dim / 2 * math.log(math.pi)
+
+    def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
+        z = rng.standard_normal(self.dim)
+        return (z / np.linalg.norm(z)).astype(np.float32)
+
+    def contains(self, z: np.ndarray) -> bool:
+        value = np.asarray(z, dtype=np.float64)
+        return value.shape == (self.dim,) and bool(np.isfinite(value).all()) and abs(np.linalg.norm(value) - 1) < 1e-4
+
+    @property
+    def support_text(self) -> str:
+        return f"the unit sphere of R^{self.dim} (vectors of norm 1)"
+
+
+def make_prior(name: str, dim: int) -> Prior:
+    """Build a prior by name: ``"uniform"`` (box ``[-1,1]^dim``), ``"categorical"`` (K = dim),
+    ``"normal"`` (standard normal on R^dim) or ``"sphere"`` (uniform on the unit sphere of R^dim).
+
+    :raises ValueError: unknown name, ``dim < 1`` for the box, ``K < 2`` for the categorical, ``G < 2`` for the sphere.
     """
     if not isinstance(name, str) or name.lower() not in PRIOR_NAMES:
         raise ValueError(f"prior: unknown prior {name!r}; allowed: {', '.join(PRIOR_NAMES)}")
@@ -160,6 +191,10 @@ def make_prior(name: str, dim: int) -> Prior:
         if dim < 1:
             raise ValueError(f"latent_dim: the {name} prior needs G >= 1, got {dim}")
         return UniformBoxPrior(int(dim)) if name == "uniform" else StandardNormalPrior(int(dim))
+    if name == "sphere":
+        if dim < 2:
+            raise ValueError(f"latent_dim: the sphere prior needs G >= 2 (a circle or more), got {dim}")
+        return UnitSpherePrior(int(dim))
     if dim < 2:
         raise ValueError(f"latent_dim: the categorical prior needs K >= 2 classes, got {dim}")
     return UniformCategoricalPrior(int(dim))
@@ -167,13 +202,13 @@ def make_prior(name: str, dim: int) -> Prior:
 
 def sweep_latents(prior: Prior, n: int) -> List[np.ndarray]:
     """A grid of latents: every skill (categorical), or n latents spread over the box (radius 0.8) or, for
-    the normal prior, over its unit circle (radius 1: one standard deviation)."""
+    the normal and sphere priors, over the unit circle (radius 1: one standard deviation, or the sphere itself)."""
     if prior.discrete:
         return list(np.eye(prior.dim, dtype=np.float32))
     if n < 1:
         raise ValueError(f"--sweep: need N >= 1, got {n}")
     latents = np.zeros((n, prior.dim), dtype=np.float32)
-    radius = 0.8 if prior.bounded else 1.0
+    radius = 0.8 if prior.bounded and prior.name != "sphere" else 1.0
     if prior.dim == 1:
         latents[:, 0] = np.linspace(-radius, radius, n)
     else:
@@ -185,7 +220,7 @@ def sweep_latents(prior: Prior, n: int) -> List[np.ndarray]:
 def spread_latents(prior: Prior, n: int, seed: int = 0) -> np.ndarray:
     """``n`` latents spread evenly over the prior (not drawn from it), ``(n, dim)`` float32: a scrambled
     Halton sequence (``scipy.stats.qmc``, seeded) mapped through the prior's quantiles: onto the box, or
-    through the normal's inverse CDF; for the categorical prior, the skills in turn. Coverage counts of
+    through the normal's inverse CDF (normalised for the sphere); for the categorical prior, the skills in turn. Coverage counts of
     METRA and LSD use latents spread so."""
     if n < 1:
         raise ValueError(f"n: need n >= 1 latents, got {n}")
@@ -194,6 +229,9 @@ def spread_latents(prior: Prior, n: int, seed: int = 0) -> np.ndarray:
     from scipy.stats import norm, qmc  # on use: scipy.stats takes about a second to import
 
     points = qmc.Halton(d=prior.dim, scramble=True, seed=seed).random(n)
+    if prior.name == "sphere":
+        directions = norm.ppf(np.clip(points, 1e-6, 1 - 1e-6))
+        return (directions / np.linalg.norm(directions, axis=-1, keepdims=True)).astype(np.float32)
     if prior.bounded:
         return (2.0 * points - 1.0).astype(np.float32)
     return norm.ppf(np.clip(points, 1e-6, 1 - 1e-6)).astype(np.float32)

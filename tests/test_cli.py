@@ -124,7 +124,7 @@ def test_evaluate_writes_json(trained, tmp_path):
                  "--json", str(out))
     assert "F / LGR_v(s) /   LGR(z)" in result.stdout
     metrics = json.loads(out.read_text())
-    assert set(metrics) == {"F", "F_sem", "LGR_z", "LGR_v", "coverage", "settings"}
+    assert set(metrics) == {"F", "F_sem", "LGR_z", "LGR_v", "coverage", "distance", "settings"}
     assert np.isfinite(metrics["F"]) and metrics["LGR_z"] is None and metrics["coverage"] is None
     assert metrics["settings"]["n_episodes"] == 3
 

@@ -66,6 +66,7 @@ def test_position_keys_default_to_the_eval_envs_layout_and_metrics_are_empty_wit
     config = RunConfig.from_hyperparams({})
     bare = Rollouts(np.zeros((1, 2), np.float32), [np.zeros((3, 2))], [np.zeros((3, 4))], [np.zeros((3, 0))])
     assert training_metrics(None, bare, "Pendulum-v1", config) == {}
-    assert model_metrics(None, bare, "Pendulum-v1", config) == {"coverage": None, "LGR_z": None, "LGR_v": None}
+    assert model_metrics(None, bare, "Pendulum-v1", config) == {"coverage": None, "distance": None, "LGR_z": None, "LGR_v": None}
     placed = Rollouts(bare.latents, bare.goals, bare.observations, [np.array([[0.2], [1.5], [1.7]])])
-    assert training_metrics(None, placed, "HalfCheetah-v4", config) == {"coverage": 2, "LGR_z": None, "LGR_v": None}
+    assert training_metrics(None, placed, "HalfCheetah-v4", config) == {"coverage": 2, "distance": pytest.approx(1.5),
+                                                                         "LGR_z": None, "LGR_v": None}

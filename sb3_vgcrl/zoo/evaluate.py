@@ -128,10 +128,10 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
 
     # in a maze, coverage counts maze cells and coverage_fine quarter-cell x-y bins
     fine_head, fine_value = ("   coverage_fine", f"   {show(metrics['coverage_fine']):>13}") if "coverage_fine" in metrics else ("", "")
-    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage{fine_head}   (F: +- {show(f_sem)} s.e., "
-          f"{n_episodes} episodes, seed {eval_seed})")
+    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage{fine_head}   distance   (F: +- {show(f_sem)} "
+          f"s.e., {n_episodes} episodes, seed {eval_seed})")
     print(f"{args.env:<24} {show(metrics['F']):>8} / {show(metrics['LGR_v']):>8} / {show(metrics['LGR_z']):>8}   "
-          f"{show(metrics['coverage']):>8}{fine_value}")
+          f"{show(metrics['coverage']):>8}{fine_value}   {show(metrics['distance']):>8}")
     if metrics.get("LGR_v_zero") is not None:  # the set's reference scores, on the same targets
         print(f"{'  zero-action policy':<24} {'':>8} / {show(metrics['LGR_v_zero']):>8} / {show(metrics['LGR_z_zero']):>8}")
         print(f"{'  expert':<24} {'':>8} / {show(metrics['LGR_v_expert']):>8} / {show(metrics['LGR_z_expert']):>8}")
