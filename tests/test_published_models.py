@@ -37,6 +37,8 @@ def test_evaluate_gives_the_numbers_it_gave_before_the_restructuring(case, tmp_p
     assert evaluate.main(["-f", str(RESULTS / folder), "--env", env_id, *flags, "--device", "cpu", "--json", str(out)]) == 0
     metrics = json.loads(out.read_text())
     metrics.pop("settings")
-    assert set(metrics) == set(expected)
+    # metrics added since (each run is one more number of the same episodes): distance (issue 47)
+    assert set(metrics) == set(expected) | {"distance"}
+    assert metrics["distance"] is None or metrics["distance"] >= 0.0
     for key, value in expected.items():
         assert metrics[key] == (value if value is None or isinstance(value, int) else pytest.approx(value, rel=1e-6)), key
