@@ -17,7 +17,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_vgcrl
 from sb3_vgcrl import VGCRLSAC
 from sb3_vgcrl.checks import UserError
-from sb3_vgcrl.experiments.sweep import VARIANTS, check_trials, load_grid, shipped_file, trials_of
+from sb3_vgcrl.experiments.sweep import VARIANTS, check_trials, check_working_directory, load_grid, shipped_file, trials_of
 from sb3_vgcrl.experiments.table import paper_table, variant_of
 from tests.helpers import ENV, run
 
@@ -116,6 +116,23 @@ def test_grid_files_are_checked_before_ray_starts(tmp_path):
                  check=False)
     assert result.returncode == 2 and "trial WindyPointMass2D-v0_learned+pher_s0: gamma: must be" in result.stderr
     assert not (tmp_path / "l").exists()
+
+
+def test_a_sweep_started_in_another_checkout_than_the_imported_package_is_refused(tmp_path):
+    other = tmp_path / "other_checkout"
+    shutil.copytree(pathlib.Path(sb3_vgcrl.__file__).parent, other / "sb3_vgcrl",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.py[co]", "data"))
+    check_working_directory(pathlib.Path(sb3_vgcrl.__file__).parents[1])  # the checkout imported: fine
+    check_working_directory(tmp_path)  # no package there: fine
+    with pytest.raises(UserError, match="another sb3_vgcrl .* Ray's workers would import it first"):
+        check_working_directory(other)
+    # the command refuses it before Ray starts: run in that checkout, the package imported from PYTHONPATH
+    env = {**os.environ, "PYTHONPATH": str(pathlib.Path(sb3_vgcrl.__file__).parents[1]), "PYTHONWARNINGS": "ignore"}
+    code = ("import sys; sys.path.remove(''); from sb3_vgcrl.experiments.sweep import main; "
+            f"sys.exit(main([{str(write_grid(tmp_path))!r}, '-f', {str(tmp_path / 'l2')!r}]))")
+    result = subprocess.run([sys.executable, "-c", code], cwd=other, capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode == 2 and "another sb3_vgcrl" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "l2").exists()
 
 
 def test_the_shipped_grids_name_their_trials_by_their_settings():

@@ -432,6 +432,7 @@ def sweep(argv: Optional[List[str]] = None) -> int:
         return 0
     if _RAY_MISSING is not None:
         raise UserError(f"sweep: needs Ray Tune ({_RAY_MISSING}); install it with pip install -e \".[sweep]\"")
+    check_working_directory()
     check_trials(trials)
     log_root.mkdir(parents=True, exist_ok=True)
     with atomic_open(log_root / "grid.yml", "w") as file:
@@ -477,6 +478,20 @@ def sweep(argv: Optional[List[str]] = None) -> int:
     if n_finished < len(trials):
         print(f"Continue the others with the same command: python -m sb3_vgcrl.sweep {' '.join(argv or sys.argv[1:])}")
     return 0 if n_finished == len(trials) and n_errors == 0 else 1
+
+
+def check_working_directory(cwd: Optional[pathlib.Path] = None) -> None:
+    """Ray puts the driver's working directory first on its workers' ``sys.path``: a sweep started in another
+    checkout than the ``sb3_vgcrl`` it imports (``PYTHONPATH`` set to a worktree, say) would run that checkout's
+    code in every trial a worker starts.
+
+    :raises UserError: the working directory holds an ``sb3_vgcrl`` package that is not the imported one.
+    """
+    here = (cwd or pathlib.Path.cwd()) / "sb3_vgcrl"
+    imported = pathlib.Path(__file__).resolve().parents[1]
+    if (here / "__init__.py").is_file() and here.resolve() != imported:
+        raise UserError(f"sweep: the working directory holds another sb3_vgcrl ({here}) than the one imported "
+                        f"({imported}), and Ray's workers would import it first; run the sweep from {imported.parent}")
 
 
 def main(argv: Optional[List[str]] = None) -> int:
