@@ -3,9 +3,9 @@
 For each maze: train VGCRL-SAC from the shipped entry (uniform box prior, learned std, P-HER, SN c=2)
 for ``--steps`` env steps with ``python -m sb3_vgcrl.train`` (resumable: run the same command again),
 then count the distinct maze cells (and quarter-cell x-y bins, ``coverage_fine``) that ``--episodes``
-episodes visit, for the trained policy with z ~ p(z) (deterministic actions) and for uniformly random
-actions, and draw the skills over the maze. A finished run is not trained again: rerunning the
-command evaluates it again.
+episodes visit, and their mean distance from start to end (``distance``, maze units), for the trained
+policy with z ~ p(z) (deterministic actions) and for uniformly random actions, and draw the skills over
+the maze. A finished run is not trained again: rerunning the command evaluates it again.
 
     python benchmarks/maze_coverage.py --mazes PointMaze_UMaze-v3 PointMaze_Medium-v3 --steps 100000 \\
         --out benchmarks/results/maze_coverage
@@ -30,8 +30,9 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
 
+from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import coverage, fine_coverage, rollout  # noqa: E402
+from sb3_vgcrl.metrics import coverage, fine_coverage, rollout, travel  # noqa: E402
 from sb3_vgcrl.zoo.runs import load_run  # noqa: E402
 
 
@@ -100,7 +101,8 @@ def main() -> int:
                   "latent_dim": trained.model.prior.dim, "steps": trained.model.num_timesteps, "train_seconds_this_call": round(seconds, 1),
                   "free_cells": int(free_cells), "episodes": args.episodes,
                   "coverage_vgcrl": coverage(vgcrl), "coverage_random": coverage(random),
-                  "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": fine_coverage(random)}
+                  "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": fine_coverage(random),
+                  "distance_vgcrl": round(travel(vgcrl) or 0.0, 3), "distance_random": round(travel(random) or 0.0, 3)}
         print(json.dumps(result), flush=True)
         results.append(result)
         args.out.mkdir(parents=True, exist_ok=True)
@@ -109,8 +111,9 @@ def main() -> int:
                         str(args.logs if run is None else run.parent.parent), "--sweep", "8",
                         "-o", str(args.out / f"skills_{tag}.png")], check=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "maze_coverage.json").write_text(json.dumps({"meta": run_metadata(), "settings": {
-        k: str(v) for k, v in vars(args).items()}, "results": results}, indent=1) + "\n")
+    with atomic_open(args.out / "maze_coverage.json", "w") as file:
+        file.write(json.dumps({"meta": run_metadata(), "settings": {k: str(v) for k, v in vars(args).items()},
+                               "results": results}, indent=1) + "\n")
     return 0
 
 
