@@ -23,15 +23,13 @@ import sys
 import tempfile
 from typing import Any, Dict, List
 
-import numpy as np
-
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
 from maze_coverage import RandomPolicy, load_run_folder  # noqa: E402
 
 from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import coverage, rollout  # noqa: E402
+from sb3_vgcrl.metrics import coverage, distances_from_start, rollout  # noqa: E402
 from sb3_vgcrl.priors import spread_latents  # noqa: E402
 from sb3_vgcrl.zoo.runs import RunNotFound, load_run  # noqa: E402
 
@@ -41,9 +39,9 @@ def count(trained: Any, policy: Any, trajectories: int, steps: int, seed: int, e
     reached = rollout(policy, trained.make_env, latents, seed=seed, max_steps=steps,
                       position_keys=layouts.position_keys(env_id))
     # how far each skill takes the torso: |p_T - p_1| in the x-y plane (p_1: after the first step), m
-    distances = [float(np.linalg.norm(p[-1] - p[0])) for p in reached.positions if len(p)]
-    return {"cells": coverage(reached), "distance": round(float(np.mean(distances)), 3),
-            "distance_max": round(float(np.max(distances)), 3), "trajectories": trajectories, "steps": steps}
+    distances = distances_from_start(reached)
+    return {"cells": coverage(reached), "distance": round(float(distances.mean()), 3),
+            "distance_max": round(float(distances.max()), 3), "trajectories": trajectories, "steps": steps}
 
 
 def main() -> int:

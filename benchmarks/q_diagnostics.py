@@ -32,7 +32,7 @@ from maze_coverage import load_run_folder  # noqa: E402
 
 from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import intrinsic_objective, rollout  # noqa: E402
+from sb3_vgcrl.metrics import distances_from_start, intrinsic_objective, rollout  # noqa: E402
 from sb3_vgcrl.priors import spread_latents  # noqa: E402
 
 
@@ -52,7 +52,7 @@ def diagnose(folder: pathlib.Path, n_latents: int, steps: int, seed: int) -> Dic
         params = q.params(goals)
         modes = q.mode(last).cpu().numpy()
     log_std = params.get("log_std")
-    moved = [np.linalg.norm(p[-1] - p[0]) for p in reached.positions if len(p) and p.shape[-1]]
+    moved = distances_from_start(reached)
     z_dims = latents.shape[1] if latents.ndim == 2 and modes.shape == latents.shape else 0
     return {
         "run": str(folder), "env": trained.env_id, "num_timesteps": int(trained.model.num_timesteps),
@@ -60,7 +60,7 @@ def diagnose(folder: pathlib.Path, n_latents: int, steps: int, seed: int) -> Dic
         "q_std": _rounded(None if log_std is None else log_std.mean(0).exp().cpu().numpy().reshape(-1)),
         "q_mean_spread": _rounded(params["mean"].std(0).cpu().numpy().reshape(-1)),
         "z_vs_mode_corr": _rounded(np.array([np.corrcoef(latents[:, i], modes[:, i])[0, 1] for i in range(z_dims)])),
-        "displacement": round(float(np.median(moved)), 3) if moved else None,
+        "displacement": round(float(np.median(moved)), 3) if moved.size else None,
         "F": round(intrinsic_objective(reached, q, prior), 4),
     }
 

@@ -330,11 +330,16 @@ def goal_reaching(policy: Any, posterior: Posterior, make_env: Callable[[], Late
     return latent_goal_reaching(reaching, posterior), lgr_v
 
 
+def distances_from_start(rollouts: Rollouts) -> np.ndarray:
+    """The straight-line distance from each episode's first recorded position to its last (m of the torso, or
+    maze units of the x-y position), ``(n,)`` over the episodes that have positions (empty without)."""
+    return np.array([np.linalg.norm(p[-1] - p[0]) for p in rollouts.positions if p.size], dtype=np.float64)
+
+
 def travel(rollouts: Rollouts) -> Optional[float]:
-    """Mean over episodes of the straight-line distance from an episode's first recorded position to its last
-    (m of the torso, or maze units of the x-y position); None without positions."""
-    distances = [float(np.linalg.norm(p[-1] - p[0])) for p in rollouts.positions if len(p) and p.shape[-1]]
-    return float(np.mean(distances)) if distances else None
+    """The mean of :func:`distances_from_start`; None without positions."""
+    distances = distances_from_start(rollouts)
+    return float(distances.mean()) if distances.size else None
 
 
 def episode_metrics(episodes: Rollouts) -> Dict[str, Optional[float]]:
