@@ -7,6 +7,7 @@ Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) and a
 samples finished episodes only).
 """
 
+import inspect
 import io
 import math
 import pathlib
@@ -153,10 +154,11 @@ class VGCRLSAC(LeanSAC):
         # Checks that need no env come first, so bad input fails before anything is built.
         if any(old in kwargs for old in RENAMED_HYPERPARAMETERS):
             # the new names given away from their defaults count as given: an old name beside one is refused
-            named = {key: value for key, value, default in [("posterior_learning_rate", posterior_learning_rate, 3e-4),
-                                                            ("posterior_batch_size", posterior_batch_size, None),
-                                                            ("posterior_gradient_steps", posterior_gradient_steps, 1)]
-                     if value is not default and value != default}
+            given = {"posterior_learning_rate": posterior_learning_rate, "posterior_batch_size": posterior_batch_size,
+                     "posterior_gradient_steps": posterior_gradient_steps}
+            defaults = inspect.signature(VGCRLSAC.__init__).parameters
+            named = {key: value for key, value in given.items()
+                     if value is not defaults[key].default and value != defaults[key].default}
             renamed = renamed_hyperparameters({**kwargs, **named}, "VGCRLSAC")
             kwargs = {key: value for key, value in renamed.items() if key not in RENAMED_HYPERPARAMETERS.values()}
             posterior_learning_rate = renamed.get("posterior_learning_rate", posterior_learning_rate)
