@@ -1,6 +1,7 @@
 """Posterior hindsight relabelling (P-HER) on top of SB3's HerReplayBuffer: a relabelled latent is drawn from
 (or is the mode of) q(z | g_h) of an achieved goal g_h of the same episode, and every sampled reward is
-recomputed with the current q."""
+recomputed with the current q. With METRA's representation phi attached instead of q, nothing is relabelled and
+every reward is ``(phi(g') - phi(g))^T z`` under the current phi."""
 
 from typing import Any, Dict, NamedTuple, Optional, Tuple, Union
 
@@ -12,6 +13,7 @@ from stable_baselines3.her.goal_selection_strategy import GoalSelectionStrategy
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
 from sb3_vgcrl.checks import check_choice, check_int
+from sb3_vgcrl.metra import DistanceRepresentation
 from sb3_vgcrl.posterior import Posterior, intrinsic_reward
 from sb3_vgcrl.priors import Prior
 
@@ -33,6 +35,8 @@ class PosteriorReplayBufferSamples(NamedTuple):
     next_goals: th.Tensor
     #: SB3's n-step discounts (``n_steps`` is 1 here)
     discounts: Optional[th.Tensor] = None
+    #: the goal features g before each row's step, raw, ``(batch, goal_dim)``: phi's input (METRA's batches only)
+    goals: Optional[th.Tensor] = None
 
 
 class PosteriorHerReplayBuffer(HerReplayBuffer):
@@ -94,14 +98,15 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         if not relabel:
             self.her_ratio = 0.0
         self.posterior: Optional[Posterior] = None
+        self.representation: Optional[DistanceRepresentation] = None
         self.prior: Optional[Prior] = None
         #: the model's ``num_timesteps`` when this buffer was last saved (pairs a buffer with its checkpoint)
         self.saved_at_timestep: Optional[int] = None
 
     def __getstate__(self) -> Dict[str, Any]:
         state = super().__getstate__()
-        # The posterior is saved with the model; the algorithm re-attaches it on load.
-        state["posterior"] = None
+        # q and phi are saved with the model; the algorithm re-attaches them on load.
+        state["posterior"] = state["representation"] = None
         if not self.full:
             # Only the filled rows: a checkpoint early in a long run is not the buffer's whole capacity.
             state["_stored_rows"] = self.pos
@@ -114,6 +119,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
 
     def __setstate__(self, state: Dict[str, Any]) -> None:
         state.setdefault("posterior", state.pop("discriminator", None))  # a buffer saved before q's rename
+        state.setdefault("representation", None)  # a buffer saved before METRA's objective
         stored_rows = state.pop("_stored_rows", None)
         super().__setstate__(state)
         if stored_rows is None:
@@ -139,10 +145,13 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         fresh one (fancy indexing or computed), so a second copy is work thrown away on the hot path."""
         return super().to_torch(array, copy=copy)
 
-    def attach(self, posterior: Posterior, prior: Prior) -> None:
-        """Use ``posterior`` and ``prior`` for relabelling and rewards."""
-        self.posterior = posterior
-        self.prior = prior
+    def attach(self, posterior: Optional[Posterior], prior: Prior,
+               representation: Optional[DistanceRepresentation] = None) -> None:
+        """Use ``posterior`` and ``prior`` for relabelling and rewards, or (METRA's objective) ``representation``
+        for rewards, with no relabelling."""
+        if (posterior is None) == (representation is None):
+            raise ValueError("attach: give q (posterior) or phi (representation), one of them")
+        self.posterior, self.representation, self.prior = posterior, representation, prior
 
     def _sample_valid_indices(self, batch_size: int) -> Tuple[np.ndarray, np.ndarray]:
         """Uniform ``(buffer index, env index)`` pairs over transitions of finished episodes.
@@ -190,6 +199,8 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         :return: SB3's fields (``rewards`` ``(batch, 1)`` are ``log q(z | g') - log p(z)``), and each row's real
             z and g' for q's step (:class:`PosteriorReplayBufferSamples`).
         """
+        if self.representation is not None:
+            return self._sample_distance(batch_size, env)
         assert self.posterior is not None and self.prior is not None, "attach() a posterior before sampling"
         batch_idx, env_idx = self._sample_valid_indices(batch_size)
         obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
@@ -203,6 +214,29 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
                                                      env_idx[:n_virtual])
         return self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env, real_latents,
                               next_goals)
+
+    def _sample_distance(self, batch_size: int, env: Optional[VecNormalize]) -> PosteriorReplayBufferSamples:
+        """METRA's batch: real transitions (never relabelled), rewards ``(phi(g') - phi(g))^T z`` under phi as it is,
+        and each row's g for phi's step."""
+        assert self.representation is not None and self.prior is not None
+        batch_idx, env_idx = self._sample_valid_indices(batch_size)
+        obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
+        next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
+                    if key != "desired_goal"}
+        latents = self.to_torch(obs["desired_goal"])
+        goals, next_goals = self.to_torch(obs["achieved_goal"]), self.to_torch(next_obs["achieved_goal"])
+        rewards = self.representation.reward(goals, next_goals, latents, self.prior.discrete)
+        batch = self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env, latents,
+                               next_goals)
+        return batch._replace(goals=goals)
+
+    def sample_transitions(self, batch_size: int) -> Tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Real transitions ``(g, g', z)`` for training phi, uniform over those of finished episodes:
+        ``(batch, dim_g)``, ``(batch, dim_g)``, ``(batch, G)``."""
+        batch_idx, env_idx = self._sample_valid_indices(batch_size)
+        return (self.to_torch(self.observations["achieved_goal"][batch_idx, env_idx]),
+                self.to_torch(self.next_observations["achieved_goal"][batch_idx, env_idx]),
+                self.to_torch(self.observations["desired_goal"][batch_idx, env_idx]))
 
     def _latents_and_rewards(self, real_latents: th.Tensor, next_goals: th.Tensor, virtual_batch_idx: np.ndarray,
                              virtual_env_idx: np.ndarray) -> Tuple[th.Tensor, th.Tensor]:

@@ -7,7 +7,7 @@ defaults are ``tests/main.py``'s), here with phi over the wrapper's goal feature
 
 import dataclasses
 import math
-from typing import Dict, Tuple
+from typing import Any, Dict, Tuple, Union
 
 import torch as th
 from torch import nn
@@ -29,12 +29,14 @@ class MetraConfig:
     :param slack: the penalty ``1 - step`` is clipped at ``slack`` from above (``dual_slack``): a step shorter
         than ``1 - slack`` earns lambda nothing more.
     :param initial_lambda: lambda at the start (``dual_lam``; trained as log lambda).
+    :param learning_rate: Adam's learning rate of phi and of log lambda (METRA's ``lr`` and ``dual_lr``, 1e-4).
     """
 
     hidden_sizes: Tuple[int, ...] = (1024, 1024)
     constraint: str = "mean"
     slack: float = 1e-3
     initial_lambda: float = 30.0
+    learning_rate: float = 1e-4
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden_sizes", tuple(int(h) for h in self.hidden_sizes))
@@ -43,6 +45,24 @@ class MetraConfig:
         check_choice("metra.constraint", self.constraint, CONSTRAINTS)
         check_number("metra.slack", self.slack, minimum=0.0)
         check_number("metra.initial_lambda", self.initial_lambda, minimum=0.0, strict_minimum=True)
+        check_number("metra.learning_rate", self.learning_rate, minimum=0.0, strict_minimum=True)
+
+    @classmethod
+    def from_any(cls, value: Union[None, Dict[str, Any], "MetraConfig"]) -> "MetraConfig":
+        """A config, a dict of its fields (a hyperparameter file's ``metra:`` entry), or None (the defaults).
+
+        :raises ValueError: an unknown key (naming the allowed ones) or a value out of range."""
+        if value is None:
+            return cls()
+        if isinstance(value, MetraConfig):
+            return value
+        names = [field.name for field in dataclasses.fields(cls)]
+        if not isinstance(value, dict):
+            raise ValueError(f"metra: expected a dict of {names}, got {value!r}")
+        unknown = sorted(set(value) - set(names))
+        if unknown:
+            raise ValueError(f"metra: unknown key(s) {unknown}; allowed: {', '.join(names)}")
+        return cls(**value)
 
 
 def distance_reward(phi_g: th.Tensor, phi_next: th.Tensor, z: th.Tensor, discrete: bool = False) -> th.Tensor:
@@ -98,6 +118,7 @@ class DistanceRepresentation(nn.Module):
     def __init__(self, goal_dim: int, latent_dim: int, config: MetraConfig = MetraConfig()):
         super().__init__()
         self.config = config
+        self.goal_dim, self.latent_dim = int(goal_dim), int(latent_dim)
         layers = []
         n_in = goal_dim
         for size in config.hidden_sizes:
@@ -124,6 +145,13 @@ class DistanceRepresentation(nn.Module):
         with th.no_grad():
             phi = self.net(th.cat((g, g_next)))
         return distance_reward(phi[: len(g)], phi[len(g):], z, discrete)
+
+    def latents_toward(self, g: th.Tensor, g_star: th.Tensor, eps: float = 1e-8) -> th.Tensor:
+        """METRA's zero-shot goal reaching: the skill ``(phi(g*) - phi(g)) / ||phi(g*) - phi(g)||`` that heads from
+        g to the goal g*, ``(batch, G)``, without gradient (METRA's ``goal_reaching``; a zero step gives 0)."""
+        with th.no_grad():
+            direction = self.net(g_star) - self.net(g)
+        return direction / direction.norm(dim=-1, keepdim=True).clamp(min=eps)
 
     def losses(self, g: th.Tensor, g_next: th.Tensor, z: th.Tensor, discrete: bool = False) -> Dict[str, th.Tensor]:
         """phi's and lambda's losses on a batch of real transitions, and what the logs show.

@@ -2,7 +2,7 @@
 each gradient step (q is co-trained through a callback, as the package's design has it)."""
 
 import contextlib
-from typing import Any, Iterator, Optional
+from typing import Any, Dict, Iterator, Optional
 
 import numpy as np
 import torch as th
@@ -97,6 +97,16 @@ class PosteriorTrainer(BaseCallback):
         latents, next_goals = model.replay_buffer.sample_latent_pairs(model.posterior_batch_size or model.batch_size)
         log_q = q.log_prob_from(q.training_params(next_goals), latents)
         self.step(log_q, latents)
+
+    def latest_values(self) -> Dict[str, th.Tensor]:
+        """The latest step's values under their log keys, which ``VGCRLSAC`` checks are finite: q's loss and the batch
+        estimate of F, or (before q's first step, or with SB3's own step) the SAC batch's mean reward as F."""
+        values: Dict[str, th.Tensor] = {}
+        if self.last_step is not None:
+            values["train/posterior_loss"], values["train/F_batch"] = self.last_step
+        elif self.last_reward_mean is not None:
+            values["train/F_batch"] = self.last_reward_mean
+        return values
 
     def _on_step(self) -> bool:
         if np.any(self.locals.get("dones", False)):

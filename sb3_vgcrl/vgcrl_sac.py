@@ -1,8 +1,10 @@
-"""VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q.
+"""VGCRL-SAC: SAC on the intrinsic reward ``log q(z|s') - log p(z)`` with a co-trained q, or (``objective="metra"``)
+on METRA's ``(phi(s') - phi(s))^T z`` with a co-trained phi (:mod:`sb3_vgcrl.metra`).
 
 ``VGCRLSAC.train`` holds one gradient step, in order: the P-HER sample (relabelled and scored with q, data
 only), q's step (:class:`PosteriorTrainer`, the callback that owns q's loss, optimizer and logs), then
 SB3's SAC step (entropy coefficient, critics, actor, target critics; lean, tested equal to ``SAC.train``).
+With METRA's objective the sample is not relabelled and phi's step (:class:`RepresentationTrainer`) takes q's place.
 Gradient steps start once ``num_timesteps > learning_starts`` (SAC's rule) and an episode has finished (P-HER
 samples finished episodes only).
 """
@@ -28,13 +30,22 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, unwrap_vec_nor
 from sb3_vgcrl import lean_sac
 from sb3_vgcrl.atomic import atomic_open, with_suffix
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
-from sb3_vgcrl.checks import check_int, check_number, load_class
+from sb3_vgcrl.checks import check_choice, check_int, check_number, load_class
 from sb3_vgcrl.lean_sac import LeanSAC
+from sb3_vgcrl.metra import DistanceRepresentation, MetraConfig
 from sb3_vgcrl.posterior import Posterior, PosteriorConfig, check_spectral_norm, make_posterior
 from sb3_vgcrl.posterior_trainer import PosteriorTrainer
 from sb3_vgcrl.priors import Prior
+from sb3_vgcrl.renames import RENAMED, RENAMED_HYPERPARAMETERS, renamed_hyperparameters
+from sb3_vgcrl.representation_trainer import RepresentationTrainer
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
+#: the intrinsic objectives: VGCRL's ``log q(z|g') - log p(z)`` (q co-trained), METRA's ``(phi(g') - phi(g))^T z``
+#: (phi and lambda co-trained)
+OBJECTIVES = ("vgcrl", "metra")
+#: q's settings, which METRA's objective has no use for (given away from their defaults, they are refused)
+POSTERIOR_SETTINGS = ("posterior", "spectral_norm", "posterior_learning_rate", "posterior_batch_size",
+                      "posterior_gradient_steps")
 
 
 class NonFiniteError(RuntimeError):
@@ -54,6 +65,9 @@ _FINITE_CHECKS = (
     ("critic loss", "train/critic_loss", "lower learning_rate; rewards this large in magnitude also do it (see train/F_batch)"),
     ("actor loss", "train/actor_loss", "lower learning_rate, or set ent_coef to a fixed value"),
     ("entropy coefficient", "train/ent_coef", "set ent_coef to a fixed value, or lower learning_rate"),
+    ("phi loss", "train/phi_loss", "lower metra.learning_rate"),
+    ("lambda", "train/lambda", "lower metra.learning_rate or metra.initial_lambda"),
+    ("intrinsic reward", "train/intrinsic_reward", "lower metra.learning_rate"),
 )
 
 
@@ -75,35 +89,6 @@ def check_sac_options(n_steps: int = 1, optimize_memory_usage: bool = False) -> 
 #: that ``VGCRLSAC(policy, "Ant-v4")`` trains on what ``train --env Ant-v4`` does. Named, not imported: the algorithm
 #: does not import the layer above it, and another factory can be set here.
 ENV_FACTORY = "sb3_vgcrl.zoo.presets:latent_env_for"
-
-#: names before q's rename of 2026-12-22 (hyperparameters, attributes, zip entries) -> today's: q is "posterior" everywhere
-RENAMED = {
-    "disc_learning_rate": "posterior_learning_rate",
-    "disc_batch_size": "posterior_batch_size",
-    "disc_gradient_steps": "posterior_gradient_steps",
-    "disc_n_updates": "posterior_n_updates",
-    "discriminator": "posterior",
-    "disc_optimizer": "posterior_optimizer",
-    "disc_trainer": "posterior_trainer",
-}
-#: the hyperparameters among them (keys of YAML entries, ``-params`` and keyword arguments)
-RENAMED_HYPERPARAMETERS = {old: new for old, new in RENAMED.items() if old.endswith(("_rate", "_size", "_steps"))}
-
-
-def renamed_hyperparameters(hyperparams: Dict[str, Any], where: str) -> Dict[str, Any]:
-    """``hyperparams`` with each old key (:data:`RENAMED_HYPERPARAMETERS`) renamed, one warning per old key.
-
-    :raises ValueError: an old key and its new name both given.
-    """
-    renamed = dict(hyperparams)
-    for old, new in RENAMED_HYPERPARAMETERS.items():
-        if old in renamed:
-            if new in renamed:
-                raise ValueError(f"{where}: {old!r} is the old name of {new!r}; give {new!r} only")
-            warnings.warn(f"{where}: {old!r} is renamed {new!r}; write {new!r}", FutureWarning, stacklevel=3)
-            renamed[new] = renamed.pop(old)
-    return renamed
-
 
 class VGCRLSAC(LeanSAC):
     """Variational GCRL (Choi et al., 2021) with SAC.
@@ -127,14 +112,21 @@ class VGCRLSAC(LeanSAC):
         samples batches of that many real pairs of its own (uniform over stored transitions).
     :param posterior_gradient_steps: steps of q per SAC gradient step (integer >= 0). With a shared
         batch the first rides on SAC's sample and any others sample their own ``batch_size`` pairs.
+    :param objective: ``"vgcrl"`` (q and its reward, the default) or ``"metra"`` (METRA's distance objective: phi
+        and lambda instead of q, ``model.representation``; ``model.posterior`` is None, nothing is relabelled, and
+        q's settings above are refused). METRA's skills want ``prior="sphere"`` (continuous) or ``"categorical"``.
+    :param metra: phi's settings, a :class:`~sb3_vgcrl.metra.MetraConfig` or a dict of its fields (METRA's
+        defaults); only with ``objective="metra"``.
     :param replay_buffer_class: a :class:`~sb3_vgcrl.PosteriorHerReplayBuffer` (sub)class (default).
     :param replay_buffer_kwargs: P-HER options: ``n_sampled_goal`` (4), ``goal_selection_strategy``
         (``"future"``), ``relabel`` (True), ``relabel_latent`` (``"sample"`` or ``"mode"``).
     :param kwargs: every other argument is SAC's.
     """
 
-    posterior: Posterior
+    posterior: Optional[Posterior]
     posterior_optimizer: Optional[th.optim.Optimizer]
+    representation: Optional[DistanceRepresentation]
+    representation_optimizer: Optional[th.optim.Optimizer]
     replay_buffer: Optional[PosteriorHerReplayBuffer]
 
     def __init__(
@@ -146,6 +138,8 @@ class VGCRLSAC(LeanSAC):
         posterior_learning_rate: Union[float, Schedule] = 3e-4,
         posterior_batch_size: Optional[int] = None,
         posterior_gradient_steps: int = 1,
+        objective: str = "vgcrl",
+        metra: Union[None, Dict[str, Any], MetraConfig] = None,
         replay_buffer_class: Optional[Type[PosteriorHerReplayBuffer]] = None,
         replay_buffer_kwargs: Optional[Dict[str, Any]] = None,
         _init_setup_model: bool = True,
@@ -164,6 +158,11 @@ class VGCRLSAC(LeanSAC):
             posterior_learning_rate = renamed.get("posterior_learning_rate", posterior_learning_rate)
             posterior_batch_size = renamed.get("posterior_batch_size", posterior_batch_size)
             posterior_gradient_steps = renamed.get("posterior_gradient_steps", posterior_gradient_steps)
+        self.objective = check_choice("objective", objective, OBJECTIVES)
+        replay_buffer_kwargs = _checked_objective(objective, metra, replay_buffer_kwargs, dict(
+            posterior=posterior, spectral_norm=spectral_norm, posterior_learning_rate=posterior_learning_rate,
+            posterior_batch_size=posterior_batch_size, posterior_gradient_steps=posterior_gradient_steps))
+        self.metra_config = MetraConfig.from_any(metra)
         self.posterior_config = PosteriorConfig.from_any(posterior)
         self.spectral_norm = check_spectral_norm(spectral_norm)
         if callable(posterior_learning_rate):
@@ -182,9 +181,10 @@ class VGCRLSAC(LeanSAC):
                 f"PosteriorHerReplayBuffer (sub)class, got {replay_buffer_class!r}"
             )
         env = _latent_env(env, kwargs.get("seed"), kwargs.get("verbose", 0))
-        self.posterior_n_updates = 0
+        self.posterior_n_updates = self.representation_n_updates = 0
         self.prior: Optional[Prior] = None
         self.posterior_trainer = PosteriorTrainer()
+        self.representation_trainer = RepresentationTrainer()
         # Env step after which training may start (a run continued without its buffer).
         self._train_after_step = 0
         self._buffer_has_episode = False
@@ -212,10 +212,21 @@ class VGCRLSAC(LeanSAC):
         assert self.prior is not None, "the prior comes from the env (or from the saved model)"
         goal_dim = int(obs_space["achieved_goal"].shape[0])  # type: ignore[index]
         # q's checks (dims, families) must fail before the buffer is allocated.
-        self.posterior_config.validate(self.prior, goal_dim)
+        if self.objective == "vgcrl":
+            self.posterior_config.validate(self.prior, goal_dim)
         if self.replay_buffer is None:
             self.replay_buffer = self._new_replay_buffer()
         super()._setup_model()
+        fused = self.device.type in ("cpu", "cuda")
+        if self.objective == "metra":
+            self.posterior = self.posterior_optimizer = None
+            self.representation = DistanceRepresentation(goal_dim, self.prior.dim, self.metra_config).to(self.device)
+            self.representation_optimizer = th.optim.Adam(self.representation.parameters(),
+                                                          lr=self.metra_config.learning_rate, fused=fused or None)
+            self.replay_buffer.attach(None, self.prior, self.representation)
+            self.attach(self.env)
+            return
+        self.representation = self.representation_optimizer = None
         # Built after SAC's setup, which seeds torch: q's weights follow ``seed`` and the
         # policy's are those plain SAC builds with the same seed.
         self.posterior = make_posterior(goal_dim, self.prior, self.posterior_config, self.spectral_norm).to(self.device)
@@ -223,7 +234,6 @@ class VGCRLSAC(LeanSAC):
         self.posterior.eval()
         parameters = list(self.posterior.parameters())
         # fused Adam: one kernel for all of q's tensors instead of a Python loop over them (hot path).
-        fused = self.device.type in ("cpu", "cuda")
         self.posterior_optimizer = th.optim.Adam(parameters, lr=self.current_posterior_learning_rate(), fused=fused or None) \
             if parameters else None
         self.replay_buffer.attach(self.posterior, self.prior)
@@ -252,8 +262,12 @@ class VGCRLSAC(LeanSAC):
         :param goal: goal features g* (what q reads: a maze's x-y, the velocity entries, ...), shape
             ``(goal_dim,)`` or a batch ``(n, goal_dim)``.
         :return: z*, float32, ``(G,)`` or ``(n, G)`` (one-hot for the categorical prior).
-        :raises ValueError: a goal whose last dimension is not ``goal_dim``, or not finite.
+        :raises ValueError: a goal whose last dimension is not ``goal_dim``, or not finite; METRA's objective, whose
+            skill toward a goal depends on where the agent is (``model.representation.latents_toward(g, g*)``).
         """
+        if self.posterior is None:
+            raise ValueError("latent_for: objective 'metra' has no q; its skill toward a goal g* from goal features g is "
+                             "model.representation.latents_toward(g, g*), recomputed as the agent moves")
         g = np.asarray(goal, dtype=np.float32)
         if g.ndim not in (1, 2) or g.shape[-1] != self.posterior.goal_dim or not np.isfinite(g).all():
             raise ValueError(f"goal: expected finite goal features of shape ({self.posterior.goal_dim},) or "
@@ -264,7 +278,7 @@ class VGCRLSAC(LeanSAC):
         return z_numpy[0] if g.ndim == 1 else z_numpy
 
     def attach(self, env: Optional[GymEnv]) -> None:
-        """Give ``env`` (a LatentGoalWrapper env or a VecEnv of them) this model's q for its
+        """Give ``env`` (a LatentGoalWrapper env or a VecEnv of them) this model's q (or phi) for its
         step rewards, e.g. before ``evaluate_policy(model, env)``; the model's own env and
         the eval envs of ``learn``'s EvalCallbacks get it without this call.
 
@@ -289,7 +303,10 @@ class VGCRLSAC(LeanSAC):
                 "reports, and LatentGoalWrapper(step_reward='episode') reports one per episode; give the "
                 "wrapper step_reward='step' (or norm_reward=False) so that the recomputed rewards are scaled right."
             )
-        env.env_method("attach_posterior", self.posterior)
+        if self.representation is not None:
+            env.env_method("attach_representation", self.representation)
+        else:
+            env.env_method("attach_posterior", self.posterior)
 
     def _new_replay_buffer(self) -> PosteriorHerReplayBuffer:
         # Our buffer needs no env, so (unlike SB3's HER) the model loads without one.
@@ -308,7 +325,10 @@ class VGCRLSAC(LeanSAC):
         """Replace the replay buffer by an empty one (a loaded buffer that does not belong to this model):
         a continued ``learn()`` then collects ``learning_starts`` transitions before training."""
         self.replay_buffer = self._new_replay_buffer()
-        self.replay_buffer.attach(self.posterior, self.prior)  # type: ignore[arg-type]
+        self._attach_buffer()
+
+    def _attach_buffer(self) -> None:
+        self.replay_buffer.attach(self.posterior, self.prior, self.representation)  # type: ignore[union-attr,arg-type]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """SB3's ``set_env`` (the new env must have the same spaces), then this model's q attached to it.
@@ -324,6 +344,11 @@ class VGCRLSAC(LeanSAC):
         """Whether q's first step per SAC gradient step trains on SAC's own sampled batch."""
         return self.posterior_batch_size is None and self.posterior_gradient_steps > 0
 
+    @property
+    def objective_trainer(self) -> Union[PosteriorTrainer, RepresentationTrainer]:
+        """The callback that trains what the reward reads: q's trainer, or phi's with METRA's objective."""
+        return self.representation_trainer if self.objective == "metra" else self.posterior_trainer
+
     def current_posterior_learning_rate(self) -> float:
         """q's learning rate now: ``posterior_learning_rate``, or its schedule at the current remaining progress."""
         rate = self.posterior_learning_rate
@@ -335,10 +360,10 @@ class VGCRLSAC(LeanSAC):
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """``gradient_steps`` steps of SB3's ``SAC.train`` (the lean step of :mod:`sb3_vgcrl.lean_sac`), each on a
-        P-HER batch scored with q, after q's step on that batch."""
+        P-HER batch scored with q, after q's step on that batch (phi's with METRA's objective)."""
         if not self._ready_to_train():
             return
-        q_trainer = self.posterior_trainer
+        q_trainer = self.objective_trainer
         if getattr(q_trainer, "model", None) is not self:
             q_trainer.init_callback(self)  # train() called outside learn()
         if callable(self.posterior_learning_rate):
@@ -373,16 +398,11 @@ class VGCRLSAC(LeanSAC):
         self._check_finite()
 
     def _check_finite(self) -> None:
-        """:raises NonFiniteError: the last q step's reward mean or loss, or SAC's losses, are NaN or infinite."""
-        ours: Dict[str, Any] = {}
-        if self.posterior_trainer.last_step is not None:
-            ours["train/posterior_loss"], ours["train/F_batch"] = self.posterior_trainer.last_step
-        fallback: Dict[str, Any] = {}
-        if self.posterior_trainer.last_reward_mean is not None:
-            fallback["train/F_batch"] = self.posterior_trainer.last_reward_mean
+        """:raises NonFiniteError: the last step's values of q (or phi), or SAC's losses, are NaN or infinite."""
+        ours: Dict[str, Any] = self.objective_trainer.latest_values()
         logged = self.logger.name_to_value
         for what, key, hint in _FINITE_CHECKS:
-            value = ours.get(key, logged.get(key, fallback.get(key)))
+            value = ours.get(key, logged.get(key))
             if value is not None and not math.isfinite(float(value)):
                 raise NonFiniteError(f"{what} ({key})", float(value), hint)
 
@@ -429,7 +449,7 @@ class VGCRLSAC(LeanSAC):
                                  f"{self.observation_space}; build it as the training env was built (same env id "
                                  f"and wrapper settings, e.g. sb3_vgcrl.make_env(env_id) for a preset's)")
             self.attach(eval_env)
-        callbacks = CallbackList([self.posterior_trainer])
+        callbacks = CallbackList([self.objective_trainer])
         callbacks.init_callback(self)
         callbacks.callbacks.append(user_callback)  # already initialised by SB3 above
         return callbacks
@@ -474,7 +494,7 @@ class VGCRLSAC(LeanSAC):
 
     def load_replay_buffer(self, path: Union[str, pathlib.Path, io.BufferedIOBase], truncate_last_traj: bool = True) -> None:
         super().load_replay_buffer(path, truncate_last_traj)
-        self.replay_buffer.attach(self.posterior, self.prior)  # type: ignore[union-attr,arg-type]
+        self._attach_buffer()
         self._buffer_has_episode = False
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Union[th.device, str] = "auto") -> None:
@@ -490,16 +510,42 @@ class VGCRLSAC(LeanSAC):
 
     def _excluded_save_params(self) -> List[str]:
         return super()._excluded_save_params() + [
-            "posterior", "posterior_optimizer", "posterior_trainer", "_train_after_step",
+            "posterior", "posterior_optimizer", "posterior_trainer", "representation", "representation_optimizer",
+            "representation_trainer", "_train_after_step",
             "_buffer_has_episode", "_warned_no_episode",
         ]
 
     def _get_torch_save_params(self) -> Tuple[List[str], List[str]]:
         state_dicts, variables = super()._get_torch_save_params()
+        if self.representation is not None:
+            return state_dicts + ["representation", "representation_optimizer"], variables
         state_dicts = state_dicts + ["posterior"]
         if self.posterior_optimizer is not None:
             state_dicts.append("posterior_optimizer")
         return state_dicts, variables
+
+
+def _checked_objective(objective: str, metra: Any, replay_buffer_kwargs: Optional[Dict[str, Any]],
+                       posterior_settings: Dict[str, Any]) -> Optional[Dict[str, Any]]:
+    """The buffer's options for ``objective`` (METRA's: no relabelling by default).
+
+    :raises ValueError: ``metra`` without METRA's objective; with it, q's settings away from their defaults or
+        relabelling asked for (METRA trains on real transitions)."""
+    if objective != "metra":
+        if metra is not None:
+            raise ValueError(f"metra: phi's settings are for objective 'metra', got objective {objective!r}")
+        return replay_buffer_kwargs
+    defaults = inspect.signature(VGCRLSAC.__init__).parameters
+    given = [key for key, value in posterior_settings.items()
+             if value is not defaults[key].default and value != defaults[key].default]
+    if given:
+        raise ValueError(f"{', '.join(given)}: q's settings do not apply to objective 'metra' (it has no q); leave them "
+                         f"at their defaults (posterior: null, spectral_norm: 0.0), or set objective 'vgcrl'")
+    kwargs = dict(replay_buffer_kwargs or {})
+    if kwargs.get("relabel", False) or kwargs.get("n_sampled_goal", 0):
+        raise ValueError(f"replay_buffer_kwargs: objective 'metra' trains on real transitions and relabels none; "
+                         f"allowed: n_sampled_goal 0 or relabel false, got {replay_buffer_kwargs}")
+    return {**kwargs, "relabel": False, "n_sampled_goal": 0}
 
 
 def _latent_env(env: Union[GymEnv, str, None], seed: Optional[int], verbose: int) -> Union[GymEnv, None]:

@@ -8,6 +8,7 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_vgcrl.envs.layouts import RESET_INFO_FALLBACKS
+from sb3_vgcrl.metra import DistanceRepresentation
 from sb3_vgcrl.posterior import Posterior, intrinsic_reward
 from sb3_vgcrl.priors import Prior, make_prior
 
@@ -30,6 +31,10 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     ``desired_goal`` (z, shape ``(G,)``; one-hot ``(K,)`` for the categorical prior).
     The env's own reward is kept in ``info["env_reward"]`` and its running episode sum in
     ``info["env_return"]`` (give ``Monitor`` ``info_keywords=("env_return",)`` to log it).
+
+    With METRA's representation phi attached instead of q (:meth:`attach_representation`, the model's
+    ``objective="metra"``), the reward of a step ``g -> g'`` is ``(phi(g') - phi(g))^T z``; :meth:`compute_reward`,
+    which sees g' only, then raises.
 
     Until a posterior is attached (:class:`~sb3_vgcrl.VGCRLSAC` does it for its own env and the eval
     env of every EvalCallback; ``model.attach(env)`` for any other), a reward that is due (every step with
@@ -149,6 +154,10 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.step_reward = step_reward
         self._episode_goals: List[np.ndarray] = []
         self.posterior: Optional[Posterior] = None
+        self.representation: Optional[DistanceRepresentation] = None
+        #: g of the latest observation (a METRA step's reward reads the g before it)
+        self._goal = np.zeros(self.goal_dim, dtype=np.float32)
+        self._episode_start_goal = self._goal
         self.latent = np.zeros(self.prior.dim, dtype=np.float32)
         self._env_return = 0.0
 
@@ -159,6 +168,25 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def attach_posterior(self, posterior: Optional[Posterior]) -> None:
         """Use ``posterior`` for rewards from now on (``None`` detaches)."""
         self.posterior = posterior
+        if posterior is not None:
+            self.representation = None
+
+    def attach_representation(self, representation: Optional[DistanceRepresentation]) -> None:
+        """Use METRA's ``representation`` phi for rewards from now on, instead of q (``None`` detaches)."""
+        self.representation = representation
+        if representation is not None:
+            self.posterior = None
+
+    def transition_rewards(self, goals: np.ndarray, next_goals: np.ndarray) -> np.ndarray:
+        """The rewards of steps ``g -> g'`` ``(T, dim_g)`` on the episode's z, float32 ``(T,)``: q's
+        ``log q(z | g') - log p(z)``, or phi's ``(phi(g') - phi(g))^T z``."""
+        latents = np.repeat(self.latent[None], len(next_goals), axis=0)
+        if self.representation is None:
+            return np.asarray(self.compute_reward(next_goals, latents, None), dtype=np.float32).reshape(-1)
+        device = self.representation.device
+        g, g_next, z = (th.as_tensor(np.asarray(x, dtype=np.float32), device=device) for x in (goals, next_goals, latents))
+        reward = self.representation.reward(g, g_next, z, self.prior.discrete)
+        return reward.cpu().numpy().astype(np.float32)
 
     def goal_features(self, obs: Any, info: Dict[str, Any], at_reset: bool = False) -> np.ndarray:
         """g = phi(s), shape ``(dim_g,)``, float32.
@@ -212,7 +240,8 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.latent = self.prior.sample_numpy(self.np_random)
         self._env_return = 0.0
         self._episode_goals = []
-        return self._observation(obs, self.goal_features(obs, info, at_reset=True)), info
+        self._goal = self._episode_start_goal = self.goal_features(obs, info, at_reset=True)
+        return self._observation(obs, self._goal), info
 
     def step(self, action: Any) -> Tuple[Dict[str, np.ndarray], SupportsFloat, bool, bool, Dict[str, Any]]:
         obs, env_reward, terminated, truncated, info = self.env.step(action)
@@ -220,10 +249,11 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._env_return += float(env_reward)
         info["env_return"] = self._env_return
         g = self.goal_features(obs, info)
+        previous_goal, self._goal = self._goal, g
         reward = 0.0
         if self.step_reward == "off":
             pass
-        elif self.posterior is None:
+        elif self.posterior is None and self.representation is None:
             if self.step_reward == "step" or terminated or truncated:  # the reward is due: never a silent 0
                 raise RuntimeError(
                     "LatentGoalWrapper: no q is attached to this env, so it has no intrinsic reward to report. "
@@ -231,12 +261,12 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     "learn(); call model.attach(env) before evaluate_policy(model, env) (or step_reward='off')."
                 )
         elif self.step_reward == "step":
-            reward = float(self.compute_reward(g, self.latent, info))
+            reward = float(self.transition_rewards(previous_goal[None], g[None])[0])
         else:
             self._episode_goals.append(g)
             if terminated or truncated:
                 goals = np.stack(self._episode_goals)
-                rewards = self.compute_reward(goals, np.repeat(self.latent[None], len(goals), axis=0), info)
+                rewards = self.transition_rewards(np.concatenate((self._episode_start_goal[None], goals[:-1])), goals)
                 info["intrinsic_rewards"] = rewards
                 reward = float(rewards.sum(dtype=np.float64))
                 self._episode_goals = []
@@ -258,6 +288,10 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             with every row of the other (NumPy broadcasting over the batch).
         :return: float32, shape ``()`` when both are single, else ``(batch,)``.
         """
+        if self.representation is not None:
+            raise RuntimeError("compute_reward: METRA's reward (phi(g') - phi(g))^T z needs the g before each step, "
+                               "which GoalEnv's compute_reward(achieved_goal, desired_goal, info) does not get; "
+                               "use transition_rewards(goals, next_goals)")
         if self.posterior is None:
             raise RuntimeError("compute_reward: no posterior attached; VGCRLSAC attaches one when it is built")
         g, z = np.asarray(achieved_goal, dtype=np.float32), np.asarray(desired_goal, dtype=np.float32)

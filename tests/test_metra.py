@@ -108,3 +108,134 @@ def test_lambda_holds_phis_steps_to_one_on_a_real_envs_transitions():
     _, free_steps, _ = trained(1e-6, dual=False)
     assert float(free_steps.mean()) > 2.0, "without lambda nothing holds phi's steps"
     assert set(losses) == {"phi_loss", "dual_loss", "penalty", "violation", "lambda"}
+
+
+# --- the objective in the algorithm: VGCRLSAC(objective="metra") -------------------------------------------------
+
+from sb3_vgcrl import LatentGoalWrapper, VGCRLSAC  # noqa: E402
+from tests.helpers import TINY_SAC, run  # noqa: E402
+
+PHI = dict(hidden_sizes=(32, 32))
+
+
+def _metra_model(step_reward="episode", prior="sphere", latent_dim=2, **kwargs):
+    env = LatentGoalWrapper(gym.make("WindyPointMass2D-v0"), prior=prior, latent_dim=latent_dim, step_reward=step_reward)
+    return VGCRLSAC("MultiInputPolicy", env, objective="metra", metra=kwargs.pop("metra", PHI), seed=0,
+                    **{**TINY_SAC, **kwargs})
+
+
+def test_the_buffers_batch_is_real_and_its_reward_is_phis_step_along_z():
+    model = _metra_model(prior="categorical", latent_dim=4)
+    model.learn(300)
+    assert model.posterior is None and model.replay_buffer.her_ratio == 0.0
+    batch = model.replay_buffer.sample(64)
+    phi = model.representation
+    with th.no_grad():
+        step = phi(batch.next_goals) - phi(batch.goals)
+    k = batch.latents.shape[1]
+    centred = (batch.latents - 1.0 / k) * k / (k - 1)  # METRA's discrete skill
+    th.testing.assert_close(batch.rewards.reshape(-1), (step * centred).sum(dim=1))
+    # nothing relabelled: every row's z is the one its next observation was stored with
+    th.testing.assert_close(batch.observations["desired_goal"], batch.latents)
+    th.testing.assert_close(batch.next_observations["desired_goal"], batch.latents)
+    # phi reads each row's own g and g' (raw: no VecNormalize here, so the observations' too)
+    th.testing.assert_close(batch.goals, batch.observations["achieved_goal"])
+    th.testing.assert_close(batch.next_goals, batch.next_observations["achieved_goal"])
+
+
+def test_the_wrappers_step_reward_is_phis_and_compute_reward_refuses():
+    model = _metra_model(step_reward="step")
+    wrapper = model.env.envs[0].get_wrapper_attr("transition_rewards").__self__
+    obs, _ = wrapper.reset(seed=3)
+    next_obs, reward, *_ = wrapper.step(wrapper.action_space.sample())
+    phi = model.representation
+    with th.no_grad():
+        expected = float(((phi(th.as_tensor(next_obs["achieved_goal"])) - phi(th.as_tensor(obs["achieved_goal"])))
+                          * th.as_tensor(obs["desired_goal"])).sum())
+    assert reward == pytest.approx(expected, rel=1e-5, abs=1e-7)
+    with pytest.raises(RuntimeError, match="needs the g before each step"):
+        wrapper.compute_reward(next_obs["achieved_goal"], next_obs["desired_goal"], {})
+    # the per-episode report sums the same per-step rewards
+    episodic = _metra_model(step_reward="episode").env.envs[0].get_wrapper_attr("transition_rewards").__self__
+    episodic.attach_representation(phi)
+    obs, _ = episodic.reset(seed=3)
+    goals, total, done = [obs["achieved_goal"]], 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, info = episodic.step(episodic.action_space.sample())
+        goals.append(obs["achieved_goal"])
+        total, done = total + reward, terminated or truncated
+    g = th.as_tensor(np.array(goals))
+    with th.no_grad():
+        per_step = ((phi(g[1:]) - phi(g[:-1])) * th.as_tensor(obs["desired_goal"])).sum(dim=1).numpy()
+    np.testing.assert_allclose(info["intrinsic_rewards"], per_step, rtol=1e-5, atol=1e-6)
+    assert total == pytest.approx(float(per_step.sum()), rel=1e-4, abs=1e-5)
+
+
+def test_after_training_the_constraint_holds_on_the_stored_transitions():
+    # a fast phi (lr 1e-3) that stretches to its bound within the run: the constraint binds and holds
+    model = _metra_model(metra=dict(hidden_sizes=(64, 64), learning_rate=1e-3), learning_starts=200, buffer_size=4000)
+    model.learn(4000)
+    buffer = model.replay_buffer
+    g, g_next, _ = buffer.sample_transitions(4000)
+    with th.no_grad():
+        steps = step_size(model.representation(g), model.representation(g_next), "mean")
+    assert float(steps.mean()) <= 1.05, "the mean constraint holds on average, within 5 %"
+    assert float(steps.quantile(0.99)) > 0.5, "and binds: phi's longest steps approach 1"
+    assert model.representation_n_updates > 3000
+    model.representation_trainer.record_logs()
+    logged = model.logger.name_to_value
+    assert {"train/phi_loss", "train/lambda", "train/constraint_violation", "train/intrinsic_reward"} <= set(logged)
+    assert logged["train/lambda"] == pytest.approx(model.representation.log_lambda.exp().item(), rel=1e-2)  # before its last step
+
+
+def test_save_and_load_keep_phi_lambda_and_the_objective(tmp_path):
+    model = _metra_model()
+    model.learn(400)
+    model.save(tmp_path / "metra")
+    loaded = VGCRLSAC.load(tmp_path / "metra.zip", env=model.env)
+    assert loaded.objective == "metra" and loaded.metra_config == model.metra_config and loaded.posterior is None
+    for (name, a), b in zip(model.representation.state_dict().items(), loaded.representation.state_dict().values()):
+        assert th.equal(a, b), name
+    assert loaded.representation.log_lambda.item() == model.representation.log_lambda.item()
+    assert loaded.representation_optimizer.state_dict()["state"].keys() == \
+        model.representation_optimizer.state_dict()["state"].keys()
+    obs = model.env.reset()
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    assert loaded.replay_buffer.representation is loaded.representation
+    loaded.learn(200, reset_num_timesteps=False)  # and it trains on
+    assert loaded.representation_n_updates > model.representation_n_updates
+
+
+def test_metras_bad_settings_are_refused_before_anything_is_built():
+    env = LatentGoalWrapper(gym.make("WindyPointMass2D-v0"), prior="sphere", latent_dim=2)
+    cases = [(dict(objective="lsd"), "objective"), (dict(metra=PHI), "metra: phi's settings are for objective 'metra'"),
+             (dict(objective="metra", spectral_norm=2.0), "spectral_norm: q's settings do not apply"),
+             (dict(objective="metra", posterior="gmm"), "posterior: q's settings"),
+             (dict(objective="metra", replay_buffer_kwargs=dict(n_sampled_goal=4)), "relabels none"),
+             (dict(objective="metra", metra=dict(slack=-1)), "metra.slack"),
+             (dict(objective="metra", metra=dict(width=3)), r"unknown key\(s\) \['width'\]")]
+    for kwargs, message in cases:
+        with pytest.raises(ValueError, match=message):
+            VGCRLSAC("MultiInputPolicy", env, **kwargs)
+    model = _metra_model()
+    with pytest.raises(ValueError, match="objective 'metra' has no q"):
+        model.latent_for(np.zeros(2))
+    goals = th.tensor([[1.0, 0.0, 0.0, 0.0], [0.0, 2.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    z = model.representation.latents_toward(th.zeros(3, 4), goals)
+    th.testing.assert_close(z[:2].norm(dim=1), th.ones(2))
+    assert th.equal(z[2], th.zeros(2))
+
+
+def test_train_switches_a_vgcrl_preset_to_metra_and_says_what_it_leaves_out(tmp_path):
+    result = run("sb3_vgcrl.train", "--env", "WindyPointMass2D-v0", "-n", "600", "-f", str(tmp_path), "--eval-freq", "300",
+                 "--eval-episodes", "2", "-params", "learning_starts:150", "batch_size:32",
+                 "policy_kwargs:dict(net_arch=[32, 32])", "objective:metra", "prior:sphere", "metra:dict(hidden_sizes=[16])")
+    assert "objective metra: leaving out" in result.stderr and "posterior" in result.stderr
+    run_folder = tmp_path / "vgcrl_sac" / "WindyPointMass2D-v0_1"
+    model = VGCRLSAC.load(run_folder / "WindyPointMass2D-v0.zip")
+    assert model.objective == "metra" and model.representation.config.hidden_sizes == (16,)
+    with np.load(run_folder / "evaluations.npz") as data:
+        assert list(data["timesteps"]) == [300, 600] and np.isfinite(data["F"]).all()
+    refused = run("sb3_vgcrl.train", "--env", "WindyPointMass2D-v0", "-n", "600", "-f", str(tmp_path), "-params",
+                  "objective:metra", "spectral_norm:2.0", check=False)
+    assert refused.returncode != 0 and "spectral_norm: q's settings do not apply" in refused.stderr

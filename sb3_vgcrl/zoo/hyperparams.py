@@ -27,9 +27,11 @@ from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.checks import UserError, check_int, check_number, load_class
+from sb3_vgcrl.metra import MetraConfig
 from sb3_vgcrl.posterior import PosteriorConfig
 from sb3_vgcrl.priors import make_prior
-from sb3_vgcrl.vgcrl_sac import VGCRLSAC, check_sac_options, renamed_hyperparameters
+from sb3_vgcrl.renames import renamed_hyperparameters
+from sb3_vgcrl.vgcrl_sac import POSTERIOR_SETTINGS, VGCRLSAC, check_sac_options
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 DEFAULT_FILE = "vgcrl_sac.yml"
@@ -495,7 +497,8 @@ def resolve(env_id: str, conf_file: Optional[str] = None, overrides: Optional[Di
     if uses_default_entry(env_id, data):
         print(f"{env_flag} {env_id}: no entry in {source}; using its 'default' entry (g = the whole observation, "
               f"or a GoalEnv's achieved_goal)", file=sys.stderr)
-    hyperparams.update(check(dict(overrides or {}), where=overrides_flag))
+    given = check(dict(overrides or {}), where=overrides_flag)
+    hyperparams = {**without_vgcrl_keys(hyperparams, given, f"{source} [{env_id}]"), **given}
     hyperparams["env_kwargs"] = {**hyperparams.get("env_kwargs", {}), **(env_kwargs or {})}
     if n_timesteps is not None:
         hyperparams["n_timesteps"] = n_timesteps
@@ -507,10 +510,27 @@ def resolve(env_id: str, conf_file: Optional[str] = None, overrides: Optional[Di
     return config
 
 
+#: an entry's keys for VGCRL's q and P-HER, which METRA's objective has no use for (VGCRLSAC refuses them with it)
+VGCRL_ONLY_KEYS = (*POSTERIOR_SETTINGS, "n_sampled_goal", "relabel", "relabel_latent")
+
+
+def without_vgcrl_keys(entry: Dict[str, Any], overrides: Dict[str, Any], where: str) -> Dict[str, Any]:
+    """``entry`` without its q and P-HER keys (:data:`VGCRL_ONLY_KEYS`) when ``overrides`` switch it to METRA's
+    objective (``objective: metra`` over a preset written for VGCRL), with a note on stderr naming them; the
+    same keys given in ``overrides`` stay, and the model refuses them."""
+    if overrides.get("objective", entry.get("objective", "vgcrl")) != "metra" or entry.get("objective") == "metra":
+        return entry
+    dropped = [key for key in VGCRL_ONLY_KEYS if key in entry and key not in overrides]
+    if dropped:
+        print(f"objective metra: leaving out {where}'s {', '.join(dropped)} (q's and P-HER's settings: METRA has no q "
+              f"and relabels nothing)", file=sys.stderr)
+    return {key: value for key, value in entry.items() if key not in dropped}
+
+
 #: what a loaded model cannot change (``-i`` with ``-params``): its networks, its entropy coefficient's form, its
 #: env's spaces and its buffer; the wrapper's and the buffer's keys are refused too (see :func:`changeable_on_load`)
-FIXED_ON_LOAD = ("policy", "policy_kwargs", "posterior", "spectral_norm", "ent_coef", "use_sde", "buffer_size",
-                 "n_envs", "normalize", "env_wrapper")
+FIXED_ON_LOAD = ("policy", "policy_kwargs", "objective", "metra", "posterior", "spectral_norm", "ent_coef", "use_sde",
+                 "buffer_size", "n_envs", "normalize", "env_wrapper")
 
 
 def changeable_on_load(overrides: Dict[str, Any], flag: str = "-params") -> Dict[str, Any]:
@@ -568,7 +588,10 @@ def check_values(config: RunConfig) -> None:
     scales, dims) is checked by the wrapper and the model as they are built, before training."""
     try:
         prior = make_prior(config.wrapper.get("prior", "uniform"), config.wrapper.get("latent_dim", 2))
-        PosteriorConfig.from_any(config.model.get("posterior")).check_choices(prior)
+        if config.model.get("objective", "vgcrl") == "metra":
+            MetraConfig.from_any(config.model.get("metra"))
+        else:
+            PosteriorConfig.from_any(config.model.get("posterior")).check_choices(prior)
         check_ranges(config.hyperparams())
     except (ValueError, TypeError) as error:
         raise UserError(str(error)) from None
