@@ -5,7 +5,10 @@ for ``--steps`` env steps with ``python -m sb3_vgcrl.train`` (resumable: run the
 then count the distinct maze cells (and quarter-cell x-y bins, ``coverage_fine``) that ``--episodes``
 episodes visit, and their mean distance from start to end (``distance``, maze units), for the trained
 policy with z ~ p(z) (deterministic actions) and for uniformly random actions, and draw the skills over
-the maze. A finished run is not trained again: rerunning the command evaluates it again.
+the maze. Zero-shot goal reaching: one episode toward the centre of every free cell (VGCRL's z* = mode q(z | g*);
+METRA's skill toward g*, recomputed at every step), its final distance to the goal (``goal_distance``) and the
+share that end within half a cell (``goal_success``), beside random actions' episodes from the same starts.
+A finished run is not trained again: rerunning the command evaluates it again.
 
     python benchmarks/maze_coverage.py --mazes PointMaze_UMaze-v3 PointMaze_Medium-v3 --steps 100000 \\
         --out benchmarks/results/maze_coverage
@@ -32,7 +35,7 @@ from _meta import run_metadata  # noqa: E402
 
 from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import coverage, fine_coverage, rollout, travel  # noqa: E402
+from sb3_vgcrl.metrics import coverage, fine_coverage, reach_goals, rollout, travel  # noqa: E402
 from sb3_vgcrl.zoo.runs import load_run  # noqa: E402
 
 
@@ -103,6 +106,18 @@ def main() -> int:
                   "coverage_vgcrl": coverage(vgcrl), "coverage_random": coverage(random),
                   "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": fine_coverage(random),
                   "distance_vgcrl": round(travel(vgcrl) or 0.0, 3), "distance_random": round(travel(random) or 0.0, 3)}
+        maze_layout = layouts.maze_of(env)
+        goals = layouts.free_cell_centres(maze_layout)
+        reached = reach_goals(trained.model, trained.make_env, goals, seed=args.seed, policy=trained.policy())
+        wandering = rollout(RandomPolicy(env.action_space, args.seed), trained.make_env, latents[:1].repeat(len(goals), 0),
+                            seed=args.seed, batch_envs=len(goals))
+        random_final = np.linalg.norm(np.stack([g[-1][:2] for g in wandering.goals]) - goals, axis=1)
+        half_cell = 0.5 * float(maze_layout.maze_size_scaling)
+        result.update({"goals": len(goals), "goal_distance_vgcrl": round(float(reached.final_distance.mean()), 3),
+                       "goal_distance_random": round(float(random_final.mean()), 3),
+                       "goal_success_vgcrl": round(float((reached.final_distance < half_cell).mean()), 3),
+                       "goal_success_random": round(float((random_final < half_cell).mean()), 3),
+                       "objective": getattr(trained.model, "objective", "vgcrl")})
         print(json.dumps(result), flush=True)
         results.append(result)
         args.out.mkdir(parents=True, exist_ok=True)

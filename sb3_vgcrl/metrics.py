@@ -223,7 +223,8 @@ def velocity_goal_reaching(rollouts: Rollouts, target_observations: np.ndarray, 
 
 @dataclasses.dataclass
 class GoalReaching:
-    """Episodes run on z* = mode q(z | g*) for goals a user gives (goal features g*, ``(n, goal_dim)``).
+    """Episodes run on z* = mode q(z | g*) for goals a user gives (goal features g*, ``(n, goal_dim)``), or (METRA's
+    objective) on METRA's zero-shot skill toward g*, recomputed at every step (:class:`TowardGoals`).
 
     ``final_distance`` and ``last_distance``: the Euclidean distance ``|g_t - g*|`` in goal-feature units
     at the last step, and its mean over the last 10 % of steps (the steps LGR reads), ``(n,)``.
@@ -236,14 +237,45 @@ class GoalReaching:
     steps: np.ndarray
 
 
+class TowardGoals:
+    """METRA's zero-shot goal reaching as a policy (Park et al. 2024, section 5): at every step the skill is
+    ``z = (phi(g*) - phi(g)) / ||phi(g*) - phi(g)||`` from the goal features g the agent is at, and ``policy``
+    acts on it. Env ``i`` of the VecEnv heads for ``goals[i]`` ``(n_envs, goal_dim)``; ``predict`` as SB3's."""
+
+    def __init__(self, representation: Any, goals: np.ndarray, policy: Any):
+        self.representation, self.policy = representation, policy
+        self.goals = th.as_tensor(np.asarray(goals, dtype=np.float32), device=representation.device)
+        #: the skills of the first step, ``(n_envs, G)`` (None before it)
+        self.first_latents: Optional[np.ndarray] = None
+
+    def predict(self, obs: Dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> Tuple[np.ndarray, Any]:
+        g = th.as_tensor(np.asarray(obs["achieved_goal"], dtype=np.float32), device=self.representation.device)
+        z = self.representation.latents_toward(g, self.goals[: len(g)]).cpu().numpy()
+        if self.first_latents is None:
+            self.first_latents = z
+        return self.policy.predict({**obs, "desired_goal": z}, state, episode_start, deterministic)
+
+
 def reach_goals(model: Any, make_env: Callable[[], LatentGoalWrapper], goals: np.ndarray, seed: int = 0,
                 max_steps: Optional[int] = None, policy: Any = None,
                 last_fraction: float = LAST_FRACTION) -> GoalReaching:
     """One deterministic episode per goal on ``model.latent_for(goal)`` (``policy``: the model, or its
-    observation-normalised wrapper)."""
-    goals = np.asarray(goals, dtype=np.float32).reshape(-1, model.posterior.goal_dim)
-    latents = model.latent_for(goals)
-    result = rollout(model if policy is None else policy, make_env, latents, seed=seed, max_steps=max_steps)
+    observation-normalised wrapper); with METRA's objective on :class:`TowardGoals` (``latents``: the skill of
+    the first step)."""
+    policy = model if policy is None else policy
+    representation = getattr(model, "representation", None)
+    if representation is None:
+        goals = np.asarray(goals, dtype=np.float32).reshape(-1, model.posterior.goal_dim)
+        latents = model.latent_for(goals)
+        result = rollout(policy, make_env, latents, seed=seed, max_steps=max_steps)
+    else:
+        goals = np.asarray(goals, dtype=np.float32).reshape(-1, representation.goal_dim)
+        # one chunk: env i heads for goal i; the wrapper's own z (a placeholder) is never read
+        placeholder = np.stack([model.prior.sample_numpy(np.random.default_rng(seed))] * len(goals))
+        toward = TowardGoals(representation, goals, policy)
+        result = rollout(toward, make_env, placeholder, seed=seed, max_steps=max_steps, batch_envs=len(goals))
+        latents = toward.first_latents
     distances = [np.linalg.norm(g - goal, axis=-1) for g, goal in zip(result.goals, goals)]
     return GoalReaching(goals, latents, np.array([d[-1] for d in distances]),
                         np.array([last_steps(d, last_fraction).mean() for d in distances]),

@@ -9,9 +9,11 @@ import pytest
 import torch as th
 
 import sb3_vgcrl.envs  # noqa: F401  (registers WindyPointMass2D-v0)
+from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 from sb3_vgcrl.metra import DistanceRepresentation, MetraConfig, constraint_penalty, distance_reward, dual_loss, representation_loss, step_size
 from sb3_vgcrl.posterior import PosteriorConfig
 from sb3_vgcrl.priors import UnitSpherePrior, make_prior, spread_latents, sweep_latents
+from tests.helpers import TINY_SAC, run
 
 
 def _batch(n=64, dim=3, seed=0):
@@ -112,8 +114,6 @@ def test_lambda_holds_phis_steps_to_one_on_a_real_envs_transitions():
 
 # --- the objective in the algorithm: VGCRLSAC(objective="metra") -------------------------------------------------
 
-from sb3_vgcrl import LatentGoalWrapper, VGCRLSAC  # noqa: E402
-from tests.helpers import TINY_SAC, run  # noqa: E402
 
 PHI = dict(hidden_sizes=(32, 32))
 
@@ -239,3 +239,51 @@ def test_train_switches_a_vgcrl_preset_to_metra_and_says_what_it_leaves_out(tmp_
     refused = run("sb3_vgcrl.train", "--env", "WindyPointMass2D-v0", "-n", "600", "-f", str(tmp_path), "-params",
                   "objective:metra", "spectral_norm:2.0", check=False)
     assert refused.returncode != 0 and "spectral_norm: q's settings do not apply" in refused.stderr
+
+
+def test_zero_shot_goal_reaching_recomputes_metras_skill_toward_the_goal_at_every_step():
+    from sb3_vgcrl.metrics import reach_goals
+
+    model = _metra_model(step_reward="off")
+    model.learn(300)
+    goals = np.array([[1.0, 1.0, 0.0, 0.0], [-1.0, 0.5, 0.0, 0.0]], dtype=np.float32)
+    seen = []
+
+    class Recording:  # the policy TowardGoals acts through: what z did it get at each step?
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            seen.append((obs["achieved_goal"].copy(), obs["desired_goal"].copy()))
+            return model.predict(obs, state, episode_start, deterministic)
+
+    def make_env():
+        return LatentGoalWrapper(gym.make("WindyPointMass2D-v0", max_episode_steps=5), prior="sphere", latent_dim=2)
+
+    reached = reach_goals(model, make_env, goals, policy=Recording())
+    assert len(seen) == 5 and reached.steps.tolist() == [5, 5]
+    phi = model.representation
+    for g, z in seen:
+        expected = phi.latents_toward(th.as_tensor(g), th.as_tensor(goals)).numpy()
+        np.testing.assert_allclose(z, expected, rtol=1e-5, atol=1e-6)
+    # GoalReaching reports the skill of the first step, and a finite distance left to every goal
+    np.testing.assert_allclose(reached.latents, seen[0][1], rtol=1e-5, atol=1e-6)
+    assert reached.final_distance.shape == (2,) and np.isfinite(reached.final_distance).all()
+    assert not np.allclose(seen[0][1], seen[-1][1]), "the skill follows the agent as it moves"
+
+
+def test_metras_presets_ship_beside_vgcrls_and_a_bare_name_selects_them(tmp_path, monkeypatch):
+    from sb3_vgcrl.envs.layouts import free_cell_centres, maze_of
+    from sb3_vgcrl.zoo.conf_files import read_file
+    from sb3_vgcrl.zoo.hyperparams import resolve
+
+    monkeypatch.chdir(tmp_path)
+    assert set(read_file("metra")) == set(read_file("metra.yml")) == {"PointMaze_Medium-v3", "Ant-v4"}
+    maze = resolve("PointMaze_Medium-v3", "metra")
+    assert maze.model["objective"] == "metra" and maze.wrapper["prior"] == "sphere"
+    assert "posterior" not in maze.model and "spectral_norm" not in maze.model
+    ant = resolve("Ant-v4", "metra")
+    assert ant.wrapper["goal_info_keys"] == ["x_position", "y_position"] and ant.env_kwargs["max_episode_steps"] == 200
+    (tmp_path / "metra").write_text("PointMaze_Medium-v3: {n_timesteps: 10}\n")  # a file here wins over the shipped name
+    assert read_file("metra") == {"PointMaze_Medium-v3": {"n_timesteps": 10}}
+    with pytest.raises(Exception, match="cannot read metraa"):
+        read_file("metraa")
+    centres = free_cell_centres(maze_of(gym.make("PointMaze_Medium-v3")))
+    assert centres.shape == (26, 2) and len(np.unique(centres, axis=0)) == 26

@@ -17,7 +17,7 @@ from sb3_vgcrl.zoo.presets import make_env
 PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "sb3_vgcrl"
 OLD_ZIP = pathlib.Path(__file__).parent / "data/logs_2cad57b/vgcrl_sac/WindyPointMass2D-v0_1/WindyPointMass2D-v0.zip"
 #: where the old names are written on purpose: the map of old to new, and the module kept for old pickles
-COMPATIBILITY = {"vgcrl_sac.py", "discriminator.py", "__init__.py", "buffer.py"}
+COMPATIBILITY = {"renames.py", "vgcrl_sac.py", "discriminator.py", "__init__.py", "buffer.py"}
 
 
 def test_the_package_calls_q_posterior_outside_its_compatibility_code():

@@ -17,7 +17,8 @@ from sb3_vgcrl import VGCRLSAC, LatentGoalWrapper
 from sb3_vgcrl.checks import UserError
 from sb3_vgcrl.zoo import evaluate
 from sb3_vgcrl.zoo.cli import COMMAND_MODULES, COMMANDS
-from sb3_vgcrl.zoo.hyperparams import _NOT_KEYS, KEYS, RunConfig, check_ranges, entry_for, init_parameters, read_file
+from sb3_vgcrl.zoo.conf_files import entry_for, read_file
+from sb3_vgcrl.zoo.hyperparams import _NOT_KEYS, KEYS, RunConfig, check_ranges, init_parameters
 from sb3_vgcrl.zoo.runs import load_run
 
 PACKAGE = pathlib.Path(sb3_vgcrl.__file__).parent
@@ -135,8 +136,9 @@ def test_a_command_starts_without_the_slow_imports():
 
 
 def test_one_copy_of_the_hyperparameter_file():
-    zoo = ROOT / "zoo_hyperparams" / "vgcrl_sac.yml"
-    assert zoo.is_symlink() and zoo.resolve() == (PACKAGE / "data" / "vgcrl_sac.yml").resolve()
+    for name in ("vgcrl_sac.yml", "metra.yml"):
+        zoo = ROOT / "zoo_hyperparams" / name
+        assert zoo.is_symlink() and zoo.resolve() == (PACKAGE / "data" / name).resolve()
 
 
 @pytest.mark.slow

@@ -75,6 +75,13 @@ def maze_walls(maze: Any) -> List[Tuple[float, float, float]]:
     return walls
 
 
+def free_cell_centres(maze: Any) -> np.ndarray:
+    """The x-y centres of a maze's free cells (every cell but walls), row by row, ``(n_free, 2)``: the goals of
+    zero-shot goal reaching in a maze."""
+    return np.array([maze.cell_rowcol_to_xy(np.array([row, col])) for row, cells in enumerate(maze.maze_map)
+                     for col, cell in enumerate(cells) if cell != 1], dtype=np.float32).reshape(-1, 2)
+
+
 def position_keys(env_id: str) -> Tuple[str, ...]:
     """The ``info`` keys of the torso position, empty for an env without a layout."""
     layout = VELOCITY_LAYOUTS.get(env_id)

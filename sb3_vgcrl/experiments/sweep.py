@@ -37,7 +37,7 @@ from sb3_vgcrl.metrics import intrinsic_objective_of
 from sb3_vgcrl.target_states import REFERENCE_KEYS
 from sb3_vgcrl.zoo import train
 from sb3_vgcrl.zoo.cli import exit_on_user_error
-from sb3_vgcrl.zoo.hyperparams import close_matches
+from sb3_vgcrl.zoo.conf_files import close_matches
 from sb3_vgcrl.zoo.runs import ALGO, model_data
 
 # Decision: the grid's state lives in the trials' run folders, not in Tune's experiment state, so that

@@ -40,7 +40,8 @@ from sb3_vgcrl.experiments.sweep import (
 )
 from sb3_vgcrl.zoo import train
 from sb3_vgcrl.zoo.cli import exit_on_user_error
-from sb3_vgcrl.zoo.hyperparams import close_matches, entry_for, parse_dict_literal, read_file
+from sb3_vgcrl.zoo.conf_files import close_matches, entry_for, read_file
+from sb3_vgcrl.zoo.hyperparams import parse_dict_literal
 
 # Decision: unlike sweep, whose state is its run folders, a search's state is Tune's experiment (the
 # Optuna sampler and ASHA's rungs live there): the same command restores it with Tuner.restore,

@@ -72,7 +72,7 @@ def read_goals(path: str, goal_dim: int) -> np.ndarray:
 
 def evaluate_goals(args: argparse.Namespace, trained: Any) -> int:
     model = trained.model
-    goals = read_goals(args.goals, model.posterior.goal_dim)
+    goals = read_goals(args.goals, (model.posterior or model.representation).goal_dim)
     reached = reach_goals(model, trained.make_env, goals, seed=args.seed, max_steps=args.episode_steps,
                           policy=trained.policy())
     print(f"{'goal g*':<24} {'z*':<24} {'|g - g*| end':>13} {'last 10 %':>10} {'steps':>6}")

@@ -10,9 +10,7 @@ import ast
 import collections.abc
 import copy
 import dataclasses
-import difflib
 import importlib
-import importlib.resources
 import inspect
 import pathlib
 import sys
@@ -33,8 +31,7 @@ from sb3_vgcrl.priors import make_prior
 from sb3_vgcrl.renames import renamed_hyperparameters
 from sb3_vgcrl.vgcrl_sac import POSTERIOR_SETTINGS, VGCRLSAC, check_sac_options
 from sb3_vgcrl.wrapper import LatentGoalWrapper
-
-DEFAULT_FILE = "vgcrl_sac.yml"
+from sb3_vgcrl.zoo.conf_files import DEFAULT_FILE, close_matches, entry_for, read_file, shipped_conf_name, uses_default_entry
 
 _number = (int, float)
 _none = type(None)
@@ -204,46 +201,6 @@ def parse_key_values(pairs: Optional[list], flag: str) -> Dict[str, Any]:
         except yaml.YAMLError as error:
             raise HyperparamError(f"{flag}: cannot parse the value of {key!r}: {value!r} ({error.__class__.__name__})") from None
     return result
-
-
-def read_file(path: Optional[Union[str, pathlib.Path]] = None) -> Dict[str, Dict[str, Any]]:
-    """The hyperparameter file: ``path``, or the one shipped in the package."""
-    try:
-        if path is None:
-            text = importlib.resources.files("sb3_vgcrl.data").joinpath(DEFAULT_FILE).read_text()
-            name = f"sb3_vgcrl/data/{DEFAULT_FILE}"
-        else:
-            text, name = pathlib.Path(path).read_text(), str(path)
-        data = yaml.safe_load(text)
-    except OSError as error:
-        raise HyperparamError(f"-conf: cannot read {path}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise HyperparamError(f"-conf: {path} is not valid YAML: {error}") from None
-    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-        raise HyperparamError(f"-conf: {name} must map env ids to mappings of hyperparameters")
-    return data
-
-
-def close_matches(word: str, choices) -> str:
-    matches = difflib.get_close_matches(word, list(choices), n=3, cutoff=0.6)
-    return f" (did you mean {', '.join(matches)}?)" if matches else ""
-
-
-#: the entry for env ids the file has no entry of (rl-zoo's habit of a catch-all)
-DEFAULT_ENTRY = "default"
-
-
-def entry_for(env_id: str, data: Dict[str, Dict[str, Any]], source: str) -> Dict[str, Any]:
-    """The env's entry, else the file's ``default`` entry (see :func:`uses_default_entry`)."""
-    if env_id in data:
-        return dict(data[env_id])
-    if DEFAULT_ENTRY in data:
-        return dict(data[DEFAULT_ENTRY])
-    raise HyperparamError(f"--env: no entry for {env_id!r} in {source}{close_matches(env_id, data)}")
-
-
-def uses_default_entry(env_id: str, data: Dict[str, Dict[str, Any]]) -> bool:
-    return env_id not in data and DEFAULT_ENTRY in data
 
 
 def _as_number(key: str, value: Any, types: Tuple[type, ...]) -> Any:
@@ -491,7 +448,8 @@ def resolve(env_id: str, conf_file: Optional[str] = None, overrides: Optional[Di
     import_gym_packages(gym_packages)
     if env_id not in gym.registry:
         raise UserError(f"{env_flag}: unknown environment id {env_id!r}{close_matches(env_id, gym.registry)}")
-    source = conf_file or "the package's vgcrl_sac.yml"
+    shipped = DEFAULT_FILE if conf_file is None else shipped_conf_name(conf_file)
+    source = f"the package's {shipped}" if shipped else str(conf_file)
     data = read_file(conf_file)
     hyperparams = check(entry_for(env_id, data, source), where=f"{source} [{env_id}]")
     if uses_default_entry(env_id, data):
