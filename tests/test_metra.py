@@ -287,3 +287,22 @@ def test_metras_presets_ship_beside_vgcrls_and_a_bare_name_selects_them(tmp_path
         read_file("metraa")
     centres = free_cell_centres(maze_of(gym.make("PointMaze_Medium-v3")))
     assert centres.shape == (26, 2) and len(np.unique(centres, axis=0)) == 26
+
+
+def test_a_metra_run_resumes_from_its_checkpoint_and_counts_as_a_vgcrl_sac_run(tmp_path):
+    from sb3_vgcrl.experiments.sweep import finished_steps
+    from sb3_vgcrl.zoo.runs import model_data, newest_checkpoint
+
+    run("sb3_vgcrl.train", "--env", "WindyPointMass2D-v0", "-n", "900", "-f", str(tmp_path), "--save-freq", "300",
+        "--eval-freq", "-1", "-params", "learning_starts:150", "batch_size:32", "policy_kwargs:dict(net_arch=[32, 32])",
+        "objective:metra", "prior:sphere", "metra:dict(hidden_sizes=[16])")
+    folder = tmp_path / "vgcrl_sac" / "WindyPointMass2D-v0_1"
+    assert model_data(folder / "WindyPointMass2D-v0.zip")["objective"] == "metra"
+    assert finished_steps(folder, "WindyPointMass2D-v0") == 900, "a sweep sees the trial finished"
+    for path in [folder / "WindyPointMass2D-v0.zip", *folder.glob("rl_model_[69]00_steps.zip")]:
+        path.unlink()  # as if it had stopped after the checkpoint of step 300
+    assert newest_checkpoint(folder, "WindyPointMass2D-v0").name == "rl_model_300_steps.zip"
+    result = run("sb3_vgcrl.train", "--resume", str(folder), "--verbose", "1")
+    assert "Resuming VGCRL-SAC on WindyPointMass2D-v0 at step 300" in result.stdout
+    resumed = VGCRLSAC.load(folder / "WindyPointMass2D-v0.zip")
+    assert resumed.num_timesteps == 900 and resumed.objective == "metra" and resumed.representation_n_updates > 0

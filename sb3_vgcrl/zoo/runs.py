@@ -230,16 +230,17 @@ def model_data(model_path: pathlib.Path) -> Dict[str, Any]:
     """The ``data`` entry of a VGCRL-SAC zip (SB3's JSON of the model's attributes).
 
     :raises UserError: one line naming the file: not a complete zip (damaged, cut short), or an SB3
-        model without q (a plain SAC, say).
+        model without q or phi (a plain SAC, say).
     """
     try:
         with zipfile.ZipFile(model_path) as archive:
             names = set(archive.namelist())
             if archive.testzip() is not None or "data" not in names:
                 raise zipfile.BadZipFile("a damaged entry")
-            if not names & {"posterior.pth", "discriminator.pth"}:  # q's state dict (its name before the rename)
-                raise UserError(f"{model_path} is not a VGCRL-SAC model: a Stable-Baselines3 model without q "
-                                f"(no posterior.pth)")
+            # q's state dict (its name before the rename), or METRA's phi
+            if not names & {"posterior.pth", "discriminator.pth", "representation.pth"}:
+                raise UserError(f"{model_path} is not a VGCRL-SAC model: a Stable-Baselines3 model without q or phi "
+                                f"(no posterior.pth or representation.pth)")
             return json.loads(archive.read("data"))
     except (zipfile.BadZipFile, OSError, ValueError) as error:
         if isinstance(error, UserError):
