@@ -92,13 +92,17 @@ def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
     result = run("sb3_vgcrl.evaluate", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--n-episodes", "3",
                  "--episode-steps", "50")
     header, row = (line.split() for line in result.stdout.strip().splitlines()[-2:])
-    assert header[header.index("coverage") + 1:header.index("coverage") + 3] == ["coverage_fine", "distance"]
-    cells, fine, distance = row[-3:]
+    assert header[header.index("coverage") + 1:header.index("coverage") + 7] == [
+        "coverage_fine", "goal", "distance", "/", "success", "distance"]
+    cells, fine, goal_distance, _, goal_success, distance = row[-6:]
+    # zero-shot goal reaching toward the 7 free cells' centres (maze units; share within half a cell)
+    assert 0.0 <= float(goal_distance) < 5.0 and float(goal_success) * 7 == pytest.approx(round(float(goal_success) * 7))
     assert row[0] == "PointMaze_UMaze-v3" and 1 <= int(cells) <= 7, "coverage in maze cells (7 free cells)"
     assert int(cells) <= int(fine) <= 16 * 7, "coverage_fine in quarter-cell bins"
     assert 0.0 <= float(distance) <= 5.0, "distance in maze units (the U-maze is 3 x 3 cells of 1)"
     evaluations = np.load(tmp_path / "vgcrl_sac" / "PointMaze_UMaze-v3_1" / "evaluations.npz")
     assert 1 <= evaluations["coverage"][-1] <= 7 and evaluations["coverage"][-1] <= evaluations["coverage_fine"][-1]
+    assert 0.0 <= evaluations["goal_distance"][-1] < 5.0 and 0.0 <= evaluations["goal_success"][-1] <= 1.0
     out = tmp_path / "skills.png"
     run("sb3_vgcrl.plot", "skills", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--sweep", "4",
         "--episode-steps", "30", "-o", str(out))

@@ -27,7 +27,7 @@ def test_every_published_model_loads():
     assert len(models) >= 30
     for path in models:
         model = VGCRLSAC.load(path, device="cpu")
-        assert model.num_timesteps > 0 and model.posterior.goal_dim > 0, path
+        assert model.num_timesteps > 0 and (model.posterior or model.representation).goal_dim > 0, path
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -37,8 +37,12 @@ def test_evaluate_gives_the_numbers_it_gave_before_the_restructuring(case, tmp_p
     assert evaluate.main(["-f", str(RESULTS / folder), "--env", env_id, *flags, "--device", "cpu", "--json", str(out)]) == 0
     metrics = json.loads(out.read_text())
     metrics.pop("settings")
-    # metrics added since (each run is one more number of the same episodes): distance (issue 47)
-    assert set(metrics) == set(expected) | {"distance"}
+    # metrics added since (each run is one more number of the same episodes, or of episodes of its own): distance, and
+    # in the maze zero-shot goal reaching (issue 47)
+    added = {"distance"} | ({"goal_distance", "goal_success"} if case == "maze" else set())
+    assert set(metrics) == set(expected) | added
     assert metrics["distance"] is None or metrics["distance"] >= 0.0
+    if case == "maze":
+        assert 0.0 <= metrics["goal_distance"] < 10.0 and 0.0 <= metrics["goal_success"] <= 1.0
     for key, value in expected.items():
         assert metrics[key] == (value if value is None or isinstance(value, int) else pytest.approx(value, rel=1e-6)), key

@@ -105,7 +105,8 @@ GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "eval_lgr_targets": int, "env_variants": dict, "env_hyperparams": dict, "cells": list,
 }
 CELL_KEYS = ("env", "latent_dim", "seed")
-METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", "distance", *REFERENCE_KEYS)
+METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", "distance", "goal_distance", "goal_success",
+           *REFERENCE_KEYS)
 
 
 def read_checked_yaml(path: pathlib.Path, what: str, keys: Dict[str, Union[type, Tuple[type, ...]]],

@@ -128,6 +128,9 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
 
     # in a maze, coverage counts maze cells and coverage_fine quarter-cell x-y bins
     fine_head, fine_value = ("   coverage_fine", f"   {show(metrics['coverage_fine']):>13}") if "coverage_fine" in metrics else ("", "")
+    if "goal_distance" in metrics:  # a maze: zero-shot goal reaching toward every free cell
+        fine_head += "   goal distance / success"
+        fine_value += f"   {show(metrics['goal_distance']):>13} / {show(metrics['goal_success']):>7}"
     print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage{fine_head}   distance   (F: +- {show(f_sem)} "
           f"s.e., {n_episodes} episodes, seed {eval_seed})")
     print(f"{args.env:<24} {show(metrics['F']):>8} / {show(metrics['LGR_v']):>8} / {show(metrics['LGR_z']):>8}   "

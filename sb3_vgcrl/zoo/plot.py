@@ -37,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     curves = sub.add_parser("curves", help="learning curves of F, LGR_z, LGR_v, coverage (and coverage_fine in mazes) from evaluations.npz")
     curves.add_argument("groups", nargs="+", help="[label=]run folder or glob, one group each")
-    curves.add_argument("--metrics", nargs="+", default=["F"], choices=["F", "LGR_z", "LGR_v", "coverage", "coverage_fine", "distance"])
+    curves.add_argument("--metrics", nargs="+", default=["F"], choices=["F", "LGR_z", "LGR_v", "coverage", "coverage_fine", "distance",
+                                                                               "goal_distance", "goal_success"])
     curves.add_argument("-o", "--out", required=True)
     curves.add_argument("--title", default="")
     curves.add_argument("--aggregate", choices=["mean", "iqm"], default="mean",
