@@ -306,3 +306,14 @@ def test_a_metra_run_resumes_from_its_checkpoint_and_counts_as_a_vgcrl_sac_run(t
     assert "Resuming VGCRL-SAC on WindyPointMass2D-v0 at step 300" in result.stdout
     resumed = VGCRLSAC.load(folder / "WindyPointMass2D-v0.zip")
     assert resumed.num_timesteps == 900 and resumed.objective == "metra" and resumed.representation_n_updates > 0
+
+
+def test_a_metra_run_on_an_env_with_target_states_evaluates_without_lgr(tmp_path):
+    # HalfCheetah's preset evaluates LGR on its target states; LGR reads q, which METRA's objective has not
+    run("sb3_vgcrl.train", "--env", "HalfCheetah-v4", "-n", "400", "-f", str(tmp_path), "--eval-freq", "400",
+        "--eval-episodes", "2", "--eval-lgr-targets", "2", "-params", "learning_starts:200", "batch_size:32",
+        "policy_kwargs:dict(net_arch=[32, 32])", "objective:metra", "prior:sphere", "metra:dict(hidden_sizes=[16])",
+        "env_kwargs:dict(max_episode_steps=100)")
+    with np.load(tmp_path / "vgcrl_sac" / "HalfCheetah-v4_1" / "evaluations.npz") as data:
+        assert list(data["timesteps"]) == [400] and np.isfinite(data["F"]).all()
+        assert np.isnan(data["LGR_z"]).all() and np.isnan(data["LGR_v"]).all()
