@@ -237,8 +237,7 @@ def model_data(model_path: pathlib.Path) -> Dict[str, Any]:
             names = set(archive.namelist())
             if archive.testzip() is not None or "data" not in names:
                 raise zipfile.BadZipFile("a damaged entry")
-            # q's state dict (its name before the rename), or METRA's phi
-            if not names & {"posterior.pth", "discriminator.pth", "representation.pth"}:
+            if not names & {"posterior.pth", "discriminator.pth", "representation.pth"}:  # q's (or before the rename), phi's
                 raise UserError(f"{model_path} is not a VGCRL-SAC model: a Stable-Baselines3 model without q or phi "
                                 f"(no posterior.pth or representation.pth)")
             return json.loads(archive.read("data"))
