@@ -11,6 +11,7 @@ the goal features are ``--goal-indices`` (as many as ``--latent-dim``) for both.
 
     python benchmarks/throughput.py --env HalfCheetah-v4 --steps 2000 --repeats 3
     python benchmarks/throughput.py --spectral-norm 2.0                  # the paper's c
+    python benchmarks/throughput.py --objective metra                    # METRA's phi instead of q
 
 Defaults are VGCRLSAC's and LatentGoalWrapper's (learned diagonal std, no spectral norm,
 q trained on SAC's batch, step rewards reported per episode); ``--step-reward step``
@@ -70,6 +71,10 @@ def build(kind: str, args: argparse.Namespace, seed: int):
         return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=her, **common)
     if kind == "sac_dict":
         return SAC("MultiInputPolicy", FixedRewardWrapper(gym.make(args.env, **make), **wrapper), **common)
+    if getattr(args, "objective", "vgcrl") == "metra":  # METRA's phi instead of q; no relabelling (its floor: sac_dict)
+        env = LatentGoalWrapper(gym.make(args.env, **make), step_reward=args.step_reward, **{**wrapper, "prior": "sphere"})
+        return VGCRLSAC("MultiInputPolicy", env, objective="metra", metra=dict(hidden_sizes=tuple(args.metra_hidden)),
+                        **common)
     env = LatentGoalWrapper(gym.make(args.env, **make), step_reward=args.step_reward, **wrapper)
     return VGCRLSAC("MultiInputPolicy", env, posterior=dict(family="gaussian", std=args.std), spectral_norm=args.spectral_norm,
                     posterior_gradient_steps=1, posterior_batch_size=args.posterior_batch_size, replay_buffer_kwargs=her, **common)
@@ -130,6 +135,9 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--step-reward", default="episode", choices=["episode", "step", "off"],
                         help="what VGCRL's env reports as reward (LatentGoalWrapper's step_reward)")
     parser.add_argument("--max-episode-steps", type=int, default=None, help="episode length (default: the env's, 1000)")
+    parser.add_argument("--objective", default="vgcrl", choices=["vgcrl", "metra"],
+                        help="the VGCRL-SAC model's objective (metra: phi of --metra-hidden, z on the circle, no relabelling)")
+    parser.add_argument("--metra-hidden", type=int, nargs="+", default=[1024, 1024], help="phi's hidden sizes (METRA's)")
 
 
 def main() -> None:

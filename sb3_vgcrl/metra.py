@@ -5,9 +5,10 @@ skill earns by going far along z. The math is written from the paper (its eq. 8-
 (seohongpark/METRA, ``iod/metra.py``: ``_update_rewards``, ``_update_loss_te``, ``_update_loss_dual_lam``; the
 defaults are ``tests/main.py``'s), here with phi over the wrapper's goal features g rather than the whole state."""
 
+import contextlib
 import dataclasses
 import math
-from typing import Any, Dict, Tuple, Union
+from typing import Any, Dict, Iterator, Optional, Tuple, Union
 
 import torch as th
 from torch import nn
@@ -131,6 +132,9 @@ class DistanceRepresentation(nn.Module):
                 nn.init.zeros_(layer.bias)
         self.net = nn.Sequential(*layers)
         self.log_lambda = nn.Parameter(th.tensor(math.log(config.initial_lambda)))
+        #: inside :meth:`forward_kept`: the inputs and phi of the first :meth:`reward` call, with autograd
+        self._kept: Optional[Tuple[th.Tensor, th.Tensor, th.Tensor]] = None
+        self._keeping = False
 
     @property
     def device(self) -> th.device:
@@ -139,11 +143,35 @@ class DistanceRepresentation(nn.Module):
     def forward(self, g: th.Tensor) -> th.Tensor:
         return self.net(g)
 
+    @contextlib.contextmanager
+    def forward_kept(self) -> Iterator[None]:
+        """Inside, the first :meth:`reward` takes phi's forward with autograd and keeps it for :meth:`losses` on those
+        very tensors: a SAC batch's g and g' go through phi once, for the rewards (the buffer) and phi's loss (its
+        trainer), as METRA computes both from one forward. Close it before phi's optimizer steps again."""
+        self._keeping, self._kept = True, None
+        try:
+            yield
+        finally:
+            self._keeping, self._kept = False, None
+
+    def _phi_pair(self, g: th.Tensor, g_next: th.Tensor) -> Tuple[th.Tensor, th.Tensor]:
+        """phi of g and of g_next, with autograd: the kept forward when it is of these tensors."""
+        kept = self._kept
+        if kept is not None and kept[0] is g and kept[1] is g_next:
+            phi = kept[2]
+        else:
+            phi = self.net(th.cat((g, g_next)))
+        return phi[: len(g)], phi[len(g):]
+
     def reward(self, g: th.Tensor, g_next: th.Tensor, z: th.Tensor, discrete: bool = False) -> th.Tensor:
         """:func:`distance_reward` of transitions ``g -> g_next`` ``(batch, dim_g)`` under phi as it is, without
         gradient, ``(batch,)``: what the policy is trained on."""
-        with th.no_grad():
-            phi = self.net(th.cat((g, g_next)))
+        if self._keeping and self._kept is None:
+            self._kept = (g, g_next, self.net(th.cat((g, g_next))))
+            phi = self._kept[2].detach()
+        else:
+            with th.no_grad():
+                phi = self.net(th.cat((g, g_next)))
         return distance_reward(phi[: len(g)], phi[len(g):], z, discrete)
 
     def latents_toward(self, g: th.Tensor, g_star: th.Tensor, eps: float = 1e-8) -> th.Tensor:
@@ -159,8 +187,7 @@ class DistanceRepresentation(nn.Module):
         :return: ``phi_loss`` and ``dual_loss`` (0-d, with autograd), ``penalty`` (its mean), ``violation``
             (the share of transitions whose step exceeds 1) and ``lambda``, all 0-d.
         """
-        phi = self.net(th.cat((g, g_next)))
-        phi_g, phi_next = phi[: len(g)], phi[len(g):]
+        phi_g, phi_next = self._phi_pair(g, g_next)
         phi_loss, penalty = representation_loss(phi_g, phi_next, z, self.log_lambda, self.config, discrete)
         with th.no_grad():
             violation = (step_size(phi_g, phi_next, self.config.constraint) > 1.0).float().mean()

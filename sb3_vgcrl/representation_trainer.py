@@ -36,8 +36,11 @@ class RepresentationTrainer(BaseCallback):
 
     @contextlib.contextmanager
     def sac_batch(self) -> Iterator[None]:
-        """Around the sampling of one SAC batch and phi's step on it (nothing to share: phi's forwards are cheap)."""
-        yield
+        """Around the sampling of one SAC batch and phi's step on it: phi keeps its forward of the batch's g and g'
+        (:meth:`~sb3_vgcrl.metra.DistanceRepresentation.forward_kept`), so that one evaluation scores the rewards in
+        the buffer and gives phi's loss here."""
+        with self.model.representation.forward_kept():
+            yield
 
     def train_on(self, batch: Optional[PosteriorReplayBufferSamples]) -> None:
         """phi's step for one SAC gradient step, on ``batch``'s real transitions, or on transitions sampled for it

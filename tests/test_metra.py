@@ -317,3 +317,34 @@ def test_a_metra_run_on_an_env_with_target_states_evaluates_without_lgr(tmp_path
     with np.load(tmp_path / "vgcrl_sac" / "HalfCheetah-v4_1" / "evaluations.npz") as data:
         assert list(data["timesteps"]) == [400] and np.isfinite(data["F"]).all()
         assert np.isnan(data["LGR_z"]).all() and np.isnan(data["LGR_v"]).all()
+
+
+def test_one_forward_of_phi_scores_the_batch_and_gives_phis_loss_and_training_is_unchanged_by_it(monkeypatch):
+    import contextlib
+
+    phi = DistanceRepresentation(4, 2, MetraConfig(hidden_sizes=(16,)))
+    g, g_next, z = th.randn(32, 4), th.randn(32, 4), make_prior("sphere", 2).sample(32)
+    calls = []
+    phi.net.register_forward_hook(lambda module, inputs, output: calls.append(len(inputs[0])))
+    expected_reward, expected = phi.reward(g, g_next, z), phi.losses(g, g_next, z)
+    calls.clear()
+    with phi.forward_kept():
+        reward, losses = phi.reward(g, g_next, z), phi.losses(g, g_next, z)
+        assert not reward.requires_grad and losses["phi_loss"].requires_grad
+    assert calls == [64], "one forward of g and g' together"
+    th.testing.assert_close(reward, expected_reward, rtol=0, atol=0)
+    th.testing.assert_close(losses["phi_loss"], expected["phi_loss"], rtol=0, atol=0)
+    phi.losses(g, g_next, z)
+    assert calls == [64, 64], "outside the context each call evaluates phi"
+
+    def trained():
+        model = _metra_model()
+        model.learn(500)
+        return [p.detach().clone() for p in model.representation.parameters()], model.representation_n_updates
+
+    shared, steps = trained()
+    monkeypatch.setattr(DistanceRepresentation, "forward_kept", lambda self: contextlib.nullcontext())
+    separate, separate_steps = trained()
+    assert steps == separate_steps > 0
+    for a, b in zip(shared, separate):
+        th.testing.assert_close(a, b, rtol=0, atol=0)
