@@ -67,7 +67,8 @@ _FINITE_CHECKS = (
     ("entropy coefficient", "train/ent_coef", "set ent_coef to a fixed value, or lower learning_rate"),
     ("phi loss", "train/phi_loss", "lower metra.learning_rate"),
     ("lambda", "train/lambda", "lower metra.learning_rate or metra.initial_lambda"),
-    ("intrinsic reward", "train/intrinsic_reward", "lower metra.learning_rate"),
+    ("intrinsic reward", "train/intrinsic_reward", "with objective 'metra' lower metra.learning_rate; with q, see "
+     "train/F_batch's hint"),
 )
 
 
