@@ -4,19 +4,18 @@ each gradient step (q is co-trained through a callback, as the package's design 
 import contextlib
 from typing import Any, Dict, Iterator, Optional
 
-import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_vgcrl import optimizers
 from sb3_vgcrl.buffer import PosteriorReplayBufferSamples
+from sb3_vgcrl.objective_trainer import ObjectiveTrainer
 from sb3_vgcrl.posterior import FamilyPosterior, intrinsic_reward
 
 #: newest transitions whose goals ``train/posterior_std`` averages q's std over
 POSTERIOR_STD_GOALS = 256
 
 
-class PosteriorTrainer(BaseCallback):
+class PosteriorTrainer(ObjectiveTrainer):
     """Trains q(z | g) by maximum likelihood on real ``(z, g')`` pairs: the one owner of q's loss, steps and logs.
 
     :class:`VGCRLSAC` builds it and installs it first in the callback list of every ``learn()``; nothing else
@@ -42,8 +41,6 @@ class PosteriorTrainer(BaseCallback):
         super().__init__(verbose)
         #: loss and batch estimate of F (nats, 0-d tensors) of q's last step
         self.last_step: Optional[tuple] = None
-        #: mean reward of the last SAC batch q saw (nats, a 0-d tensor), or None
-        self.last_reward_mean: Optional[th.Tensor] = None
 
     @contextlib.contextmanager
     def sac_batch(self) -> Iterator[None]:
@@ -108,21 +105,13 @@ class PosteriorTrainer(BaseCallback):
             values["train/F_batch"] = self.last_reward_mean
         return values
 
-    def _on_step(self) -> bool:
-        if np.any(self.locals.get("dones", False)):
-            self.record_logs()
-        return True
-
-    def record_logs(self) -> None:
-        """Record q's latest step and the latest batch's mean reward in the logger."""
+    def _record_step(self) -> None:
+        """q's latest loss, batch estimate of F, update count and (a Gaussian q) std."""
         if self.last_step is not None:
             loss, f_batch = self.last_step
             self.logger.record("train/posterior_loss", loss.item())
             self.logger.record("train/F_batch", f_batch.item())
             self.logger.record("train/posterior_n_updates", self.model.posterior_n_updates, exclude="tensorboard")
-        last_reward = self.last_reward_mean
-        if last_reward is not None:
-            self.logger.record("train/intrinsic_reward", last_reward.item())
         q = self.model.posterior
         if isinstance(q, FamilyPosterior) and q.has_stddev:
             goals = self.model.replay_buffer.recent_goals(POSTERIOR_STD_GOALS)

@@ -5,15 +5,14 @@ with the same interface, which ``VGCRLSAC.train`` calls at each gradient step)."
 import contextlib
 from typing import Any, Dict, Iterator, Optional
 
-import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_vgcrl import optimizers
 from sb3_vgcrl.buffer import PosteriorReplayBufferSamples
+from sb3_vgcrl.objective_trainer import ObjectiveTrainer
 
 
-class RepresentationTrainer(BaseCallback):
+class RepresentationTrainer(ObjectiveTrainer):
     """Trains phi and log lambda (``model.representation``, :class:`~sb3_vgcrl.metra.DistanceRepresentation`) on the
     real transitions ``(g, g', z)`` of each SAC batch, one step per SAC gradient step, as METRA does (phi's and
     lambda's losses on the batch SAC then trains on; the batch's rewards were scored with phi before this step).
@@ -31,8 +30,6 @@ class RepresentationTrainer(BaseCallback):
         super().__init__(verbose)
         #: what the logs show of phi's last step (0-d tensors)
         self.last_step: Optional[Dict[str, th.Tensor]] = None
-        #: mean reward of the last SAC batch (a 0-d tensor), or None
-        self.last_reward_mean: Optional[th.Tensor] = None
 
     @contextlib.contextmanager
     def sac_batch(self) -> Iterator[None]:
@@ -74,13 +71,8 @@ class RepresentationTrainer(BaseCallback):
             values["train/intrinsic_reward"] = self.last_reward_mean
         return values
 
-    def _on_step(self) -> bool:
-        if np.any(self.locals.get("dones", False)):
-            self.record_logs()
-        return True
-
-    def record_logs(self) -> None:
-        """Record phi's latest step and the latest batch's mean reward in the logger."""
+    def _record_step(self) -> None:
+        """phi's latest loss, lambda, penalty, violation and update count."""
         if self.last_step is not None:
             step = self.last_step
             self.logger.record("train/phi_loss", step["phi_loss"].item())
@@ -89,5 +81,3 @@ class RepresentationTrainer(BaseCallback):
             self.logger.record("train/constraint_violation", step["violation"].item())
             self.logger.record("train/representation_n_updates", self.model.representation_n_updates,
                                exclude="tensorboard")
-        if self.last_reward_mean is not None:
-            self.logger.record("train/intrinsic_reward", self.last_reward_mean.item())

@@ -33,6 +33,7 @@ from sb3_vgcrl.buffer import PosteriorHerReplayBuffer
 from sb3_vgcrl.checks import check_choice, check_int, check_number, load_class
 from sb3_vgcrl.lean_sac import LeanSAC
 from sb3_vgcrl.metra import DistanceRepresentation, MetraConfig
+from sb3_vgcrl.objective_trainer import ObjectiveTrainer
 from sb3_vgcrl.posterior import Posterior, PosteriorConfig, check_spectral_norm, make_posterior
 from sb3_vgcrl.posterior_trainer import PosteriorTrainer
 from sb3_vgcrl.priors import Prior
@@ -346,7 +347,7 @@ class VGCRLSAC(LeanSAC):
         return self.posterior_batch_size is None and self.posterior_gradient_steps > 0
 
     @property
-    def objective_trainer(self) -> Union[PosteriorTrainer, RepresentationTrainer]:
+    def objective_trainer(self) -> ObjectiveTrainer:
         """The callback that trains what the reward reads: q's trainer, or phi's with METRA's objective."""
         return self.representation_trainer if self.objective == "metra" else self.posterior_trainer
 
