@@ -152,9 +152,7 @@ class VGCRLSAC(LeanSAC):
             # the new names given away from their defaults count as given: an old name beside one is refused
             given = {"posterior_learning_rate": posterior_learning_rate, "posterior_batch_size": posterior_batch_size,
                      "posterior_gradient_steps": posterior_gradient_steps}
-            defaults = inspect.signature(VGCRLSAC.__init__).parameters
-            named = {key: value for key, value in given.items()
-                     if value is not defaults[key].default and value != defaults[key].default}
+            named = _away_from_defaults(given)
             renamed = renamed_hyperparameters({**kwargs, **named}, "VGCRLSAC")
             kwargs = {key: value for key, value in renamed.items() if key not in RENAMED_HYPERPARAMETERS.values()}
             posterior_learning_rate = renamed.get("posterior_learning_rate", posterior_learning_rate)
@@ -527,6 +525,13 @@ class VGCRLSAC(LeanSAC):
         return state_dicts, variables
 
 
+def _away_from_defaults(values: Dict[str, Any]) -> Dict[str, Any]:
+    """Those of ``values`` (constructor arguments by name) that differ from ``VGCRLSAC.__init__``'s defaults."""
+    defaults = inspect.signature(VGCRLSAC.__init__).parameters
+    return {key: value for key, value in values.items()
+            if value is not defaults[key].default and value != defaults[key].default}
+
+
 def _checked_objective(objective: str, metra: Any, replay_buffer_kwargs: Optional[Dict[str, Any]],
                        posterior_settings: Dict[str, Any]) -> Optional[Dict[str, Any]]:
     """The buffer's options for ``objective`` (METRA's: no relabelling by default).
@@ -537,9 +542,7 @@ def _checked_objective(objective: str, metra: Any, replay_buffer_kwargs: Optiona
         if metra is not None:
             raise ValueError(f"metra: phi's settings are for objective 'metra', got objective {objective!r}")
         return replay_buffer_kwargs
-    defaults = inspect.signature(VGCRLSAC.__init__).parameters
-    given = [key for key, value in posterior_settings.items()
-             if value is not defaults[key].default and value != defaults[key].default]
+    given = list(_away_from_defaults(posterior_settings))
     if given:
         raise ValueError(f"{', '.join(given)}: q's settings do not apply to objective 'metra' (it has no q); leave them "
                          f"at their defaults (posterior: null, spectral_norm: 0.0), or set objective 'vgcrl'")
