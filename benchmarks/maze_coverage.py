@@ -35,7 +35,7 @@ from _meta import run_metadata  # noqa: E402
 
 from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import coverage, fine_coverage, reach_goals, rollout, travel  # noqa: E402
+from sb3_vgcrl.metrics import coverage, fine_coverage, maze_goal_reaching, reached_goal, rollout, travel  # noqa: E402
 from sb3_vgcrl.zoo.runs import load_run  # noqa: E402
 
 
@@ -107,16 +107,16 @@ def main() -> int:
                   "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": fine_coverage(random),
                   "distance_vgcrl": round(travel(vgcrl) or 0.0, 3), "distance_random": round(travel(random) or 0.0, 3)}
         maze_layout = layouts.maze_of(env)
-        goals = layouts.free_cell_centres(maze_layout)
-        reached = reach_goals(trained.model, trained.make_env, goals, seed=args.seed, policy=trained.policy())
+        reached, success = maze_goal_reaching(trained.model, trained.make_env, maze_layout, seed=args.seed,
+                                              policy=trained.policy())
+        goals = reached.goals
         wandering = rollout(RandomPolicy(env.action_space, args.seed), trained.make_env, latents[:1].repeat(len(goals), 0),
                             seed=args.seed, batch_envs=len(goals))
         random_final = np.linalg.norm(np.stack([g[-1][:2] for g in wandering.goals]) - goals, axis=1)
-        half_cell = 0.5 * float(maze_layout.maze_size_scaling)
         result.update({"goals": len(goals), "goal_distance_vgcrl": round(float(reached.final_distance.mean()), 3),
                        "goal_distance_random": round(float(random_final.mean()), 3),
-                       "goal_success_vgcrl": round(float((reached.final_distance < half_cell).mean()), 3),
-                       "goal_success_random": round(float((random_final < half_cell).mean()), 3),
+                       "goal_success_vgcrl": round(float(success.mean()), 3),
+                       "goal_success_random": round(float(reached_goal(random_final, maze_layout).mean()), 3),
                        "objective": getattr(trained.model, "objective", "vgcrl")})
         print(json.dumps(result), flush=True)
         results.append(result)

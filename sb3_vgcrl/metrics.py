@@ -282,6 +282,20 @@ def reach_goals(model: Any, make_env: Callable[[], LatentGoalWrapper], goals: np
                         np.array([len(d) for d in distances]))
 
 
+def maze_goal_reaching(model: Any, make_env: Callable[[], LatentGoalWrapper], maze: Any, seed: int = 0,
+                       max_steps: Optional[int] = None, policy: Any = None) -> Tuple[GoalReaching, np.ndarray]:
+    """Zero-shot goal reaching in a maze: :func:`reach_goals` toward the centre of every free cell, and which of
+    them end within half a cell of their goal, ``(n_free,)`` bool."""
+    reached = reach_goals(model, make_env, layouts.free_cell_centres(maze), seed=seed, max_steps=max_steps,
+                          policy=policy)
+    return reached, reached_goal(reached.final_distance, maze)
+
+
+def reached_goal(final_distance: np.ndarray, maze: Any) -> np.ndarray:
+    """Whether each episode ended within half a maze cell of its goal (``goal_success``)."""
+    return np.asarray(final_distance) < 0.5 * float(maze.maze_size_scaling)
+
+
 #: bins per maze cell side for ``coverage_fine``
 FINE_BINS_PER_CELL = 4
 

@@ -7,7 +7,7 @@ from typing import Any, Callable, Dict, Optional
 import numpy as np
 
 from sb3_vgcrl.envs import layouts
-from sb3_vgcrl.metrics import Rollouts, episode_metrics, goal_reaching, reach_goals
+from sb3_vgcrl.metrics import Rollouts, episode_metrics, goal_reaching, maze_goal_reaching
 from sb3_vgcrl.zoo.hyperparams import RunConfig
 from sb3_vgcrl.zoo.runs import NormalizedPolicy, make_latent_env
 
@@ -45,20 +45,18 @@ def lgr_metrics(model: Any, env_id: str, config: RunConfig, target_states: Any =
     return result
 
 
-def maze_goal_metrics(model: Any, env_id: str, config: RunConfig, max_steps: Optional[int] = None, seed: int = 0,
-                      normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
+def maze_goal_metrics(model: Any, maze: Any, env_id: str, config: RunConfig, max_steps: Optional[int] = None,
+                      seed: int = 0, normalize_obs: Optional[Callable[[Any], Any]] = None) -> Dict[str, Optional[float]]:
     """Zero-shot goal reaching in a maze: one episode toward the centre of every free cell
     (:func:`~sb3_vgcrl.metrics.reach_goals`: VGCRL's z* = mode q(z | g*), METRA's skill toward g* recomputed at every
     step), seeded ``seed + 200_000``. ``goal_distance``: the mean distance left to the goal at the end (maze units);
-    ``goal_success``: the share of episodes that end within half a cell of it."""
-    make_env = lambda: make_latent_env(env_id, config)  # noqa: E731
-    maze = layouts.maze_of(make_env())
-    assert maze is not None, f"{env_id}: zero-shot goal reaching here needs a Gymnasium-Robotics maze"
-    goals = layouts.free_cell_centres(maze)
+    ``goal_success``: the share of episodes that end within half a cell of it.
+
+    :param maze: the env's Gymnasium-Robotics ``Maze`` (an evaluation's ``Rollouts.maze``)."""
     policy = model if normalize_obs is None else NormalizedPolicy(model, normalize_obs)
-    reached = reach_goals(model, make_env, goals, seed=seed + 200_000, max_steps=max_steps, policy=policy)
-    return {"goal_distance": float(reached.final_distance.mean()),
-            "goal_success": float((reached.final_distance < 0.5 * float(maze.maze_size_scaling)).mean())}
+    reached, success = maze_goal_reaching(model, lambda: make_latent_env(env_id, config), maze, seed=seed + 200_000,
+                                          max_steps=max_steps, policy=policy)
+    return {"goal_distance": float(reached.final_distance.mean()), "goal_success": float(success.mean())}
 
 
 def model_metrics(model: Any, episodes: Rollouts, env_id: str, config: RunConfig, target_states: Any = None,
@@ -70,7 +68,7 @@ def model_metrics(model: Any, episodes: Rollouts, env_id: str, config: RunConfig
     result = {**episode_metrics(episodes),
               **lgr_metrics(model, env_id, config, target_states, n_targets, max_steps, seed, normalize_obs)}
     if episodes.maze is not None:
-        result.update(maze_goal_metrics(model, env_id, config, max_steps, seed, normalize_obs))
+        result.update(maze_goal_metrics(model, episodes.maze, env_id, config, max_steps, seed, normalize_obs))
     return result
 
 
