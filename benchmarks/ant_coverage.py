@@ -25,11 +25,11 @@ from typing import Any, Dict, List
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from _meta import run_metadata  # noqa: E402
-from maze_coverage import RandomPolicy, load_run_folder  # noqa: E402
+from maze_coverage import load_run_folder  # noqa: E402
 
 from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import coverage, distances_from_start, rollout  # noqa: E402
+from sb3_vgcrl.metrics import RandomActions, coverage, distances_from_start, rollout  # noqa: E402
 from sb3_vgcrl.priors import spread_latents  # noqa: E402
 from sb3_vgcrl.zoo.runs import RunNotFound, load_run  # noqa: E402
 
@@ -62,7 +62,7 @@ def main() -> int:
         subprocess.run([sys.executable, "-m", "sb3_vgcrl.train", "--env", args.env, "-n", "1", "-f", logs, "--seed",
                         str(args.seed), "--eval-freq", "-1", "--verbose", "0"], check=True)
         untrained = load_run(logs, args.env, device="cpu")
-        rows.append({"policy": "random actions", **count(untrained, RandomPolicy(untrained.make_env().action_space,
+        rows.append({"policy": "random actions", **count(untrained, RandomActions(untrained.make_env().action_space,
                                                                                    args.seed),
                                                            args.trajectories, args.steps, args.seed, args.env)})
         rows.append({"policy": "untrained preset policy", **count(untrained, untrained.policy(), args.trajectories,

@@ -26,7 +26,7 @@ import pathlib
 import subprocess
 import sys
 import time
-from typing import Any, Dict, Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -35,20 +35,8 @@ from _meta import run_metadata  # noqa: E402
 
 from sb3_vgcrl.atomic import atomic_open  # noqa: E402
 from sb3_vgcrl.envs import layouts  # noqa: E402
-from sb3_vgcrl.metrics import coverage, fine_coverage, maze_goal_reaching, reached_goal, rollout, travel  # noqa: E402
+from sb3_vgcrl.metrics import coverage, fine_coverage, maze_goal_reaching, random_action_metrics, rollout, travel  # noqa: E402
 from sb3_vgcrl.zoo.runs import load_run  # noqa: E402
-
-
-class RandomPolicy:
-    """Uniformly random actions, ``predict`` as SB3's."""
-
-    def __init__(self, action_space: Any, seed: int):
-        self.action_space = action_space
-        self.action_space.seed(seed)
-
-    def predict(self, obs: Dict[str, np.ndarray], deterministic: bool = True):
-        n = len(next(iter(obs.values())))
-        return np.stack([self.action_space.sample() for _ in range(n)]), None
 
 
 def load_run_folder(run: pathlib.Path, checkpoint: Optional[int] = None) -> Any:
@@ -99,24 +87,21 @@ def main() -> int:
         latents = np.stack([trained.model.prior.sample_numpy(np.random.default_rng(args.seed + i))
                             for i in range(args.episodes)])
         vgcrl = rollout(trained.policy(), trained.make_env, latents, seed=args.seed)
-        random = rollout(RandomPolicy(env.action_space, args.seed), trained.make_env, latents, seed=args.seed)
+        random = random_action_metrics(trained.make_env, args.episodes, seed=args.seed)
         result = {"maze": maze, "run": str(trained.folder), "prior": trained.model.prior.name,
                   "latent_dim": trained.model.prior.dim, "steps": trained.model.num_timesteps, "train_seconds_this_call": round(seconds, 1),
                   "free_cells": int(free_cells), "episodes": args.episodes,
-                  "coverage_vgcrl": coverage(vgcrl), "coverage_random": coverage(random),
-                  "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": fine_coverage(random),
-                  "distance_vgcrl": round(travel(vgcrl) or 0.0, 3), "distance_random": round(travel(random) or 0.0, 3)}
+                  "coverage_vgcrl": coverage(vgcrl), "coverage_random": random["coverage_random"],
+                  "coverage_fine_vgcrl": fine_coverage(vgcrl), "coverage_fine_random": random["coverage_fine_random"],
+                  "distance_vgcrl": round(travel(vgcrl) or 0.0, 3),
+                  "distance_random": round(random["distance_random"] or 0.0, 3)}
         maze_layout = layouts.maze_of(env)
         reached, success = maze_goal_reaching(trained.model, trained.make_env, maze_layout, seed=args.seed,
                                               policy=trained.policy())
-        goals = reached.goals
-        wandering = rollout(RandomPolicy(env.action_space, args.seed), trained.make_env, latents[:1].repeat(len(goals), 0),
-                            seed=args.seed, batch_envs=len(goals))
-        random_final = np.linalg.norm(np.stack([g[-1][:2] for g in wandering.goals]) - goals, axis=1)
-        result.update({"goals": len(goals), "goal_distance_vgcrl": round(float(reached.final_distance.mean()), 3),
-                       "goal_distance_random": round(float(random_final.mean()), 3),
+        result.update({"goals": len(reached.goals), "goal_distance_vgcrl": round(float(reached.final_distance.mean()), 3),
+                       "goal_distance_random": round(random["goal_distance_random"], 3),
                        "goal_success_vgcrl": round(float(success.mean()), 3),
-                       "goal_success_random": round(float(reached_goal(random_final, maze_layout).mean()), 3),
+                       "goal_success_random": round(random["goal_success_random"], 3),
                        "objective": getattr(trained.model, "objective", "vgcrl")})
         print(json.dumps(result), flush=True)
         results.append(result)

@@ -396,3 +396,53 @@ def episode_metrics(episodes: Rollouts) -> Dict[str, Optional[float]]:
         result["coverage_fine"] = fine_coverage(episodes)
     result["distance"] = travel(episodes)
     return result
+
+
+class RandomActions:
+    """Uniformly random actions from ``action_space``, seeded; ``predict`` as SB3's. The reference that coverage,
+    distance and goal reaching read against (:func:`random_action_metrics`)."""
+
+    def __init__(self, action_space: Any, seed: int = 0):
+        self.action_space = action_space
+        self.action_space.seed(seed)
+
+    def predict(self, obs: Dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> Tuple[np.ndarray, Any]:
+        n = len(next(iter(obs.values())))
+        return np.stack([self.action_space.sample() for _ in range(n)]), None
+
+
+#: :func:`random_action_metrics`' keys: the episode metrics (and a maze's goal reaching) of random actions
+RANDOM_KEYS = ("coverage_random", "coverage_fine_random", "distance_random", "goal_distance_random",
+               "goal_success_random")
+
+
+def random_action_metrics(make_env: Callable[[], LatentGoalWrapper], n_episodes: int, seed: int = 0,
+                          max_steps: Optional[int] = None, position_keys: Sequence[str] = (),
+                          goal_steps: Optional[int] = None) -> Dict[str, Optional[float]]:
+    """:func:`episode_metrics` of ``n_episodes`` episodes of :class:`RandomActions` (``coverage_random``,
+    ``distance_random``; ``coverage_fine_random`` in a maze) and, in a maze, where random actions leave the agent
+    against every free cell's centre: the mean distance left at the end of one random episode per goal from the
+    same start (``goal_distance_random``, maze units) and the share within half a cell (``goal_success_random``).
+
+    :param max_steps: cap on the steps of the coverage episodes; ``goal_steps``: of the goal-reaching ones (as the
+        policy's they read beside; the env's own episodes by default).
+
+    The latents are the env's prior's (the wrapper needs one; random actions do not read it). Both rollouts are
+    seeded ``seed``, env and actions alike, so the numbers are deterministic."""
+    env = make_env()
+    prior, action_space = env.prior, env.action_space
+    env.close()
+    rng = np.random.default_rng(seed)
+    latents = np.stack([prior.sample_numpy(rng) for _ in range(n_episodes)])
+    episodes = rollout(RandomActions(action_space, seed), make_env, latents, seed, max_steps,
+                       position_keys=position_keys)
+    result: Dict[str, Optional[float]] = {f"{key}_random": value for key, value in episode_metrics(episodes).items()}
+    if episodes.maze is not None:
+        goals = layouts.free_cell_centres(episodes.maze)
+        wandering = rollout(RandomActions(action_space, seed), make_env, latents[:1].repeat(len(goals), 0), seed,
+                            goal_steps, batch_envs=len(goals))
+        final = np.linalg.norm(np.stack([g[-1][:2] for g in wandering.goals]) - goals, axis=1)
+        result["goal_distance_random"] = float(final.mean())
+        result["goal_success_random"] = float(reached_goal(final, episodes.maze).mean())
+    return result

@@ -2,6 +2,7 @@
 over seeds drawn from them."""
 
 import csv
+import json
 import pathlib
 import warnings
 
@@ -109,8 +110,12 @@ def test_table_tells_cells_apart_by_what_q_reads_and_draws_the_references(tmp_pa
     runs = [str(pilots / name) for name in ("Ant-v4_G2_vel_r4_s0", "Ant-v4_G2_vel_r8_s0", "Ant-v4_G2_pos_r4_s0")]
     figures = []
     monkeypatch.setattr(plots, "_save", lambda fig, out: figures.append((fig, pathlib.Path(out))) or pathlib.Path(out))
-    assert table.table([*runs, "-o", str(tmp_path / "t"), "--curves"]) == 0
-    rows = {line.split(" | ")[3]: line for line in (tmp_path / "t.md").read_text().splitlines()[2:]}
+    assert table.table([*runs, "-o", str(tmp_path / "t"), "--curves", "--no-random-actions"]) == 0
+    table5, _ = (tmp_path / "t.md").read_text().split("\nCoverage")  # the Ant's torso coverage table below
+    rows = {line.split(" | ")[3]: line for line in table5.strip().splitlines()[2:]}
+    coverage = [out for _, out in figures if out.name.endswith("_coverage.png")]
+    assert [out.name for out in coverage] == ["t_Ant-v4_coverage.png"]
+    figures = [(fig, out) for fig, out in figures if out not in coverage]
     assert sorted(rows) == ["info[x_position, y_position]", "observation[13, 14]"]
     assert " | 2 | 200000 | " in rows["observation[13, 14]"] and " | 1 | 200000 | " in rows["info[x_position, y_position]"]
     assert sorted(out.name for _, out in figures) == ["t_Ant-v4_G2_learned+pher+sn_info-x-position--y-position.png",
@@ -132,3 +137,37 @@ def test_table_tells_cells_apart_by_what_q_reads_and_draws_the_references(tmp_pa
         assert zero.get_xdata()[-1] == 200_000 and np.allclose(zero.get_ydata(), expected)
         assert zero.get_ydata()[-1] == pytest.approx(float(csv_rows[goal]["LGR_z_zero"]))
         assert np.ptp(zero.get_ydata()) > 0.05  # not a constant: why it is a curve
+
+
+def test_table_lists_coverage_distance_and_goal_reaching_beside_random_actions(tmp_path, monkeypatch):
+    """Published maze runs, VGCRL's and METRA's: a METRA run is its own variant, each cell's coverage and distance
+    are its runs' last evaluations, and random actions on the same maze match maze_coverage.py's published ones."""
+    from sb3_vgcrl.experiments import table
+    from sb3_vgcrl.zoo import plots
+
+    grid = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "maze_objectives"
+    runs = [grid / name for name in ("PointMaze_Medium-v3_preset_s1", "PointMaze_Medium-v3_metra_s0",
+                                     "PointMaze_Medium-v3_metra_s1", "PointMaze_Medium-v3_metra_norm_s0")]
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, out: figures.append((fig, pathlib.Path(out))) or pathlib.Path(out))
+    assert table.table([*map(str, runs), "-o", str(tmp_path / "t"), "--curves"]) == 0
+    with open(tmp_path / "t_coverage.csv") as file:
+        rows = {row["variant"]: row for row in csv.DictReader(file)}
+    assert sorted(rows) == ["learned+pher+sn", "metra", "metra_norm"]
+    assert [rows[v]["n_runs"] for v in ("learned+pher+sn", "metra", "metra_norm")] == ["1", "2", "1"]
+    last = {run.name: np.load(run / "vgcrl_sac" / "PointMaze_Medium-v3_1" / "evaluations.npz") for run in runs}
+    metra = [last[f"PointMaze_Medium-v3_metra_s{seed}"] for seed in (0, 1)]
+    assert float(rows["metra"]["coverage_mean"]) == pytest.approx(np.mean([e["coverage"][-1] for e in metra]))
+    assert float(rows["metra"]["distance_mean"]) == pytest.approx(np.mean([e["distance"][-1] for e in metra]))
+    published = json.loads((grid / "maze_coverage.json").read_text())["results"][0]
+    for row in rows.values():  # the same maze, episodes (32) and seed (0) as the benchmark's random actions
+        assert float(row["coverage_random"]) == published["coverage_random"]
+        assert float(row["distance_random"]) == pytest.approx(published["distance_random"], abs=5e-4)
+        assert float(row["goal_distance_random"]) == pytest.approx(published["goal_distance_random"], abs=5e-4)
+    assert "| 2 | metra | PointMaze_Medium-v3 | observation | 2 | 100000 |" in (tmp_path / "t.md").read_text()
+    ((fig, out),) = [(fig, out) for fig, out in figures if out.name.endswith("_coverage.png")]
+    assert out.name == "t_PointMaze_Medium-v3_coverage.png"
+    cells = fig.axes[0]
+    (random,) = [line for line in cells.get_lines() if line.get_label().startswith("random actions")]
+    assert random.get_ydata()[0] == published["coverage_random"]
+    assert sum(line.get_label().startswith("|G|=2 metra (") for line in cells.get_lines()) == 1

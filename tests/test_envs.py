@@ -91,7 +91,8 @@ def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
         "--eval-freq", "700", *tiny(300))
     result = run("sb3_vgcrl.evaluate", "--env", "PointMaze_UMaze-v3", "-f", str(tmp_path), "--n-episodes", "3",
                  "--episode-steps", "50")
-    header, row = (line.split() for line in result.stdout.strip().splitlines()[-2:])
+    lines = {line.split()[0]: line for line in result.stdout.strip().splitlines()[-3:]}
+    header, row, random = lines["env"].split(), lines["PointMaze_UMaze-v3"].split(), lines["random"].split()
     assert header[header.index("coverage") + 1:header.index("coverage") + 7] == [
         "coverage_fine", "goal", "distance", "/", "success", "distance"]
     cells, fine, goal_distance, _, goal_success, distance = row[-6:]
@@ -100,6 +101,9 @@ def test_a_point_maze_trains_evaluates_and_plots_through_the_cli(tmp_path):
     assert row[0] == "PointMaze_UMaze-v3" and 1 <= int(cells) <= 7, "coverage in maze cells (7 free cells)"
     assert int(cells) <= int(fine) <= 16 * 7, "coverage_fine in quarter-cell bins"
     assert 0.0 <= float(distance) <= 5.0, "distance in maze units (the U-maze is 3 x 3 cells of 1)"
+    # random actions beside, on as many episodes of the same maze (3), the same columns
+    assert random[:2] == ["random", "actions"] and len(random) == 2 + 6 and 1 <= int(random[2]) <= 7
+    assert int(random[2]) <= int(random[3]) and 0.0 <= float(random[4]) < 5.0 and 0.0 <= float(random[-1]) <= 5.0
     evaluations = np.load(tmp_path / "vgcrl_sac" / "PointMaze_UMaze-v3_1" / "evaluations.npz")
     assert 1 <= evaluations["coverage"][-1] <= 7 and evaluations["coverage"][-1] <= evaluations["coverage_fine"][-1]
     assert 0.0 <= evaluations["goal_distance"][-1] < 5.0 and 0.0 <= evaluations["goal_success"][-1] <= 1.0

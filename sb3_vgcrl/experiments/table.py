@@ -24,7 +24,8 @@ from sb3_vgcrl.target_states import REFERENCE_KEYS
 from sb3_vgcrl.zoo.aggregate import iqm_interval, mean_std
 from sb3_vgcrl.zoo.cli import exit_on_user_error
 from sb3_vgcrl.zoo.plots import plot_metric_curves
-from sb3_vgcrl.zoo.runs import evaluation_folders
+from sb3_vgcrl.zoo.run_metrics import random_metrics
+from sb3_vgcrl.zoo.runs import evaluation_folders, load_run_config
 
 #: the rest of ``--help`` below the module docstring
 USAGE = """Each argument is a run folder, a folder holding runs (a sweep's grid folder, a log folder), or a quoted
@@ -41,9 +42,19 @@ run's own q), so that a cell reads against standing still and against the expert
 Writes ``OUT.md`` and ``OUT.csv``, and with ``--curves`` one learning-curve PNG per cell (``plot curves``),
 with the paper's value as a horizontal line and the zero-action policy's LGR(z) as a dashed curve (it
 is scored through q, so it moves as q trains).
+
+Runs whose evaluations have positions (a maze, a torso's x-y) get a second table: coverage (cells), distance
+from the start, and in a maze zero-shot goal reaching (distance left, share reached), each the mean +- std over
+the cell's runs and the IQM with its interval, beside uniformly random actions on the same env (built from the
+cell's first run's config, as many episodes as its evaluations, seed 0; ``--no-random-actions`` leaves them out).
+It goes below the first in ``OUT.md`` and to ``OUT_coverage.csv``; with ``--curves`` each env also gets
+``OUT_<env>_coverage.png`` (all its cells), random actions as horizontal lines. A METRA run's variant is ``metra`` (the mean
+constraint) or ``metra_norm``, and its F is the mean phi-reward per step, not Table 5's F.
 """
 
 TABLE_METRICS = ("F", "LGR_v", "LGR_z")
+#: the coverage table's metrics, read beside random actions' (``<metric>_random``)
+COVERAGE_METRICS = ("coverage", "distance", "goal_distance", "goal_success")
 PAPER_FILE = "table5.csv"
 
 
@@ -55,7 +66,10 @@ def paper_table() -> Dict[Tuple[int, str, str], Dict[str, float]]:
 
 
 def variant_of(config: Dict) -> str:
-    """The Table 5 name of a run's q: ``fixed``, ``learned``, ``full`` or ``gmm``, then ``+pher``, ``+sn``."""
+    """The Table 5 name of a run's q: ``fixed``, ``learned``, ``full`` or ``gmm``, then ``+pher``, ``+sn``;
+    ``metra`` or ``metra_norm`` (its constraint) for METRA's objective, which has no q."""
+    if config.get("objective") == "metra":
+        return "metra" + ("_norm" if (config.get("metra") or {}).get("constraint") == "norm" else "")
     posterior = config.get("posterior") or {}
     family = posterior.get("family", "gaussian")
     name = "gmm" if family == "gmm" else family if family != "gaussian" else posterior.get("std", "learned")
@@ -106,7 +120,8 @@ def find_runs(specs: List[str]) -> List[Run]:
             continue
         config = yaml.safe_load(configs[0].read_text())
         runs.append(Run(folder, configs[0].parent.name, int(config.get("latent_dim", 2)), variant_of(config),
-                        goal_of(config), int(rows[-1]["timesteps"]), {m: rows[-1][m] for m in (*TABLE_METRICS, *REFERENCE_KEYS)}))
+                        goal_of(config), int(rows[-1]["timesteps"]),
+                        {m: rows[-1][m] for m in (*TABLE_METRICS, *REFERENCE_KEYS, *COVERAGE_METRICS)}))
     if not runs:
         raise UserError(f"table: no run with evaluations under {', '.join(specs)}")
     return runs
@@ -172,6 +187,68 @@ def markdown(rows: List[Dict[str, object]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def random_references(run: Run, cache: Dict[str, Dict[str, Optional[float]]]) -> Dict[str, Optional[float]]:
+    """Random actions' :data:`COVERAGE_METRICS` (``<metric>_random``) on ``run``'s env as its config builds it, as
+    many episodes as its evaluations (``--eval-episodes``, else 10), seed 0; computed once per distinct env setting."""
+    config = load_run_config(run.folder, run.env_id)
+    args = run.folder / run.env_id / "args.yml"
+    flags = (yaml.safe_load(args.read_text()) or {}) if args.is_file() else {}
+    n_episodes = int(flags.get("eval_episodes") or 10)
+    key = repr((run.env_id, config.env_kwargs, config.env_wrapper, n_episodes))
+    if key not in cache:
+        cache[key] = random_metrics(run.env_id, config, n_episodes)
+    return cache[key]
+
+
+def coverage_rows(runs: List[Run], random_actions: bool = True) -> List[Dict[str, object]]:
+    """One row per cell whose runs have coverage or distance: mean, std, IQM and interval over seeds of each of
+    :data:`COVERAGE_METRICS`, and random actions' (NaN where left out or not applicable)."""
+    rows, cache = [], {}  # type: ignore[var-annotated]
+    for (latent_dim, variant, env_id, goal), members in cells(runs).items():
+        if not any(np.isfinite(r.values[m]) for r in members for m in ("coverage", "distance")):
+            continue
+        row: Dict[str, object] = {"G": latent_dim, "variant": variant, "env": env_id, "reads": goal,
+                                  "n_runs": len(members), "timesteps": min(r.timesteps for r in members)}
+        random = random_references(members[0], cache) if random_actions else {}
+        for metric in COVERAGE_METRICS:
+            values = np.array([r.values[metric] for r in members], dtype=float)
+            row[f"{metric}_mean"], row[f"{metric}_std"] = mean_std(values)
+            row[f"{metric}_iqm"], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"] = iqm_interval(values)
+            value = random.get(f"{metric}_random")
+            row[f"{metric}_random"] = float("nan") if value is None else float(value)
+        rows.append(row)
+    return rows
+
+
+#: decimals of each coverage metric in the markdown
+_DIGITS = {"coverage": 1, "distance": 2, "goal_distance": 2, "goal_success": 2}
+
+
+def coverage_markdown(rows: List[Dict[str, object]]) -> str:
+    def number(value: object, metric: str) -> str:
+        return "-" if np.isnan(float(value)) else f"{float(value):.{_DIGITS[metric]}f}"  # type: ignore[arg-type]
+
+    def spread(row: Dict[str, object], metric: str) -> str:
+        mean, std = row[f"{metric}_mean"], float(row[f"{metric}_std"])  # type: ignore[arg-type]
+        return number(mean, metric) + ("" if np.isnan(std) else f" ± {number(std, metric)}")
+
+    def iqm(row: Dict[str, object], metric: str) -> str:
+        low = float(row[f"{metric}_ci_low"])  # type: ignore[arg-type]
+        text = number(row[f"{metric}_iqm"], metric)
+        return text + ("" if np.isnan(low) else f" [{number(low, metric)}, {number(row[f'{metric}_ci_high'], metric)}]")
+
+    lines = ["| G | variant | env | reads | runs | steps | cells | distance | goal distance | goal success "
+             "| cells IQM [95% CI] | distance IQM [95% CI] "
+             "| random actions: cells / distance / goal distance / goal success |",
+             "|" + " --- |" * 13]
+    for row in rows:
+        lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['reads']} | {row['n_runs']} | "
+                     f"{row['timesteps']} | " + " | ".join(spread(row, m) for m in COVERAGE_METRICS) + " | "
+                     + " | ".join(iqm(row, m) for m in ("coverage", "distance")) + " | "
+                     + " / ".join(number(row[f"{m}_random"], m) for m in COVERAGE_METRICS) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def reference_lines(row: Dict[str, object]) -> Dict[str, Dict[str, float]]:
     """A summary row's references for its curves: metric -> {label: value}; the paper's value (at 1M steps),
     where known. The zero-action score is a curve (:data:`REFERENCE_CURVES`): LGR(z)'s moves with q."""
@@ -191,7 +268,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="run folders, folders of runs, or quoted globs")
     parser.add_argument("-o", "--out", default=None, help="write OUT.md and OUT.csv (and OUT_<cell>.png with --curves)")
-    parser.add_argument("--curves", action="store_true", help="a learning-curve PNG per cell (F, LGR_z)")
+    parser.add_argument("--curves", action="store_true",
+                        help="a learning-curve PNG per cell (F, LGR_z; and coverage, distance, goal distance)")
+    parser.add_argument("--random-actions", action=argparse.BooleanOptionalAction, default=True,
+                        help="random actions beside the coverage table (builds each env once; default: on)")
     return parser
 
 
@@ -200,6 +280,10 @@ def table(argv: Optional[List[str]] = None) -> int:
     runs = find_runs(args.runs)
     rows = summary_rows(runs)
     text = markdown(rows)
+    covered = coverage_rows(runs, args.random_actions)
+    if covered:
+        text += ("\nCoverage (cells), distance from the start and zero-shot goal reaching (a maze's), each run's last "
+                 "evaluation; random actions on the same env beside them:\n\n" + coverage_markdown(covered))
     print(text, end="")
     if args.out:
         out = pathlib.Path(args.out)
@@ -209,7 +293,14 @@ def table(argv: Optional[List[str]] = None) -> int:
             writer = csv.DictWriter(file, fieldnames=list(rows[0]))
             writer.writeheader()
             writer.writerows(rows)
-        print(f"table: {out}.md, {out}.csv")
+        written = f"table: {out}.md, {out}.csv"
+        if covered:
+            with atomic_open(out.with_name(out.name + "_coverage.csv"), "w") as file:
+                writer = csv.DictWriter(file, fieldnames=list(covered[0]))
+                writer.writeheader()
+                writer.writerows(covered)
+            written += f", {out}_coverage.csv"
+        print(written)
         if args.curves:
             shared_goal = len({r.goal for r in runs}) == 1  # file names as before unless q's input tells cells apart
             for row, ((latent_dim, variant, env_id, goal), members) in zip(rows, cells(runs).items()):
@@ -219,7 +310,28 @@ def table(argv: Optional[List[str]] = None) -> int:
                                    title=f"{env_id} |G|={latent_dim} {variant}, q reads {goal}",
                                    references=reference_lines(row), reference_curves=REFERENCE_CURVES)
                 print(f"curves: {png}")
+            if covered:
+                plot_coverage_curves(covered, cells(runs), out)
     return 0
+
+
+def plot_coverage_curves(rows: List[Dict[str, object]], grouped: Dict[Tuple[int, str, str, str], List[Run]],
+                         out: pathlib.Path) -> None:
+    """One PNG per env of the coverage rows: each cell's coverage and distance (and goal distance where there is
+    one) against env steps, all the env's cells together, random actions as horizontal lines (the first row's)."""
+    for env_id in dict.fromkeys(str(row["env"]) for row in rows):
+        mine = [row for row in rows if row["env"] == env_id]
+        metrics = [m for m in ("coverage", "distance", "goal_distance")
+                   if any(np.isfinite(float(row[f"{m}_mean"])) for row in mine)]  # type: ignore[arg-type]
+        references = {m: {"random actions": float(mine[0][f"{m}_random"])} for m in metrics  # type: ignore[arg-type]
+                      if np.isfinite(float(mine[0][f"{m}_random"]))}  # type: ignore[arg-type]
+        shared_goal = len({row["reads"] for row in mine}) == 1
+        groups = {f"|G|={row['G']} {row['variant']}" + ("" if shared_goal else f", reads {row['reads']}"):
+                  [r.folder for r in grouped[(row["G"], row["variant"], row["env"], row["reads"])]]  # type: ignore[index]
+                  for row in mine}
+        png = out.with_name(f"{out.name}_{env_id}_coverage.png")
+        plot_metric_curves(groups, png, metrics, title=f"{env_id}: coverage and distance", references=references)
+        print(f"curves: {png}")
 
 
 def main(argv: Optional[List[str]] = None) -> int:

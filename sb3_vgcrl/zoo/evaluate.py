@@ -18,17 +18,21 @@ from sb3_vgcrl.envs import layouts
 from sb3_vgcrl.metrics import evaluate_intrinsic, reach_goals
 from sb3_vgcrl.target_states import target_states_for
 from sb3_vgcrl.zoo.cli import add_run_flags, check_run_flags, exit_on_user_error, load_run_from_flags
-from sb3_vgcrl.zoo.run_metrics import model_metrics
+from sb3_vgcrl.zoo.run_metrics import model_metrics, random_metrics
 
 #: the rest of ``--help`` below the module docstring
 USAGE = """Finds the run like ``sb3_vgcrl.enjoy`` (``--env``, ``-f``, ``--exp-id``, ``--load-best``,
 ``--load-checkpoint``). F (and its standard error) comes from the same episodes as the run's own
 evaluations: SB3's ``evaluate_policy`` on the run's eval env, seeded as in training, for as many episodes
 (``--eval-seed``, ``--n-episodes`` change them), so a run's last evaluation and ``evaluate`` on its final
-model agree. Coverage and LGR come from rollouts seeded with ``--seed``. LGR uses ``--target-states`` (a shipped set's name or a ``.npz``);
+model agree. Coverage and distance come from the same episodes; LGR and a maze's goal reaching (one
+episode toward every free cell) from rollouts seeded with ``--seed``. LGR uses ``--target-states`` (a shipped set's name or a ``.npz``);
 by default the set shipped for ``--env`` when there is one, else LGR is not computed. Below the
 row, the set's reference scores on the same targets: a zero-action policy's and the expert's (LGR(z)
 through this model's q), so that a number reads against standing still and against the expert.
+Where the episodes have positions (coverage), a ``random actions`` row gives the coverage, distance and (in
+a maze) goal reaching of uniformly random actions on as many episodes of the same env, seeded with ``--seed``
+(``coverage_random`` and the like in ``--json``).
 
 ``--goals FILE`` instead reaches goals you give: one row of goal features g* per goal (``.npy``, or a
 text file of comma- or space-separated rows; the units q reads: a maze's x-y, velocity entries, ...),
@@ -122,19 +126,28 @@ def evaluate(argv: Optional[List[str]] = None) -> int:
                             max_steps=args.episode_steps, seed=args.seed,
                             normalize_obs=normalizer.normalize_obs if normalizer is not None else None)
     metrics.update(F=f, F_sem=f_sem)
+    if metrics.get("coverage") is not None:  # random actions beside, on as many episodes of the same env
+        metrics.update(random_metrics(args.env, trained.config, n_episodes, seed=args.seed, goal_steps=args.episode_steps))
 
     def show(value, digits=3):
         return "-" if value is None else f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
-    # in a maze, coverage counts maze cells and coverage_fine quarter-cell x-y bins
-    fine_head, fine_value = ("   coverage_fine", f"   {show(metrics['coverage_fine']):>13}") if "coverage_fine" in metrics else ("", "")
-    if "goal_distance" in metrics:  # a maze: zero-shot goal reaching toward every free cell
-        fine_head += "   goal distance / success"
-        fine_value += f"   {show(metrics['goal_distance']):>13} / {show(metrics['goal_success']):>7}"
-    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage{fine_head}   distance   (F: +- {show(f_sem)} "
+    def columns(suffix: str = "") -> str:  # coverage, a maze's fine coverage and goal reaching, distance
+        text = f"{show(metrics.get('coverage' + suffix)):>8}"
+        if "coverage_fine" in metrics:  # in a maze, coverage counts maze cells and coverage_fine quarter-cell x-y bins
+            text += f"   {show(metrics.get('coverage_fine' + suffix)):>13}"
+        if "goal_distance" in metrics:  # a maze: zero-shot goal reaching toward every free cell
+            text += f"   {show(metrics.get('goal_distance' + suffix)):>13} / {show(metrics.get('goal_success' + suffix)):>7}"
+        return text + f"   {show(metrics.get('distance' + suffix)):>8}"
+
+    heads = ("   coverage_fine" if "coverage_fine" in metrics else "") + (
+        "   goal distance / success" if "goal_distance" in metrics else "")
+    print(f"{'env':<24} {'F':>8} / {'LGR_v(s)':>8} / {'LGR(z)':>8}   coverage{heads}   distance   (F: +- {show(f_sem)} "
           f"s.e., {n_episodes} episodes, seed {eval_seed})")
     print(f"{args.env:<24} {show(metrics['F']):>8} / {show(metrics['LGR_v']):>8} / {show(metrics['LGR_z']):>8}   "
-          f"{show(metrics['coverage']):>8}{fine_value}   {show(metrics['distance']):>8}")
+          f"{columns()}")
+    if "coverage_random" in metrics:
+        print(f"{'  random actions':<24} {'':>8}   {'':>8}   {'':>8}   {columns('_random')}")
     if metrics.get("LGR_v_zero") is not None:  # the set's reference scores, on the same targets
         print(f"{'  zero-action policy':<24} {'':>8} / {show(metrics['LGR_v_zero']):>8} / {show(metrics['LGR_z_zero']):>8}")
         print(f"{'  expert':<24} {'':>8} / {show(metrics['LGR_v_expert']):>8} / {show(metrics['LGR_z_expert']):>8}")

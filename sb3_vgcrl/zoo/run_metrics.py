@@ -7,7 +7,7 @@ from typing import Any, Callable, Dict, Optional
 import numpy as np
 
 from sb3_vgcrl.envs import layouts
-from sb3_vgcrl.metrics import Rollouts, episode_metrics, goal_reaching, maze_goal_reaching
+from sb3_vgcrl.metrics import Rollouts, episode_metrics, goal_reaching, maze_goal_reaching, random_action_metrics
 from sb3_vgcrl.zoo.hyperparams import RunConfig
 from sb3_vgcrl.zoo.runs import NormalizedPolicy, make_latent_env
 
@@ -80,3 +80,12 @@ def training_metrics(model: Any, episodes: Rollouts, env_id: str, config: RunCon
     if target_states is None and episodes.maze is None and not any(p.size for p in episodes.positions):
         return {}
     return model_metrics(model, episodes, env_id, config, target_states, **kwargs)
+
+
+def random_metrics(env_id: str, config: RunConfig, n_episodes: int, seed: int = 0,
+                   goal_steps: Optional[int] = None) -> Dict[str, Optional[float]]:
+    """Random actions' coverage, distance and (in a maze) goal reaching on ``env_id`` built as ``config`` says
+    (:func:`~sb3_vgcrl.metrics.random_action_metrics`; ``goal_steps`` caps the goal-reaching episodes), beside
+    which a run's own metrics read."""
+    return random_action_metrics(lambda: make_latent_env(env_id, config), n_episodes, seed,
+                                 position_keys=layouts.position_keys(env_id), goal_steps=goal_steps)
