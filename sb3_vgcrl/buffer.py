@@ -202,11 +202,7 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         if self.representation is not None:
             return self._sample_distance(batch_size, env)
         assert self.posterior is not None and self.prior is not None, "attach() a posterior before sampling"
-        batch_idx, env_idx = self._sample_valid_indices(batch_size)
-        obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
-        # z is constant within an episode: next_obs takes obs's (possibly relabelled) z below.
-        next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
-                    if key != "desired_goal"}
+        batch_idx, env_idx, obs, next_obs = self._gather(batch_size)
         real_latents = self.to_torch(obs["desired_goal"])
         next_goals = self.to_torch(next_obs["achieved_goal"])
         n_virtual = int(self.her_ratio * batch_size)
@@ -219,16 +215,23 @@ class PosteriorHerReplayBuffer(HerReplayBuffer):
         """METRA's batch: real transitions (never relabelled), rewards ``(phi(g') - phi(g))^T z`` under phi as it is,
         and each row's g for phi's step."""
         assert self.representation is not None and self.prior is not None
-        batch_idx, env_idx = self._sample_valid_indices(batch_size)
-        obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
-        next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
-                    if key != "desired_goal"}
+        batch_idx, env_idx, obs, next_obs = self._gather(batch_size)
         latents = self.to_torch(obs["desired_goal"])
         goals, next_goals = self.to_torch(obs["achieved_goal"]), self.to_torch(next_obs["achieved_goal"])
         rewards = self.representation.reward(goals, next_goals, latents, self.prior.discrete)
         batch = self._assemble(obs, next_obs, latents, rewards.reshape(-1, 1), batch_idx, env_idx, env, latents,
                                next_goals)
         return batch._replace(goals=goals)
+
+    def _gather(self, batch_size: int) -> Tuple[np.ndarray, np.ndarray, Dict[str, np.ndarray], Dict[str, np.ndarray]]:
+        """``batch_size`` valid transitions, uniform: their buffer and env indices ``(batch,)``, obs and next obs
+        (arrays ``(batch, ...)``). The next obs has no ``desired_goal``: z is constant within an episode, so the
+        batch's next z is its obs's (relabelled or not)."""
+        batch_idx, env_idx = self._sample_valid_indices(batch_size)
+        obs = {key: values[batch_idx, env_idx] for key, values in self.observations.items()}
+        next_obs = {key: values[batch_idx, env_idx] for key, values in self.next_observations.items()
+                    if key != "desired_goal"}
+        return batch_idx, env_idx, obs, next_obs
 
     def sample_transitions(self, batch_size: int) -> Tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Real transitions ``(g, g', z)`` for training phi, uniform over those of finished episodes:

@@ -38,9 +38,13 @@ def test_evaluate_gives_the_numbers_it_gave_before_the_restructuring(case, tmp_p
     metrics = json.loads(out.read_text())
     metrics.pop("settings")
     # metrics added since (each run is one more number of the same episodes, or of episodes of its own): distance, and
-    # in the maze zero-shot goal reaching (issue 47)
+    # in the maze zero-shot goal reaching (issue 47); random actions' beside coverage
     added = {"distance"} | ({"goal_distance", "goal_success"} if case == "maze" else set())
+    if expected["coverage"] is not None:
+        added |= {"coverage_random", "distance_random"}
+        added |= {"coverage_fine_random", "goal_distance_random", "goal_success_random"} if case == "maze" else set()
     assert set(metrics) == set(expected) | added
+    assert all(metrics[key] is not None and metrics[key] >= 0 for key in added if key.endswith("_random"))
     assert metrics["distance"] is None or metrics["distance"] >= 0.0
     if case == "maze":
         assert 0.0 <= metrics["goal_distance"] < 10.0 and 0.0 <= metrics["goal_success"] <= 1.0
