@@ -141,7 +141,7 @@ class PosteriorConfig:
             return
         check_choice("posterior.family", self.family, FAMILIES)
         check_choice("posterior.mapping", self.mapping, MAPPINGS)
-        if prior.name == "sphere":  # a surface density: log q(z|g) - log p(z) would mix measures
+        if prior.on_surface:  # a surface density: log q(z|g) - log p(z) would mix measures
             raise ValueError("prior: 'sphere' (z on the unit sphere) is the distance objective's (sb3_vgcrl.metra); "
                              "q's densities are over R^G; allowed with q: uniform, normal, categorical")
         if self.family == "gaussian":

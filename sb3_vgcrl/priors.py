@@ -25,6 +25,11 @@ class Prior:
     bounded: bool = True
     #: the bounds of every coordinate of z (the wrapper's ``desired_goal`` space)
     latent_bounds: Tuple[float, float] = (-1.0, 1.0)
+    #: z lies on a surface (the sphere): ``log p(z)`` is a surface density, which q's densities over R^G cannot
+    #: be set against (q refuses such a prior)
+    on_surface: bool = False
+    #: the radius of :func:`sweep_latents`' circle of continuous latents
+    sweep_radius: float = 1.0
 
     def __init__(self, dim: int):
         self.dim = int(dim)
@@ -66,6 +71,11 @@ class Prior:
         """The support in words, for error messages."""
         raise NotImplementedError
 
+    def from_unit_cube(self, points: np.ndarray) -> np.ndarray:
+        """Points of ``[0, 1]^dim`` ``(n, dim)`` mapped onto the prior through its quantiles (evenly spread points
+        stay evenly spread: :func:`spread_latents`), ``(n, dim)`` float32. Continuous priors only."""
+        raise NotImplementedError
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dim={self.dim})"
 
@@ -77,6 +87,7 @@ class UniformBoxPrior(Prior):
     """Uniform on the box ``[-1, 1]^G``: ``log p(z) = -G log 2``."""
 
     name = "uniform"
+    sweep_radius = 0.8
 
     def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
         low = -th.ones(self.dim, device=device)
@@ -88,6 +99,9 @@ class UniformBoxPrior(Prior):
 
     def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(-1.0, 1.0, size=self.dim).astype(np.float32)
+
+    def from_unit_cube(self, points: np.ndarray) -> np.ndarray:
+        return (2.0 * points - 1.0).astype(np.float32)
 
     @property
     def support_text(self) -> str:
@@ -140,9 +154,19 @@ class StandardNormalPrior(Prior):
     def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
         return rng.standard_normal(self.dim).astype(np.float32)
 
+    def from_unit_cube(self, points: np.ndarray) -> np.ndarray:
+        return _normal_quantiles(points).astype(np.float32)
+
     @property
     def support_text(self) -> str:
         return f"R^{self.dim} (any finite vector)"
+
+
+def _normal_quantiles(points: np.ndarray) -> np.ndarray:
+    """The standard normal's inverse CDF of ``points`` in ``[0, 1]``, clipped off 0 and 1 (no infinities)."""
+    from scipy.stats import norm  # on use: scipy.stats takes about a second to import
+
+    return norm.ppf(np.clip(points, 1e-6, 1 - 1e-6))
 
 
 class UnitSpherePrior(Prior):
@@ -151,6 +175,7 @@ class UnitSpherePrior(Prior):
     on the sphere's surface. Drawn as a normalised standard normal."""
 
     name = "sphere"
+    on_surface = True
 
     def distribution(self, device: Union[th.device, str] = "cpu") -> th.distributions.Distribution:
         raise NotImplementedError("the sphere prior has no torch distribution; use sample() and log_prob()")
@@ -166,6 +191,10 @@ class UnitSpherePrior(Prior):
     def sample_numpy(self, rng: np.random.Generator) -> np.ndarray:
         z = rng.standard_normal(self.dim)
         return (z / np.linalg.norm(z)).astype(np.float32)
+
+    def from_unit_cube(self, points: np.ndarray) -> np.ndarray:
+        directions = _normal_quantiles(points)  # a normalised standard normal is uniform on the sphere
+        return (directions / np.linalg.norm(directions, axis=-1, keepdims=True)).astype(np.float32)
 
     def contains(self, z: np.ndarray) -> bool:
         value = np.asarray(z, dtype=np.float64)
@@ -208,7 +237,7 @@ def sweep_latents(prior: Prior, n: int) -> List[np.ndarray]:
     if n < 1:
         raise ValueError(f"--sweep: need N >= 1, got {n}")
     latents = np.zeros((n, prior.dim), dtype=np.float32)
-    radius = 0.8 if prior.bounded and prior.name != "sphere" else 1.0
+    radius = prior.sweep_radius
     if prior.dim == 1:
         latents[:, 0] = np.linspace(-radius, radius, n)
     else:
@@ -226,12 +255,6 @@ def spread_latents(prior: Prior, n: int, seed: int = 0) -> np.ndarray:
         raise ValueError(f"n: need n >= 1 latents, got {n}")
     if prior.discrete:
         return np.eye(prior.dim, dtype=np.float32)[np.arange(n) % prior.dim]
-    from scipy.stats import norm, qmc  # on use: scipy.stats takes about a second to import
+    from scipy.stats import qmc  # on use: scipy.stats takes about a second to import
 
-    points = qmc.Halton(d=prior.dim, scramble=True, seed=seed).random(n)
-    if prior.name == "sphere":
-        directions = norm.ppf(np.clip(points, 1e-6, 1 - 1e-6))
-        return (directions / np.linalg.norm(directions, axis=-1, keepdims=True)).astype(np.float32)
-    if prior.bounded:
-        return (2.0 * points - 1.0).astype(np.float32)
-    return norm.ppf(np.clip(points, 1e-6, 1 - 1e-6)).astype(np.float32)
+    return prior.from_unit_cube(qmc.Halton(d=prior.dim, scramble=True, seed=seed).random(n))
