@@ -202,7 +202,8 @@ def random_references(run: Run, cache: Dict[str, Dict[str, Optional[float]]]) ->
 
 def coverage_rows(runs: List[Run], random_actions: bool = True) -> List[Dict[str, object]]:
     """One row per cell whose runs have coverage or distance: mean, std, IQM and interval over seeds of each of
-    :data:`COVERAGE_METRICS`, and random actions' (NaN where left out or not applicable)."""
+    :data:`COVERAGE_METRICS` over the runs that recorded it (``<metric>_n`` of them), and random actions' (NaN where
+    left out or not applicable)."""
     rows, cache = [], {}  # type: ignore[var-annotated]
     for (latent_dim, variant, env_id, goal), members in cells(runs).items():
         if not any(np.isfinite(r.values[m]) for r in members for m in ("coverage", "distance")):
@@ -214,6 +215,7 @@ def coverage_rows(runs: List[Run], random_actions: bool = True) -> List[Dict[str
             values = np.array([r.values[metric] for r in members], dtype=float)
             row[f"{metric}_mean"], row[f"{metric}_std"] = mean_std(values)
             row[f"{metric}_iqm"], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"] = iqm_interval(values)
+            row[f"{metric}_n"] = int(np.isfinite(values).sum())  # runs evaluated before a metric was recorded lack it
             value = random.get(f"{metric}_random")
             row[f"{metric}_random"] = float("nan") if value is None else float(value)
         rows.append(row)
@@ -230,7 +232,9 @@ def coverage_markdown(rows: List[Dict[str, object]]) -> str:
 
     def spread(row: Dict[str, object], metric: str) -> str:
         mean, std = row[f"{metric}_mean"], float(row[f"{metric}_std"])  # type: ignore[arg-type]
-        return number(mean, metric) + ("" if np.isnan(std) else f" ± {number(std, metric)}")
+        text = number(mean, metric) + ("" if np.isnan(std) else f" ± {number(std, metric)}")
+        short = 0 < int(row[f"{metric}_n"]) < int(row["n_runs"])  # type: ignore[call-overload]
+        return text + (f" ({row[f'{metric}_n']} runs)" if short else "")
 
     def iqm(row: Dict[str, object], metric: str) -> str:
         low = float(row[f"{metric}_ci_low"])  # type: ignore[arg-type]
