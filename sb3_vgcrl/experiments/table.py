@@ -25,7 +25,7 @@ from sb3_vgcrl.zoo.aggregate import iqm_interval, mean_std
 from sb3_vgcrl.zoo.cli import exit_on_user_error
 from sb3_vgcrl.zoo.plots import plot_metric_curves
 from sb3_vgcrl.zoo.run_metrics import random_metrics
-from sb3_vgcrl.zoo.runs import evaluation_folders, load_run_config
+from sb3_vgcrl.zoo.runs import evaluation_folders, load_run_config, recorded_flags, training_eval_of
 
 #: the rest of ``--help`` below the module docstring
 USAGE = """Each argument is a run folder, a folder holding runs (a sweep's grid folder, a log folder), or a quoted
@@ -191,9 +191,7 @@ def random_references(run: Run, cache: Dict[str, Dict[str, Optional[float]]]) ->
     """Random actions' :data:`COVERAGE_METRICS` (``<metric>_random``) on ``run``'s env as its config builds it, as
     many episodes as its evaluations (``--eval-episodes``, else 10), seed 0; computed once per distinct env setting."""
     config = load_run_config(run.folder, run.env_id)
-    args = run.folder / run.env_id / "args.yml"
-    flags = (yaml.safe_load(args.read_text()) or {}) if args.is_file() else {}
-    n_episodes = int(flags.get("eval_episodes") or 10)
+    _, n_episodes, _ = training_eval_of(recorded_flags(run.folder, run.env_id))
     key = repr((run.env_id, config.env_kwargs, config.env_wrapper, n_episodes))
     if key not in cache:
         cache[key] = random_metrics(run.env_id, config, n_episodes)
@@ -204,7 +202,8 @@ def coverage_rows(runs: List[Run], random_actions: bool = True) -> List[Dict[str
     """One row per cell whose runs have coverage or distance: mean, std, IQM and interval over seeds of each of
     :data:`COVERAGE_METRICS` over the runs that recorded it (``<metric>_n`` of them), and random actions' (NaN where
     left out or not applicable)."""
-    rows, cache = [], {}  # type: ignore[var-annotated]
+    rows: List[Dict[str, object]] = []
+    cache: Dict[str, Dict[str, Optional[float]]] = {}
     for (latent_dim, variant, env_id, goal), members in cells(runs).items():
         if not any(np.isfinite(r.values[m]) for r in members for m in ("coverage", "distance")):
             continue
@@ -271,9 +270,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m sb3_vgcrl.table", description=__doc__ + "\n" + USAGE,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="run folders, folders of runs, or quoted globs")
-    parser.add_argument("-o", "--out", default=None, help="write OUT.md and OUT.csv (and OUT_<cell>.png with --curves)")
+    parser.add_argument("-o", "--out", default=None,
+                        help="write OUT.md and OUT.csv (OUT_coverage.csv too; and PNGs with --curves)")
     parser.add_argument("--curves", action="store_true",
-                        help="a learning-curve PNG per cell (F, LGR_z; and coverage, distance, goal distance)")
+                        help="a learning-curve PNG per cell (F, LGR_z) and one per env of coverage, distance, goal distance")
     parser.add_argument("--random-actions", action=argparse.BooleanOptionalAction, default=True,
                         help="random actions beside the coverage table (builds each env once; default: on)")
     return parser

@@ -300,6 +300,19 @@ def load_run_config(folder: pathlib.Path, env_id: str) -> RunConfig:
     return resolve_saved(path)
 
 
+def recorded_flags(folder: pathlib.Path, env_id: str) -> Dict[str, Any]:
+    """The train command's flags as the run in ``folder`` recorded them (``<Env>/args.yml``; empty if absent)."""
+    path = pathlib.Path(folder) / env_id / "args.yml"
+    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+
+
+def training_eval_of(flags: Dict[str, Any]) -> Tuple[int, int, int]:
+    """The seed, episode count and env count of a run's own evaluations from its recorded flags (``--eval-episodes``,
+    ``--n-eval-envs``; seed ``--seed + EVAL_SEED_OFFSET``); 10 episodes, 1 env, seed 0 if unrecorded."""
+    seed = flags["seed"] + EVAL_SEED_OFFSET if isinstance(flags.get("seed"), int) and flags["seed"] >= 0 else 0
+    return seed, int(flags.get("eval_episodes", 10)), int(flags.get("n_eval_envs", 1))
+
+
 @dataclasses.dataclass
 class TrainedRun:
     """A run written by ``train`` and its loaded model (enjoy, evaluate, plot)."""
@@ -346,15 +359,11 @@ class TrainedRun:
 
     def recorded_flags(self) -> Dict[str, Any]:
         """The train command's flags as the run recorded them (``<Env>/args.yml``; empty if absent)."""
-        path = self.folder / self.env_id / "args.yml"
-        return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+        return recorded_flags(self.folder, self.env_id)
 
     def training_eval(self) -> Tuple[int, int, int]:
-        """The seed, episode count and env count of the run's own evaluations (``--eval-episodes``,
-        ``--n-eval-envs``; seed ``--seed + EVAL_SEED_OFFSET``); 10 episodes, 1 env, seed 0 if unrecorded."""
-        flags = self.recorded_flags()
-        seed = flags["seed"] + EVAL_SEED_OFFSET if isinstance(flags.get("seed"), int) and flags["seed"] >= 0 else 0
-        return seed, int(flags.get("eval_episodes", 10)), int(flags.get("n_eval_envs", 1))
+        """The seed, episode count and env count of the run's own evaluations (:func:`training_eval_of`)."""
+        return training_eval_of(self.recorded_flags())
 
     def eval_env(self, n_envs: int = 1, seed: Optional[int] = None) -> Any:
         """The run's eval VecEnv as ``train`` builds it (Monitor, seeds; the saved VecNormalize statistics,
