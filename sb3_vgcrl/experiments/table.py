@@ -135,6 +135,15 @@ def cells(runs: List[Run]) -> Dict[Tuple[int, str, str, str], List[Run]]:
     return dict(sorted(grouped.items()))
 
 
+def seed_statistics(members: List[Run], metric: str) -> Dict[str, float]:
+    """``metric`` over a cell's runs: ``<metric>_mean``, ``_std`` (:func:`mean_std`) and ``_iqm``, ``_ci_low``,
+    ``_ci_high`` (:func:`iqm_interval`), over the runs where it is finite."""
+    values = np.array([r.values[metric] for r in members], dtype=float)
+    (mean, std), (iqm, low, high) = mean_std(values), iqm_interval(values)
+    return {f"{metric}_mean": mean, f"{metric}_std": std, f"{metric}_iqm": iqm, f"{metric}_ci_low": low,
+            f"{metric}_ci_high": high}
+
+
 def summary_rows(runs: List[Run]) -> List[Dict[str, object]]:
     """One row per cell: mean and std over seeds of each metric, and the paper's value."""
     paper = paper_table()
@@ -145,15 +154,18 @@ def summary_rows(runs: List[Run]) -> List[Dict[str, object]]:
                                   "timesteps": min(r.timesteps for r in members)}
         reference = paper.get((latent_dim, variant, env_id.split("-v")[0]))
         for metric in TABLE_METRICS:
-            values = np.array([r.values[metric] for r in members], dtype=float)
-            row[f"{metric}_mean"], row[f"{metric}_std"] = mean_std(values)
-            row[f"{metric}_iqm"], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"] = iqm_interval(values)
+            row.update(seed_statistics(members, metric))
             row[f"paper_{metric}"] = reference[metric] if reference else float("nan")
         for key in REFERENCE_KEYS:
             values = np.array([r.values[key] for r in members], dtype=float)
             row[key] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
         rows.append(row)
     return rows
+
+
+def _number(value: object, digits: int = 3) -> str:
+    """A table's number: ``-`` for NaN."""
+    return "-" if np.isnan(float(value)) else f"{float(value):.{digits}f}"  # type: ignore[arg-type]
 
 
 def _cell(row: Dict[str, object], metric: str) -> str:
@@ -163,9 +175,16 @@ def _cell(row: Dict[str, object], metric: str) -> str:
     return text + ("" if np.isnan(paper) else f" ({paper:.3f})")
 
 
-def _iqm(row: Dict[str, object], metric: str) -> str:
-    iqm, low, high = (float(row[f"{metric}_{key}"]) for key in ("iqm", "ci_low", "ci_high"))  # type: ignore[arg-type]
-    return "-" if np.isnan(iqm) else f"{iqm:.3f}" + ("" if np.isnan(low) else f" [{low:.3f}, {high:.3f}]")
+def _iqm(row: Dict[str, object], metric: str, digits: int = 3) -> str:
+    iqm, low, high = (row[f"{metric}_{key}"] for key in ("iqm", "ci_low", "ci_high"))
+    interval = "" if np.isnan(float(low)) else f" [{_number(low, digits)}, {_number(high, digits)}]"  # type: ignore[arg-type]
+    return _number(iqm, digits) + ("" if np.isnan(float(iqm)) else interval)  # type: ignore[arg-type]
+
+
+def _markdown_table(header: List[str], body: List[List[object]]) -> str:
+    """A Markdown table of ``header`` and ``body``'s rows of cells, newline-ended."""
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(map(str, cells)) + " |" for cells in body]) + "\n"
 
 
 def _pair(row: Dict[str, object], metric: str) -> str:
@@ -174,17 +193,13 @@ def _pair(row: Dict[str, object], metric: str) -> str:
 
 
 def markdown(rows: List[Dict[str, object]]) -> str:
-    lines = ["| G | variant | env | q reads | runs | steps | F (paper) | LGR_v(s) (paper) | LGR(z) (paper) "
-             "| F IQM [95% CI] | LGR_v(s) IQM [95% CI] | LGR(z) IQM [95% CI] "
-             "| LGR_v(s) zero-action / expert | LGR(z) zero-action / expert |",
-             "|" + " --- |" * 14]
-    for row in rows:
-        lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['q_reads']} | {row['n_runs']} | "
-                     f"{row['timesteps']} | "
-                     + " | ".join(_cell(row, m) for m in TABLE_METRICS) + " | "
-                     + " | ".join(_iqm(row, m) for m in TABLE_METRICS)
-                     + f" | {_pair(row, 'LGR_v')} | {_pair(row, 'LGR_z')} |")
-    return "\n".join(lines) + "\n"
+    header = ["G", "variant", "env", "q reads", "runs", "steps", "F (paper)", "LGR_v(s) (paper)", "LGR(z) (paper)",
+              "F IQM [95% CI]", "LGR_v(s) IQM [95% CI]", "LGR(z) IQM [95% CI]", "LGR_v(s) zero-action / expert",
+              "LGR(z) zero-action / expert"]
+    return _markdown_table(header, [
+        [row["G"], row["variant"], row["env"], row["q_reads"], row["n_runs"], row["timesteps"],
+         *(_cell(row, m) for m in TABLE_METRICS), *(_iqm(row, m) for m in TABLE_METRICS),
+         _pair(row, "LGR_v"), _pair(row, "LGR_z")] for row in rows])
 
 
 def random_references(run: Run, cache: Dict[str, Dict[str, Optional[float]]]) -> Dict[str, Optional[float]]:
@@ -211,10 +226,9 @@ def coverage_rows(runs: List[Run], random_actions: bool = True) -> List[Dict[str
                                   "n_runs": len(members), "timesteps": min(r.timesteps for r in members)}
         random = random_references(members[0], cache) if random_actions else {}
         for metric in COVERAGE_METRICS:
-            values = np.array([r.values[metric] for r in members], dtype=float)
-            row[f"{metric}_mean"], row[f"{metric}_std"] = mean_std(values)
-            row[f"{metric}_iqm"], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"] = iqm_interval(values)
-            row[f"{metric}_n"] = int(np.isfinite(values).sum())  # runs evaluated before a metric was recorded lack it
+            row.update(seed_statistics(members, metric))
+            # runs evaluated before a metric was recorded lack it
+            row[f"{metric}_n"] = sum(bool(np.isfinite(r.values[metric])) for r in members)
             value = random.get(f"{metric}_random")
             row[f"{metric}_random"] = float("nan") if value is None else float(value)
         rows.append(row)
@@ -226,30 +240,19 @@ _DIGITS = {"coverage": 1, "distance": 2, "goal_distance": 2, "goal_success": 2}
 
 
 def coverage_markdown(rows: List[Dict[str, object]]) -> str:
-    def number(value: object, metric: str) -> str:
-        return "-" if np.isnan(float(value)) else f"{float(value):.{_DIGITS[metric]}f}"  # type: ignore[arg-type]
-
     def spread(row: Dict[str, object], metric: str) -> str:
-        mean, std = row[f"{metric}_mean"], float(row[f"{metric}_std"])  # type: ignore[arg-type]
-        text = number(mean, metric) + ("" if np.isnan(std) else f" ± {number(std, metric)}")
+        mean, std, digits = row[f"{metric}_mean"], row[f"{metric}_std"], _DIGITS[metric]
+        text = _number(mean, digits) + ("" if np.isnan(float(std)) else f" ± {_number(std, digits)}")  # type: ignore[arg-type]
         short = 0 < int(row[f"{metric}_n"]) < int(row["n_runs"])  # type: ignore[call-overload]
         return text + (f" ({row[f'{metric}_n']} runs)" if short else "")
 
-    def iqm(row: Dict[str, object], metric: str) -> str:
-        low = float(row[f"{metric}_ci_low"])  # type: ignore[arg-type]
-        text = number(row[f"{metric}_iqm"], metric)
-        return text + ("" if np.isnan(low) else f" [{number(low, metric)}, {number(row[f'{metric}_ci_high'], metric)}]")
-
-    lines = ["| G | variant | env | reads | runs | steps | cells | distance | goal distance | goal success "
-             "| cells IQM [95% CI] | distance IQM [95% CI] "
-             "| random actions: cells / distance / goal distance / goal success |",
-             "|" + " --- |" * 13]
-    for row in rows:
-        lines.append(f"| {row['G']} | {row['variant']} | {row['env']} | {row['reads']} | {row['n_runs']} | "
-                     f"{row['timesteps']} | " + " | ".join(spread(row, m) for m in COVERAGE_METRICS) + " | "
-                     + " | ".join(iqm(row, m) for m in ("coverage", "distance")) + " | "
-                     + " / ".join(number(row[f"{m}_random"], m) for m in COVERAGE_METRICS) + " |")
-    return "\n".join(lines) + "\n"
+    header = ["G", "variant", "env", "reads", "runs", "steps", "cells", "distance", "goal distance", "goal success",
+              "cells IQM [95% CI]", "distance IQM [95% CI]",
+              "random actions: cells / distance / goal distance / goal success"]
+    return _markdown_table(header, [
+        [row["G"], row["variant"], row["env"], row["reads"], row["n_runs"], row["timesteps"],
+         *(spread(row, m) for m in COVERAGE_METRICS), *(_iqm(row, m, _DIGITS[m]) for m in ("coverage", "distance")),
+         " / ".join(_number(row[f"{m}_random"], _DIGITS[m]) for m in COVERAGE_METRICS)] for row in rows])
 
 
 def reference_lines(row: Dict[str, object]) -> Dict[str, Dict[str, float]]:
