@@ -20,6 +20,9 @@ from sb3_vgcrl.priors import Prior
 from sb3_vgcrl.wrapper import LatentGoalWrapper
 
 LAST_FRACTION = 0.1
+#: what a run's evaluations record (``evaluations.npz``; F from its returns, the rest by these names), as
+#: ``plot curves`` offers them and the sweep reports them
+EVALUATION_METRICS = ("F", "LGR_z", "LGR_v", "coverage", "coverage_fine", "distance", "goal_distance", "goal_success")
 
 
 def intrinsic_objective_of(returns: Sequence[float], lengths: Sequence[int]) -> Tuple[float, float]:

@@ -33,7 +33,7 @@ else:
 
 from sb3_vgcrl.atomic import atomic_open, atomic_path
 from sb3_vgcrl.checks import UserError, check_int, check_int_flags, check_number
-from sb3_vgcrl.metrics import intrinsic_objective_of
+from sb3_vgcrl.metrics import EVALUATION_METRICS, intrinsic_objective_of
 from sb3_vgcrl.target_states import REFERENCE_KEYS
 from sb3_vgcrl.zoo import train
 from sb3_vgcrl.zoo.cli import exit_on_user_error
@@ -105,8 +105,7 @@ GRID_KEYS: Dict[str, Union[type, Tuple[type, ...]]] = {
     "eval_lgr_targets": int, "env_variants": dict, "env_hyperparams": dict, "cells": list,
 }
 CELL_KEYS = ("env", "latent_dim", "seed")
-METRICS = ("F", "F_sem", "LGR_z", "LGR_v", "coverage", "coverage_fine", "distance", "goal_distance", "goal_success",
-           *REFERENCE_KEYS)
+METRICS = ("F", "F_sem", *EVALUATION_METRICS[1:], *REFERENCE_KEYS)
 
 
 def read_checked_yaml(path: pathlib.Path, what: str, keys: Dict[str, Union[type, Tuple[type, ...]]],

@@ -15,7 +15,7 @@ import numpy as np
 
 from sb3_vgcrl.checks import MAX_SEED, check_int_flags
 from sb3_vgcrl.envs import layouts
-from sb3_vgcrl.metrics import rollout
+from sb3_vgcrl.metrics import EVALUATION_METRICS, rollout
 from sb3_vgcrl.priors import sweep_latents
 from sb3_vgcrl.zoo.cli import add_run_flags, check_run_flags, exit_on_user_error, load_run_from_flags
 from sb3_vgcrl.zoo.plots import plot_metric_curves, plot_skills
@@ -37,8 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     curves = sub.add_parser("curves", help="learning curves of F, LGR_z, LGR_v, coverage (and coverage_fine in mazes) from evaluations.npz")
     curves.add_argument("groups", nargs="+", help="[label=]run folder or glob, one group each")
-    curves.add_argument("--metrics", nargs="+", default=["F"], choices=["F", "LGR_z", "LGR_v", "coverage", "coverage_fine", "distance",
-                                                                               "goal_distance", "goal_success"])
+    curves.add_argument("--metrics", nargs="+", default=["F"], choices=list(EVALUATION_METRICS))
     curves.add_argument("-o", "--out", required=True)
     curves.add_argument("--title", default="")
     curves.add_argument("--aggregate", choices=["mean", "iqm"], default="mean",
