@@ -415,11 +415,6 @@ class RandomActions:
         return np.stack([self.action_space.sample() for _ in range(n)]), None
 
 
-#: :func:`random_action_metrics`' keys: the episode metrics (and a maze's goal reaching) of random actions
-RANDOM_KEYS = ("coverage_random", "coverage_fine_random", "distance_random", "goal_distance_random",
-               "goal_success_random")
-
-
 def random_action_metrics(make_env: Callable[[], LatentGoalWrapper], n_episodes: int, seed: int = 0,
                           max_steps: Optional[int] = None, position_keys: Sequence[str] = (),
                           goal_steps: Optional[int] = None) -> Dict[str, Optional[float]]:
